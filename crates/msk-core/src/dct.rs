@@ -1,0 +1,291 @@
+//! The orthonormal DCT-II (SPEC section 2, step 3) and the high-frequency ratio (step 4).
+//!
+//! [`dct2_naive`] is the obviously correct sum over a window held as an `nalgebra` matrix;
+//! [`high_ratio`] computes the same energies for a whole episode with the basis folded on its
+//! symmetry and run as FIR filters along time over the padded velocity columns, and is tested
+//! against the naive one.
+
+use std::f64::consts::PI;
+
+use nalgebra::DMatrix;
+
+use crate::simd::{dispatch, MulAdd};
+
+/// `alpha_k` of the orthonormal DCT-II of length `w`.
+fn alpha(k: usize, w: usize) -> f64 {
+    if k == 0 {
+        (1.0 / w as f64).sqrt()
+    } else {
+        (2.0 / w as f64).sqrt()
+    }
+}
+
+/// Basis entry `alpha_k cos(pi (2n + 1) k / (2W))`.
+pub fn basis(k: usize, n: usize, w: usize) -> f64 {
+    alpha(k, w) * (PI * (2 * n + 1) as f64 * k as f64 / (2 * w) as f64).cos()
+}
+
+/// The W x W orthonormal DCT-II matrix: row k is basis vector k, so `dct2_matrix(w) * x`
+/// transforms every column of a W x d window at once.
+pub fn dct2_matrix(w: usize) -> DMatrix<f64> {
+    DMatrix::from_fn(w, w, |k, n| basis(k, n, w))
+}
+
+/// The orthonormal DCT-II of every column of a W x d window, summed term by term.
+///
+/// Matches `scipy.fft.dct(x, type=2, norm="ortho", axis=0)`:
+///
+/// ```
+/// use msk_core::dct::dct2_naive;
+/// use nalgebra::DMatrix;
+/// let x = DMatrix::from_column_slice(4, 1, &[1.0, 1.0, 1.0, 1.0]);
+/// let c = dct2_naive(&x);
+/// assert!((c[(0, 0)] - 2.0).abs() < 1e-12); // all energy in k = 0
+/// assert!(c.rows(1, 3).iter().all(|v| v.abs() < 1e-12));
+/// ```
+pub fn dct2_naive(x: &DMatrix<f64>) -> DMatrix<f64> {
+    let w = x.nrows();
+    DMatrix::from_fn(w, x.ncols(), |k, c| {
+        (0..w).map(|n| basis(k, n, w) * x[(n, c)]).sum::<f64>()
+    })
+}
+
+/// First high-frequency index: `ceil(W / 2)`.
+pub fn first_high(w: usize) -> usize {
+    w.div_ceil(2)
+}
+
+/// The high half of the basis, folded on its symmetry: `cos` at `W-1-n` is `(-1)^k` times
+/// `cos` at `n`, so coefficient k is a sum over `x_n + x_{W-1-n}` (k even) or
+/// `x_n - x_{W-1-n}` (k odd), n < W/2, plus the middle sample for odd W and even k.
+pub struct HighBasis {
+    w: usize,
+    /// Row per high k, `fold` entries each: the basis at n = 0..fold.
+    taps: Vec<f64>,
+    /// The high k, in order.
+    ks: Vec<usize>,
+    /// Entries of the middle sample (odd W) per high k; zero for odd k.
+    middle: Vec<f64>,
+}
+
+impl HighBasis {
+    /// The folded high half of the length-`w` basis (`w >= 2`).
+    pub fn new(w: usize) -> Self {
+        let fold = w / 2;
+        let ks: Vec<usize> = (first_high(w)..w).collect();
+        let taps = ks
+            .iter()
+            .flat_map(|&k| (0..fold).map(move |n| basis(k, n, w)))
+            .collect();
+        let middle = ks
+            .iter()
+            .map(|&k| {
+                if w % 2 == 1 && k % 2 == 0 {
+                    basis(k, fold, w)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        Self {
+            w,
+            taps,
+            ks,
+            middle,
+        }
+    }
+
+    /// Window size.
+    pub fn window(&self) -> usize {
+        self.w
+    }
+}
+
+/// Reusable buffers of one worker, so that an episode allocates nothing once warm.
+#[derive(Default)]
+pub struct Scratch {
+    pub(crate) pad: Vec<f64>,
+    pub(crate) sum: Vec<f64>,
+    pub(crate) diff: Vec<f64>,
+    pub(crate) acc: Vec<f64>,
+    pub(crate) sq: Vec<f64>,
+    pub(crate) col: Vec<f64>,
+}
+
+/// `out[i] = x[clamp(i - front, 0, T-1)]` for i in 0..T+W-1: the windows of step 2 become
+/// the contiguous slices `out[t..t+W]`.
+pub(crate) fn pad_clamped(x: &[f64], w: usize, out: &mut Vec<f64>) {
+    let front = w / 2;
+    let back = w - 1 - front;
+    out.clear();
+    if let (Some(&first), Some(&last)) = (x.first(), x.last()) {
+        out.extend(std::iter::repeat_n(first, front));
+        out.extend_from_slice(x);
+        out.extend(std::iter::repeat_n(last, back));
+    }
+}
+
+/// Adds the high-band energy of one padded column to `high` (length T).
+#[inline(always)]
+fn add_high_energy<M: MulAdd>(
+    hb: &HighBasis,
+    pad: &[f64],
+    high: &mut [f64],
+    sum: &mut Vec<f64>,
+    diff: &mut Vec<f64>,
+    acc: &mut Vec<f64>,
+) {
+    let t_len = high.len();
+    let w = hb.w;
+    let fold = w / 2;
+    let nk = hb.ks.len();
+    acc.clear();
+    acc.resize(nk * t_len, 0.0);
+    sum.resize(t_len, 0.0);
+    diff.resize(t_len, 0.0);
+    for n in 0..fold {
+        let lo = &pad[n..n + t_len];
+        let hi = &pad[w - 1 - n..w - 1 - n + t_len];
+        for ((s, d), (&a, &b)) in sum.iter_mut().zip(diff.iter_mut()).zip(lo.iter().zip(hi)) {
+            *s = a + b;
+            *d = a - b;
+        }
+        for (j, (&k, row)) in hb.ks.iter().zip(acc.chunks_exact_mut(t_len)).enumerate() {
+            let tap = hb.taps[j * fold + n];
+            let src = if k % 2 == 0 { &sum[..] } else { &diff[..] };
+            for (a, &x) in row.iter_mut().zip(src) {
+                *a = M::madd(tap, x, *a);
+            }
+        }
+    }
+    if w % 2 == 1 {
+        let mid = &pad[fold..fold + t_len];
+        for (&m, row) in hb.middle.iter().zip(acc.chunks_exact_mut(t_len)) {
+            if m != 0.0 {
+                for (a, &x) in row.iter_mut().zip(mid) {
+                    *a = M::madd(m, x, *a);
+                }
+            }
+        }
+    }
+    for row in acc.chunks_exact(t_len) {
+        for (h, &c) in high.iter_mut().zip(row) {
+            *h = M::madd(c, c, *h);
+        }
+    }
+}
+
+/// The window sums of `sq` (length T+W-1): `total[t] = sum_{n<W} sq[t+n]`.
+#[inline(always)]
+fn window_sums<M: MulAdd>(sq: &[f64], w: usize, total: &mut [f64]) {
+    let t_len = total.len();
+    total.fill(0.0);
+    for n in 0..w {
+        for (o, &x) in total.iter_mut().zip(&sq[n..n + t_len]) {
+            *o += x;
+        }
+    }
+}
+
+/// High-band energy and total energy of every window of an episode, from its velocity
+/// columns (`cols` columns of `t_len` frames each, column-major).
+#[inline(always)]
+fn energies<M: MulAdd>(
+    hb: &HighBasis,
+    vel: &[f64],
+    t_len: usize,
+    high: &mut [f64],
+    total: &mut [f64],
+    s: &mut Scratch,
+) {
+    high.fill(0.0);
+    s.sq.clear();
+    s.sq.resize(t_len + hb.w - 1, 0.0);
+    for col in vel.chunks_exact(t_len) {
+        pad_clamped(col, hb.w, &mut s.pad);
+        for (q, &x) in s.sq.iter_mut().zip(&s.pad) {
+            *q = M::madd(x, x, *q);
+        }
+        add_high_energy::<M>(hb, &s.pad, high, &mut s.sum, &mut s.diff, &mut s.acc);
+    }
+    window_sums::<M>(&s.sq, hb.w, total);
+}
+
+dispatch!(fn energies_dispatch(
+    hb: &HighBasis,
+    vel: &[f64],
+    t_len: usize,
+    high: &mut [f64],
+    total: &mut [f64],
+    s: &mut Scratch,
+) => energies);
+
+/// `r[t] = high[t] / total[t]` of step 4 from velocity columns (column-major, `t_len` frames
+/// each), written into `ratio` (length `t_len`), with the spec's two zero rules.
+pub fn high_ratio_from_velocity(
+    hb: &HighBasis,
+    vel: &[f64],
+    t_len: usize,
+    ratio: &mut [f64],
+    s: &mut Scratch,
+) {
+    if t_len == 0 {
+        return;
+    }
+    let mut total = std::mem::take(&mut s.col);
+    total.resize(t_len, 0.0);
+    energies_dispatch(hb, vel, t_len, ratio, &mut total, s);
+    let max_total = total.iter().copied().fold(0.0_f64, f64::max);
+    let floor = 1e-12 * max_total;
+    for (r, &tot) in ratio.iter_mut().zip(&total) {
+        let v = if max_total > 0.0 && tot > floor {
+            *r / tot
+        } else {
+            0.0
+        };
+        *r = if v <= 1e-12 { 0.0 } else { v };
+    }
+    s.col = total;
+}
+
+/// The same ratio summed window by window with [`dct2_naive`]; slow, for tests.
+pub fn high_ratio_naive(vel_rows: &DMatrix<f64>, w: usize) -> Vec<f64> {
+    // `vel_rows` is T x d (one frame a row).
+    let t_len = vel_rows.nrows();
+    if t_len == 0 {
+        return Vec::new();
+    }
+    let half = first_high(w);
+    let mut high = vec![0.0; t_len];
+    let mut total = vec![0.0; t_len];
+    for t in 0..t_len {
+        let window = DMatrix::from_fn(w, vel_rows.ncols(), |n, c| {
+            let j = (t + n).saturating_sub(w / 2).min(t_len - 1);
+            vel_rows[(j, c)]
+        });
+        let coef = dct2_naive(&window);
+        for k in 0..w {
+            let e = coef.row(k).norm_squared();
+            total[t] += e;
+            if k >= half {
+                high[t] += e;
+            }
+        }
+    }
+    let max_total = total.iter().copied().fold(0.0_f64, f64::max);
+    high.iter()
+        .zip(&total)
+        .map(|(&h, &tot)| {
+            let v = if max_total > 0.0 && tot > 1e-12 * max_total {
+                h / tot
+            } else {
+                0.0
+            };
+            if v <= 1e-12 {
+                0.0
+            } else {
+                v
+            }
+        })
+        .collect()
+}

@@ -1,0 +1,38 @@
+//! Step 7: heuristic keyframes at gripper changes, stop entries and the last frame.
+
+use crate::signal::Signal;
+use crate::stats::median;
+
+/// Marks every t >= 1 where a gripper column that moves (max - min > 1e-6) crosses its
+/// midpoint `(min + max) / 2`.
+pub fn gripper_changes(g: &Signal<'_>, out: &mut [bool], col: &mut Vec<f64>) {
+    let t_len = g.rows();
+    col.resize(t_len, 0.0);
+    for c in 0..g.cols() {
+        g.column_into(c, col);
+        let (lo, hi) = col
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
+                (lo.min(x), hi.max(x))
+            });
+        if !(hi - lo > 1e-6) {
+            continue;
+        }
+        let mid = (lo + hi) / 2.0;
+        for (o, w) in out[1..].iter_mut().zip(col.windows(2)) {
+            *o |= (w[0] > mid) != (w[1] > mid);
+        }
+    }
+}
+
+/// Marks every t >= 2 where the motion enters a stop: `speed[t] <= stop_frac *
+/// median(speed[1:])` while `speed[t-1]` was above it. `speed[0]` is ignored.
+pub fn stop_entries(speed: &[f64], stop_frac: f64, out: &mut [bool], buf: &mut Vec<f64>) {
+    if speed.len() < 3 {
+        return;
+    }
+    let limit = stop_frac * median(&speed[1..], buf);
+    for (o, w) in out[2..].iter_mut().zip(speed[1..].windows(2)) {
+        *o |= w[1] <= limit && !(w[0] <= limit);
+    }
+}

@@ -1,0 +1,51 @@
+//! SPEC section 4: chunk targets and masks from `t_star`.
+
+use crate::error::{MskError, Result};
+use crate::signal::Signal;
+
+/// Chunks of `horizon` actions starting at `t_star[t]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Chunks {
+    /// (T, H, d) row-major: `targets[(t * H + h) * d + c]`; zero where the mask is 0.
+    pub targets: Vec<f64>,
+    /// (T, H) row-major: `k_h = t_star[t] + h <= T - 1`.
+    pub mask: Vec<bool>,
+}
+
+/// `target[t, h] = a_full[t_star[t] + h]` where that frame exists, else zero with mask 0.
+pub fn relabel_chunks(actions: &Signal<'_>, t_star: &[i64], horizon: usize) -> Result<Chunks> {
+    let t_len = actions.rows();
+    let d = actions.cols();
+    if t_star.len() != t_len {
+        return Err(MskError::LengthMismatch {
+            name: "t_star",
+            got: t_star.len(),
+            expected: t_len,
+        });
+    }
+    if let Some((frame, &value)) = t_star.iter().enumerate().find(|(_, &s)| s < 0) {
+        return Err(MskError::TStar { frame, value });
+    }
+    let mut targets = vec![0.0; t_len * horizon * d];
+    let mut mask = vec![false; t_len * horizon];
+    let mut row = vec![0.0; d];
+    let chunk = horizon * d;
+    for ((&start, tgt), m) in t_star
+        .iter()
+        .zip(targets.chunks_exact_mut(chunk.max(1)))
+        .zip(mask.chunks_exact_mut(horizon.max(1)))
+    {
+        for h in 0..horizon {
+            let k = start as usize + h;
+            if k >= t_len {
+                break;
+            }
+            for (c, x) in row.iter_mut().enumerate() {
+                *x = actions.get(k, c);
+            }
+            tgt[h * d..(h + 1) * d].copy_from_slice(&row);
+            m[h] = true;
+        }
+    }
+    Ok(Chunks { targets, mask })
+}

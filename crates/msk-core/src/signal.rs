@@ -1,0 +1,129 @@
+//! Borrowed (T, d) signals in f32 or f64, read as f64.
+
+use crate::error::{MskError, Result};
+
+/// The samples of a signal, borrowed in the caller's dtype.
+#[derive(Debug, Clone, Copy)]
+pub enum Data<'a> {
+    F32(&'a [f32]),
+    F64(&'a [f64]),
+}
+
+impl<'a> From<&'a [f32]> for Data<'a> {
+    fn from(x: &'a [f32]) -> Self {
+        Self::F32(x)
+    }
+}
+
+impl<'a> From<&'a [f64]> for Data<'a> {
+    fn from(x: &'a [f64]) -> Self {
+        Self::F64(x)
+    }
+}
+
+impl Data<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Self::F32(x) => x.len(),
+            Self::F64(x) => x.len(),
+        }
+    }
+}
+
+/// A row-major (frames x columns) signal: a C-order NumPy array of shape (T, d).
+#[derive(Debug, Clone, Copy)]
+pub struct Signal<'a> {
+    data: Data<'a>,
+    rows: usize,
+    cols: usize,
+}
+
+impl<'a> Signal<'a> {
+    /// Wraps `data` as `rows` frames of `cols` columns; `name` is used in errors.
+    pub fn new(
+        name: &'static str,
+        data: impl Into<Data<'a>>,
+        rows: usize,
+        cols: usize,
+    ) -> Result<Self> {
+        let data = data.into();
+        if rows.checked_mul(cols) != Some(data.len()) {
+            return Err(MskError::Shape {
+                name,
+                len: data.len(),
+                rows,
+                cols,
+            });
+        }
+        if cols == 0 && rows > 0 {
+            return Err(MskError::ZeroWidth { name });
+        }
+        Ok(Self { data, rows, cols })
+    }
+
+    /// Frames (T).
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Columns (d).
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// The first NaN or Inf, as (frame, column).
+    pub fn first_non_finite(&self) -> Option<(usize, usize)> {
+        fn find<F: Copy + Into<f64>>(x: &[F], cols: usize) -> Option<(usize, usize)> {
+            let i = x.iter().position(|&v| !v.into().is_finite())?;
+            Some((i / cols, i % cols))
+        }
+        match self.data {
+            Data::F32(x) => find(x, self.cols),
+            Data::F64(x) => find(x, self.cols),
+        }
+    }
+
+    /// Fails with `NonFinite` naming `name` on the first NaN or Inf.
+    pub fn check_finite(&self, name: &'static str) -> Result<()> {
+        match self.first_non_finite() {
+            Some((frame, column)) => Err(MskError::NonFinite {
+                name,
+                frame,
+                column,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// Column `c` as f64, written into `out` (length T).
+    pub fn column_into(&self, c: usize, out: &mut [f64]) {
+        fn copy<F: Copy + Into<f64>>(x: &[F], cols: usize, c: usize, out: &mut [f64]) {
+            for (o, v) in out.iter_mut().zip(x.iter().skip(c).step_by(cols)) {
+                *o = (*v).into();
+            }
+        }
+        match self.data {
+            Data::F32(x) => copy(x, self.cols, c, out),
+            Data::F64(x) => copy(x, self.cols, c, out),
+        }
+    }
+
+    /// The signal as f64 in column-major order: column c occupies `[c*T, (c+1)*T)`.
+    pub fn to_columns(&self) -> Vec<f64> {
+        let t = self.rows;
+        let mut out = vec![0.0; t * self.cols];
+        for (c, col) in out.chunks_exact_mut(t.max(1)).enumerate().take(self.cols) {
+            self.column_into(c, col);
+        }
+        out
+    }
+
+    /// Value at (frame, column) as f64; the caller keeps both in range.
+    pub fn get(&self, t: usize, c: usize) -> f64 {
+        let i = t * self.cols + c;
+        match self.data {
+            Data::F32(x) => x.get(i).map_or(f64::NAN, |&v| f64::from(v)),
+            Data::F64(x) => x.get(i).copied().unwrap_or(f64::NAN),
+        }
+    }
+}

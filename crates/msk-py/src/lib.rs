@@ -1,0 +1,316 @@
+//! `skip_cli._msk`: thin pyo3 wrappers over `msk-core`. Arrays come in without copying, the
+//! GIL is released around the work, and every core error is mapped once onto the exception
+//! hierarchy that `skip_cli.exceptions` re-exports.
+
+use msk_core::{EpisodeLabels, Labeler, MskError, Params, Signal};
+use numpy::ndarray::Array3;
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
+use pyo3::create_exception;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+create_exception!(
+    _msk,
+    SkipError,
+    PyValueError,
+    "Base of every error skip-cli raises for bad parameters or bad data."
+);
+create_exception!(
+    _msk,
+    ParameterError,
+    SkipError,
+    "A parameter outside its range (window < 2, q outside [0, 1], ...)."
+);
+create_exception!(
+    _msk,
+    DataError,
+    SkipError,
+    "Signals that cannot be labeled: NaN or Inf, mismatched lengths, zero width, ..."
+);
+
+/// The core error, carried to the one place that turns it into a Python exception.
+struct PyMskError(MskError);
+
+impl From<MskError> for PyMskError {
+    fn from(e: MskError) -> Self {
+        Self(e)
+    }
+}
+
+impl From<PyMskError> for PyErr {
+    fn from(e: PyMskError) -> Self {
+        let msg = e.0.to_string();
+        if e.0.is_parameter_error() {
+            ParameterError::new_err(msg)
+        } else {
+            DataError::new_err(msg)
+        }
+    }
+}
+
+type MskResult<T> = Result<T, PyMskError>;
+
+/// A (T, d) array of f32 or f64, borrowed read-only.
+enum Array<'py> {
+    F32(PyReadonlyArray2<'py, f32>),
+    F64(PyReadonlyArray2<'py, f64>),
+}
+
+impl<'py> Array<'py> {
+    fn extract(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<Self> {
+        if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f64>>() {
+            return Ok(Self::F64(a));
+        }
+        if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f32>>() {
+            return Ok(Self::F32(a));
+        }
+        Err(DataError::new_err(format!(
+            "{name} must be a 2-D float32 or float64 array"
+        )))
+    }
+
+    fn signal(&self, name: &'static str) -> PyResult<Signal<'_>> {
+        let not_contiguous =
+            || DataError::new_err(format!("{name} must be a C-contiguous native-endian array"));
+        let (data, shape) = match self {
+            Self::F32(a) => (
+                msk_core::Data::F32(a.as_slice().map_err(|_| not_contiguous())?),
+                a.shape(),
+            ),
+            Self::F64(a) => (
+                msk_core::Data::F64(a.as_slice().map_err(|_| not_contiguous())?),
+                a.shape(),
+            ),
+        };
+        Ok(Signal::new(name, data, shape[0], shape[1]).map_err(PyMskError)?)
+    }
+}
+
+fn optional<'py>(name: &str, obj: Option<&Bound<'py, PyAny>>) -> PyResult<Option<Array<'py>>> {
+    match obj {
+        Some(o) if !o.is_none() => Array::extract(name, o).map(Some),
+        _ => Ok(None),
+    }
+}
+
+/// The parameters as the Python layer passes them: a mapping of the API's keyword names.
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+struct RawParams {
+    window: i64,
+    q: f64,
+    min_len: i64,
+    bend_cutoff: f64,
+    bend_q: f64,
+    bend_expand: i64,
+    keyframe_radius: i64,
+    exclude_head: f64,
+    stop_frac: f64,
+    use_bend: bool,
+    use_keyframes: bool,
+    labeler: String,
+}
+
+impl RawParams {
+    fn resolve(&self) -> MskResult<Params> {
+        let p = Params {
+            window: msk_core::params::window(self.window)?,
+            q: self.q,
+            min_len: msk_core::params::count("min_len", self.min_len)?,
+            bend_cutoff: self.bend_cutoff,
+            bend_q: self.bend_q,
+            bend_expand: msk_core::params::count("bend_expand", self.bend_expand)?,
+            keyframe_radius: msk_core::params::count("keyframe_radius", self.keyframe_radius)?,
+            exclude_head: self.exclude_head,
+            stop_frac: self.stop_frac,
+            use_bend: self.use_bend,
+            use_keyframes: self.use_keyframes,
+            labeler: self.labeler.parse::<Labeler>()?,
+        };
+        p.validate()?;
+        Ok(p)
+    }
+}
+
+type LabelsTuple<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray2<i64>>,
+    f64,
+);
+
+fn labels_to_py(py: Python<'_>, l: EpisodeLabels) -> PyResult<LabelsTuple<'_>> {
+    let m = l.segments.len();
+    let segments = l
+        .segments
+        .into_iter()
+        .flatten()
+        .collect::<Vec<i64>>()
+        .into_pyarray(py)
+        .reshape([m, 2])?;
+    Ok((
+        l.ratio.into_pyarray(py),
+        l.bend.into_pyarray(py),
+        l.keyframe.into_pyarray(py),
+        l.key.into_pyarray(py),
+        l.next_key_start.into_pyarray(py),
+        l.t_star.into_pyarray(py),
+        segments,
+        l.threshold,
+    ))
+}
+
+/// Labels one episode; returns (ratio, bend, keyframe, key, next_key_start, t_star,
+/// segments, threshold).
+#[pyfunction]
+#[pyo3(signature = (actions, positions, gripper, params, external=None))]
+fn annotate<'py>(
+    py: Python<'py>,
+    actions: &Bound<'py, PyAny>,
+    positions: Option<&Bound<'py, PyAny>>,
+    gripper: Option<&Bound<'py, PyAny>>,
+    params: RawParams,
+    external: Option<PyReadonlyArray1<'py, f64>>,
+) -> PyResult<LabelsTuple<'py>> {
+    let params = params.resolve()?;
+    let a = Array::extract("actions", actions)?;
+    let p = optional("positions", positions)?;
+    let g = optional("gripper", gripper)?;
+    let ep = msk_core::Episode {
+        actions: a.signal("actions")?,
+        positions: p.as_ref().map(|x| x.signal("positions")).transpose()?,
+        gripper: g.as_ref().map(|x| x.signal("gripper")).transpose()?,
+        external: external
+            .as_ref()
+            .map(PyReadonlyArray1::as_slice)
+            .transpose()?,
+    };
+    let labels = py
+        .detach(|| msk_core::annotate(&ep, &params))
+        .map_err(PyMskError)?;
+    labels_to_py(py, labels)
+}
+
+/// Labels many `(actions, positions | None, gripper | None)` episodes on all cores; results
+/// in input order.
+#[pyfunction]
+#[pyo3(signature = (episodes, params, external=None))]
+fn annotate_many<'py>(
+    py: Python<'py>,
+    episodes: Vec<Bound<'py, PyTuple>>,
+    params: RawParams,
+    external: Option<Vec<PyReadonlyArray1<'py, f64>>>,
+) -> PyResult<Vec<LabelsTuple<'py>>> {
+    let params = params.resolve()?;
+    if let Some(masks) = &external {
+        if masks.len() != episodes.len() {
+            return Err(PyMskError(MskError::ExternalCount {
+                got: masks.len(),
+                expected: episodes.len(),
+            })
+            .into());
+        }
+    }
+    let mut arrays = Vec::with_capacity(episodes.len());
+    for ep in &episodes {
+        let a = Array::extract("actions", &ep.get_item(0)?)?;
+        let p = optional("positions", Some(&ep.get_item(1)?))?;
+        let g = optional("gripper", Some(&ep.get_item(2)?))?;
+        arrays.push((a, p, g));
+    }
+    let mut eps = Vec::with_capacity(arrays.len());
+    for (i, (a, p, g)) in arrays.iter().enumerate() {
+        let mask = match &external {
+            Some(m) => Some(m[i].as_slice()?),
+            None => None,
+        };
+        eps.push(msk_core::Episode {
+            actions: a.signal("actions")?,
+            positions: p.as_ref().map(|x| x.signal("positions")).transpose()?,
+            gripper: g.as_ref().map(|x| x.signal("gripper")).transpose()?,
+            external: mask,
+        });
+    }
+    let labels = py
+        .detach(|| msk_core::annotate_many(&eps, &params))
+        .map_err(PyMskError)?;
+    labels.into_iter().map(|l| labels_to_py(py, l)).collect()
+}
+
+/// The high-frequency ratio r of every frame (SPEC section 2, step 4).
+#[pyfunction]
+#[pyo3(signature = (actions, window))]
+fn high_ratio<'py>(
+    py: Python<'py>,
+    actions: &Bound<'py, PyAny>,
+    window: i64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let w = msk_core::params::window(window).map_err(PyMskError)?;
+    let a = Array::extract("actions", actions)?;
+    let s = a.signal("actions")?;
+    let r = py
+        .detach(|| msk_core::high_ratio(&s, w))
+        .map_err(PyMskError)?;
+    Ok(r.into_pyarray(py))
+}
+
+/// The bend score b of every frame (SPEC section 2, step 6).
+#[pyfunction]
+#[pyo3(signature = (positions, window))]
+fn bend_score<'py>(
+    py: Python<'py>,
+    positions: &Bound<'py, PyAny>,
+    window: i64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let w = msk_core::params::window(window).map_err(PyMskError)?;
+    let p = Array::extract("positions", positions)?;
+    let s = p.signal("positions")?;
+    let b = py.detach(|| msk_core::bend(&s, w)).map_err(PyMskError)?;
+    Ok(b.into_pyarray(py))
+}
+
+/// Chunk targets (T, H, d) and masks (T, H) from `t_star` (SPEC section 4).
+#[pyfunction]
+#[pyo3(signature = (actions, t_star, horizon))]
+fn relabel_chunks<'py>(
+    py: Python<'py>,
+    actions: &Bound<'py, PyAny>,
+    t_star: PyReadonlyArray1<'py, i64>,
+    horizon: i64,
+) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray2<bool>>)> {
+    let h = msk_core::params::count("horizon", horizon).map_err(PyMskError)?;
+    let a = Array::extract("actions", actions)?;
+    let s = a.signal("actions")?;
+    let ts = t_star.as_slice()?;
+    let chunks = py
+        .detach(|| msk_core::relabel_chunks(&s, ts, h))
+        .map_err(PyMskError)?;
+    let (t, d) = (s.rows(), s.cols());
+    let targets = Array3::from_shape_vec((t, h, d), chunks.targets)
+        .map_err(|e| DataError::new_err(e.to_string()))?
+        .into_pyarray(py);
+    let mask = chunks.mask.into_pyarray(py).reshape([t, h])?;
+    Ok((targets, mask))
+}
+
+#[pymodule]
+fn _msk(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("SkipError", m.py().get_type::<SkipError>())?;
+    m.add("ParameterError", m.py().get_type::<ParameterError>())?;
+    m.add("DataError", m.py().get_type::<DataError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_function(wrap_pyfunction!(annotate, m)?)?;
+    m.add_function(wrap_pyfunction!(annotate_many, m)?)?;
+    m.add_function(wrap_pyfunction!(high_ratio, m)?)?;
+    m.add_function(wrap_pyfunction!(bend_score, m)?)?;
+    m.add_function(wrap_pyfunction!(relabel_chunks, m)?)?;
+    Ok(())
+}

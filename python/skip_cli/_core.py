@@ -1,0 +1,201 @@
+"""The public labeling API: numpy arrays in, :class:`EpisodeLabels` out."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from skip_cli import _msk
+from skip_cli.exceptions import DataError
+
+LABELERS = ("msk", "keyframes", "velocity", "low-velocity", "random-stride", "external")
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class EpisodeLabels:
+    """The labels of one episode (SPEC sections 2-4); per-frame arrays have T entries."""
+
+    ratio: FloatArray
+    """High-frequency ratio r (msk), else 0."""
+    bend: FloatArray
+    """Bend score b where the bend term is used, else 0."""
+    keyframe: BoolArray
+    """Step-7 keyframes before dilation where that term is used, else False."""
+    key: BoolArray
+    """The key mask."""
+    next_key_start: IntArray
+    """First key-segment start after t, or -1."""
+    t_star: IntArray
+    """The frame whose chunk frame t is trained on."""
+    segments: IntArray
+    """(M, 2) inclusive [start, end] of each key segment."""
+    threshold: float
+    """tau of step 5 for msk, NaN for every other labeler."""
+
+    def __len__(self) -> int:
+        return len(self.key)
+
+
+def _signal(name: str, x: Any, *, required: bool = True) -> np.ndarray[Any, Any] | None:
+    """A C-contiguous f32/f64 (T, d) view of ``x``, copying only when it must."""
+    if x is None:
+        if required:
+            raise DataError(f"{name} is required")
+        return None
+    arr = np.asarray(x)
+    if arr.dtype.kind not in "fiub":
+        raise DataError(f"{name} must be numeric, got dtype {arr.dtype}")
+    if arr.ndim == 1:
+        arr = arr.reshape(-1, 1)
+    elif arr.ndim != 2:
+        raise DataError(f"{name} must have shape (T,) or (T, d), got {arr.shape}")
+    dtype = arr.dtype if arr.dtype in (np.float32, np.float64) else np.float64
+    return np.ascontiguousarray(arr, dtype=np.dtype(dtype).newbyteorder("="))
+
+
+def _mask(x: Any) -> FloatArray:
+    arr = np.asarray(x)
+    if arr.dtype.kind not in "fiub":
+        raise DataError(f"external mask must be numeric or boolean, got dtype {arr.dtype}")
+    return np.ascontiguousarray(arr.reshape(-1), dtype=np.float64)
+
+
+def _params(
+    window: int,
+    q: float,
+    min_len: int,
+    bend_cutoff: float,
+    bend_q: float,
+    bend_expand: int,
+    keyframe_radius: int,
+    exclude_head: float,
+    stop_frac: float,
+    use_bend: bool,
+    use_keyframes: bool,
+    labeler: str,
+) -> dict[str, Any]:
+    return {
+        "window": int(window),
+        "q": float(q),
+        "min_len": int(min_len),
+        "bend_cutoff": float(bend_cutoff),
+        "bend_q": float(bend_q),
+        "bend_expand": int(bend_expand),
+        "keyframe_radius": int(keyframe_radius),
+        "exclude_head": float(exclude_head),
+        "stop_frac": float(stop_frac),
+        "use_bend": bool(use_bend),
+        "use_keyframes": bool(use_keyframes),
+        "labeler": str(labeler),
+    }
+
+
+def _labels(t: tuple[Any, ...]) -> EpisodeLabels:
+    return EpisodeLabels(*t[:7], threshold=float(t[7]))
+
+
+def annotate(
+    actions: Any,
+    positions: Any = None,
+    gripper: Any = None,
+    *,
+    window: int = 16,
+    q: float = 0.75,
+    min_len: int = 3,
+    bend_cutoff: float = 0.30,
+    bend_q: float = 0.90,
+    bend_expand: int = 2,
+    keyframe_radius: int = 5,
+    exclude_head: float = 0.20,
+    stop_frac: float = 0.1,
+    use_bend: bool = True,
+    use_keyframes: bool = True,
+    labeler: str = "msk",
+    external: Any = None,
+) -> EpisodeLabels:
+    """Label one episode.
+
+    ``actions`` is (T, d) or (T,); ``positions`` (T, m) end-effector positions or None;
+    ``gripper`` (T,) or (T, k) or None; ``external`` the 0/1 mask of the external labeler.
+    Raises :class:`~skip_cli.exceptions.ParameterError` or
+    :class:`~skip_cli.exceptions.DataError` (both ``ValueError``).
+    """
+    params = _params(
+        window, q, min_len, bend_cutoff, bend_q, bend_expand, keyframe_radius,
+        exclude_head, stop_frac, use_bend, use_keyframes, labeler,
+    )  # fmt: skip
+    result = _msk.annotate(
+        _signal("actions", actions),
+        _signal("positions", positions, required=False),
+        _signal("gripper", gripper, required=False),
+        params,
+        None if external is None else _mask(external),
+    )
+    return _labels(result)
+
+
+def annotate_many(
+    episodes: Sequence[tuple[Any, Any, Any]],
+    *,
+    window: int = 16,
+    q: float = 0.75,
+    min_len: int = 3,
+    bend_cutoff: float = 0.30,
+    bend_q: float = 0.90,
+    bend_expand: int = 2,
+    keyframe_radius: int = 5,
+    exclude_head: float = 0.20,
+    stop_frac: float = 0.1,
+    use_bend: bool = True,
+    use_keyframes: bool = True,
+    labeler: str = "msk",
+    external: Sequence[Any] | None = None,
+) -> list[EpisodeLabels]:
+    """Label many ``(actions, positions or None, gripper or None)`` episodes on all cores.
+
+    Results come in input order. With the external labeler, ``external`` holds one mask per
+    episode. An error names the episode's index.
+    """
+    params = _params(
+        window, q, min_len, bend_cutoff, bend_q, bend_expand, keyframe_radius,
+        exclude_head, stop_frac, use_bend, use_keyframes, labeler,
+    )  # fmt: skip
+    eps = []
+    for i, ep in enumerate(episodes):
+        if len(ep) != 3:
+            raise DataError(f"episode {i}: expected (actions, positions, gripper), got {len(ep)} items")
+        a, p, g = ep
+        eps.append(
+            (
+                _signal("actions", a),
+                _signal("positions", p, required=False),
+                _signal("gripper", g, required=False),
+            )
+        )
+    masks = None if external is None else [_mask(m) for m in external]
+    return [_labels(t) for t in _msk.annotate_many(eps, params, masks)]
+
+
+def high_ratio(actions: Any, *, window: int = 16) -> FloatArray:
+    """The high-frequency ratio r[t] of SPEC step 4 for (T, d) or (T,) actions."""
+    return _msk.high_ratio(_signal("actions", actions), int(window))
+
+
+def bend_score(positions: Any, *, window: int = 16) -> FloatArray:
+    """The bend score b[t] of SPEC step 6 for (T, m) positions."""
+    return _msk.bend_score(_signal("positions", positions), int(window))
+
+
+def relabel_chunks(actions: Any, t_star: Any, horizon: int) -> tuple[FloatArray, BoolArray]:
+    """Chunk targets (T, H, d) and masks (T, H): ``target[t, h] = actions[t_star[t] + h]``
+    where that frame exists (SPEC section 4)."""
+    ts = np.ascontiguousarray(np.asarray(t_star).reshape(-1), dtype=np.int64)
+    return _msk.relabel_chunks(_signal("actions", actions), ts, int(horizon))
