@@ -15,10 +15,10 @@ pub fn gripper_changes(g: &Signal<'_>, out: &mut [bool], col: &mut Vec<f64>) {
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
                 (lo.min(x), hi.max(x))
             });
-        if !(hi - lo > 1e-6) {
+        if hi - lo <= 1e-6 || hi.is_nan() || lo.is_nan() {
             continue;
         }
-        let mid = (lo + hi) / 2.0;
+        let mid = f64::midpoint(lo, hi);
         for (o, w) in out[1..].iter_mut().zip(col.windows(2)) {
             *o |= (w[0] > mid) != (w[1] > mid);
         }
@@ -33,6 +33,7 @@ pub fn stop_entries(speed: &[f64], stop_frac: f64, out: &mut [bool], buf: &mut V
     }
     let limit = stop_frac * median(&speed[1..], buf);
     for (o, w) in out[2..].iter_mut().zip(speed[1..].windows(2)) {
-        *o |= w[1] <= limit && !(w[0] <= limit);
+        // `limit` may be NaN (no speeds): then nothing is slow.
+        *o |= w[1] <= limit && w[0] > limit;
     }
 }

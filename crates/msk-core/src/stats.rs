@@ -44,6 +44,6 @@ pub fn median(x: &[f64], buf: &mut Vec<f64>) -> f64 {
     } else {
         // Everything left of the partition point is <= mid: its maximum is the lower middle.
         let below = lower.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        (below + mid) / 2.0
+        f64::midpoint(below, mid)
     }
 }

@@ -2,6 +2,9 @@
 //! GIL is released around the work, and every core error is mapped once onto the exception
 //! hierarchy that `skip_cli.exceptions` re-exports.
 
+// pyo3 hands #[pyfunction] arguments over by value.
+#![allow(clippy::needless_pass_by_value)]
+
 use msk_core::{EpisodeLabels, Labeler, MskError, Params, Signal};
 use numpy::ndarray::Array3;
 use numpy::{
@@ -277,6 +280,8 @@ fn bend_score<'py>(
     Ok(b.into_pyarray(py))
 }
 
+type ChunksTuple<'py> = (Bound<'py, PyArray3<f64>>, Bound<'py, PyArray2<bool>>);
+
 /// Chunk targets (T, H, d) and masks (T, H) from `t_star` (SPEC section 4).
 #[pyfunction]
 #[pyo3(signature = (actions, t_star, horizon))]
@@ -285,7 +290,7 @@ fn relabel_chunks<'py>(
     actions: &Bound<'py, PyAny>,
     t_star: PyReadonlyArray1<'py, i64>,
     horizon: i64,
-) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray2<bool>>)> {
+) -> PyResult<ChunksTuple<'py>> {
     let h = msk_core::params::count("horizon", horizon).map_err(PyMskError)?;
     let a = Array::extract("actions", actions)?;
     let s = a.signal("actions")?;

@@ -1,0 +1,139 @@
+//! The fast DCT path against the naive sum, Parseval and the basis' orthonormality.
+
+mod common;
+
+use common::Rng;
+use msk_core::dct::{dct2_matrix, dct2_naive, first_high, high_ratio_naive};
+use msk_core::{high_ratio, Signal};
+use nalgebra::DMatrix;
+
+#[test]
+fn basis_is_orthonormal() {
+    for w in 2..=64 {
+        let b = dct2_matrix(w);
+        let err = (&b * b.transpose() - DMatrix::identity(w, w)).abs().max();
+        assert!(err < 1e-12, "W = {w}: |B B^T - I| = {err}");
+    }
+}
+
+#[test]
+fn naive_matches_scipy_values() {
+    // scipy.fft.dct([1, 2, 3, 4], type=2, norm="ortho")
+    let x = DMatrix::from_column_slice(4, 1, &[1.0, 2.0, 3.0, 4.0]);
+    let c = dct2_naive(&x);
+    let want = [
+        5.0,
+        -2.230_442_497_387_663_5,
+        0.0,
+        -0.158_512_667_781_107_06,
+    ];
+    for (k, w) in want.iter().enumerate() {
+        assert!(
+            (c[(k, 0)] - w).abs() < 1e-12,
+            "k = {k}: {} != {w}",
+            c[(k, 0)]
+        );
+    }
+}
+
+#[test]
+fn parseval_holds_for_random_windows() {
+    let mut rng = Rng::new(1);
+    for w in 2..=64 {
+        let x = DMatrix::from_vec(w, 3, rng.vec(w * 3));
+        let c = dct2_naive(&x);
+        let lhs = c.norm_squared();
+        let rhs = x.norm_squared();
+        assert!((lhs - rhs).abs() <= 1e-12 * rhs, "W = {w}: {lhs} != {rhs}");
+    }
+}
+
+#[test]
+fn matrix_product_equals_naive_sum() {
+    let mut rng = Rng::new(2);
+    for w in 2..=64 {
+        let x = DMatrix::from_vec(w, 2, rng.vec(w * 2));
+        let err = (dct2_matrix(w) * &x - dct2_naive(&x)).abs().max();
+        assert!(err < 1e-12, "W = {w}: {err}");
+    }
+}
+
+#[test]
+fn first_high_is_ceil_half() {
+    assert_eq!(first_high(2), 1);
+    assert_eq!(first_high(15), 8);
+    assert_eq!(first_high(16), 8);
+}
+
+fn check_fast_against_naive(t: usize, d: usize, w: usize, rng: &mut Rng) {
+    let a = rng.walk(t, d);
+    let sig = Signal::new("actions", &a[..], t, d).unwrap();
+    let fast = high_ratio(&sig, w).unwrap();
+    // Velocities, T x d, for the naive path.
+    let vel = DMatrix::from_fn(t, d, |i, c| {
+        if i == 0 {
+            0.0
+        } else {
+            a[i * d + c] - a[(i - 1) * d + c]
+        }
+    });
+    let naive = high_ratio_naive(&vel, w);
+    assert_eq!(fast.len(), naive.len());
+    for (i, (f, n)) in fast.iter().zip(&naive).enumerate() {
+        assert!(
+            (f - n).abs() <= 1e-12 + 1e-9 * n.abs(),
+            "T = {t}, d = {d}, W = {w}, t = {i}: fast {f} != naive {n}"
+        );
+    }
+}
+
+#[test]
+fn fast_ratio_matches_naive_for_every_window_2_to_64() {
+    let mut rng = Rng::new(3);
+    for w in 2..=64 {
+        check_fast_against_naive(97, 3, w, &mut rng);
+    }
+}
+
+#[test]
+fn fast_ratio_matches_naive_when_episode_is_shorter_than_window() {
+    let mut rng = Rng::new(4);
+    for (t, w) in [
+        (1, 16),
+        (2, 16),
+        (5, 16),
+        (7, 8),
+        (15, 16),
+        (16, 16),
+        (3, 33),
+    ] {
+        check_fast_against_naive(t, 2, w, &mut rng);
+    }
+}
+
+#[test]
+fn fast_ratio_f32_input_is_read_as_f64() {
+    let mut rng = Rng::new(5);
+    let a64 = rng.walk(50, 2);
+    let a32: Vec<f32> = a64.iter().map(|&x| x as f32).collect();
+    let widened: Vec<f64> = a32.iter().map(|&x| f64::from(x)).collect();
+    let r32 = high_ratio(&Signal::new("actions", &a32[..], 50, 2).unwrap(), 16).unwrap();
+    let r64 = high_ratio(&Signal::new("actions", &widened[..], 50, 2).unwrap(), 16).unwrap();
+    assert_eq!(r32, r64);
+}
+
+#[test]
+fn constant_velocity_gives_exactly_zero() {
+    let a: Vec<f64> = (0..80).map(|t| 0.37 * t as f64 - 5.0).collect();
+    let r = high_ratio(&Signal::new("actions", &a[..], 80, 1).unwrap(), 16).unwrap();
+    // Frame 0 has v = 0 and its clamped windows mix it in; away from the head, every
+    // window holds one constant velocity.
+    assert!(r[9..].iter().all(|&x| x == 0.0), "{r:?}");
+}
+
+#[test]
+fn still_actions_give_zero_ratio() {
+    let a = vec![1.5; 40];
+    let r = high_ratio(&Signal::new("actions", &a[..], 20, 2).unwrap(), 16).unwrap();
+    assert!(r.iter().all(|&x| x == 0.0));
+}
