@@ -44,12 +44,10 @@ class EpisodeLabels:
         return len(self.key)
 
 
-def _signal(name: str, x: Any, *, required: bool = True) -> np.ndarray[Any, Any] | None:
+def _signal(name: str, x: Any) -> npt.NDArray[Any]:
     """A C-contiguous f32/f64 (T, d) view of ``x``, copying only when it must."""
     if x is None:
-        if required:
-            raise DataError(f"{name} is required")
-        return None
+        raise DataError(f"{name} is required")
     arr = np.asarray(x)
     if arr.dtype.kind not in "fiub":
         raise DataError(f"{name} must be numeric, got dtype {arr.dtype}")
@@ -59,6 +57,10 @@ def _signal(name: str, x: Any, *, required: bool = True) -> np.ndarray[Any, Any]
         raise DataError(f"{name} must have shape (T,) or (T, d), got {arr.shape}")
     dtype = arr.dtype if arr.dtype in (np.float32, np.float64) else np.float64
     return np.ascontiguousarray(arr, dtype=np.dtype(dtype).newbyteorder("="))
+
+
+def _optional(name: str, x: Any) -> npt.NDArray[Any] | None:
+    return None if x is None else _signal(name, x)
 
 
 def _mask(x: Any) -> FloatArray:
@@ -81,7 +83,7 @@ def _params(
     use_bend: bool,
     use_keyframes: bool,
     labeler: str,
-) -> dict[str, Any]:
+) -> _msk._Params:
     return {
         "window": int(window),
         "q": float(q),
@@ -98,8 +100,18 @@ def _params(
     }
 
 
-def _labels(t: tuple[Any, ...]) -> EpisodeLabels:
-    return EpisodeLabels(*t[:7], threshold=float(t[7]))
+def _labels(t: _msk._Labels) -> EpisodeLabels:
+    ratio, bend, keyframe, key, next_key_start, t_star, segments, threshold = t
+    return EpisodeLabels(
+        ratio=ratio,
+        bend=bend,
+        keyframe=keyframe,
+        key=key,
+        next_key_start=next_key_start,
+        t_star=t_star,
+        segments=segments,
+        threshold=float(threshold),
+    )
 
 
 def annotate(
@@ -134,8 +146,8 @@ def annotate(
     )  # fmt: skip
     result = _msk.annotate(
         _signal("actions", actions),
-        _signal("positions", positions, required=False),
-        _signal("gripper", gripper, required=False),
+        _optional("positions", positions),
+        _optional("gripper", gripper),
         params,
         None if external is None else _mask(external),
     )
@@ -171,13 +183,15 @@ def annotate_many(
     eps = []
     for i, ep in enumerate(episodes):
         if len(ep) != 3:
-            raise DataError(f"episode {i}: expected (actions, positions, gripper), got {len(ep)} items")
+            raise DataError(
+                f"episode {i}: expected (actions, positions, gripper), got {len(ep)} items"
+            )
         a, p, g = ep
         eps.append(
             (
                 _signal("actions", a),
-                _signal("positions", p, required=False),
-                _signal("gripper", g, required=False),
+                _optional("positions", p),
+                _optional("gripper", g),
             )
         )
     masks = None if external is None else [_mask(m) for m in external]

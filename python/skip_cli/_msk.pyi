@@ -1,0 +1,68 @@
+"""Type stubs of the Rust extension (crates/msk-py)."""
+
+from typing import Any, TypedDict
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "DataError",
+    "ParameterError",
+    "SkipError",
+    "__version__",
+    "annotate",
+    "annotate_many",
+    "bend_score",
+    "high_ratio",
+    "relabel_chunks",
+]
+
+__version__: str
+
+class SkipError(ValueError): ...
+class ParameterError(SkipError): ...
+class DataError(SkipError): ...
+
+class _Params(TypedDict):
+    window: int
+    q: float
+    min_len: int
+    bend_cutoff: float
+    bend_q: float
+    bend_expand: int
+    keyframe_radius: int
+    exclude_head: float
+    stop_frac: float
+    use_bend: bool
+    use_keyframes: bool
+    labeler: str
+
+_F64 = npt.NDArray[np.float64]
+_Labels = tuple[
+    _F64,
+    _F64,
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.int64],
+    float,
+]
+
+def annotate(
+    actions: npt.NDArray[Any],
+    positions: npt.NDArray[Any] | None,
+    gripper: npt.NDArray[Any] | None,
+    params: _Params,
+    external: _F64 | None = None,
+) -> _Labels: ...
+def annotate_many(
+    episodes: list[tuple[npt.NDArray[Any], npt.NDArray[Any] | None, npt.NDArray[Any] | None]],
+    params: _Params,
+    external: list[_F64] | None = None,
+) -> list[_Labels]: ...
+def high_ratio(actions: npt.NDArray[Any], window: int) -> _F64: ...
+def bend_score(positions: npt.NDArray[Any], window: int) -> _F64: ...
+def relabel_chunks(
+    actions: npt.NDArray[Any], t_star: npt.NDArray[np.int64], horizon: int
+) -> tuple[_F64, npt.NDArray[np.bool_]]: ...

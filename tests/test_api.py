@@ -1,0 +1,201 @@
+"""The Python API: shapes, dtypes, errors, and the label invariants under hypothesis."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+import skip_cli
+from skip_cli.exceptions import DataError, ParameterError, SkipError
+
+
+def demo(t: int = 120, d: int = 4, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    a = np.cumsum(rng.normal(scale=0.02, size=(t, d)), axis=0)
+    p = np.cumsum(rng.normal(scale=0.01, size=(t, 3)), axis=0)
+    g = (np.arange(t) > t // 2).astype(np.float64)
+    return a, p, g
+
+
+def test_labels_have_documented_types() -> None:
+    a, p, g = demo()
+    out = skip_cli.annotate(a, p, g)
+    assert len(out) == 120
+    assert out.ratio.dtype == np.float64 and out.bend.dtype == np.float64
+    assert out.key.dtype == np.bool_ and out.keyframe.dtype == np.bool_
+    assert out.next_key_start.dtype == np.int64 and out.t_star.dtype == np.int64
+    assert out.segments.dtype == np.int64 and out.segments.shape[1] == 2
+    assert isinstance(out.threshold, float) and np.isfinite(out.threshold)
+
+
+def test_one_dim_actions_equal_one_column() -> None:
+    a, _, _ = demo(d=1)
+    one = skip_cli.annotate(a[:, 0])
+    two = skip_cli.annotate(a)
+    np.testing.assert_array_equal(one.ratio, two.ratio)
+    np.testing.assert_array_equal(one.t_star, two.t_star)
+
+
+def test_non_contiguous_and_integer_input_is_accepted() -> None:
+    a, p, _ = demo(d=6)
+    strided = a[:, ::2]
+    assert not strided.flags.c_contiguous
+    got = skip_cli.annotate(strided, p)
+    want = skip_cli.annotate(np.ascontiguousarray(strided), p)
+    np.testing.assert_array_equal(got.key, want.key)
+    ints = (a * 1000).astype(np.int32)
+    got = skip_cli.annotate(ints)
+    want = skip_cli.annotate(ints.astype(np.float64))
+    np.testing.assert_array_equal(got.ratio, want.ratio)
+
+
+def test_big_endian_input_is_read_correctly() -> None:
+    a, _, _ = demo()
+    got = skip_cli.high_ratio(a.astype(">f8"))
+    np.testing.assert_array_equal(got, skip_cli.high_ratio(a))
+
+
+def test_several_grippers_each_give_keyframes() -> None:
+    a, p, _ = demo(t=100)
+    g = np.zeros((100, 2))
+    g[40:, 0] = 1.0
+    g[70:, 1] = 1.0
+    out = skip_cli.annotate(a, p, g, use_bend=False, labeler="keyframes")
+    assert out.keyframe[40] and out.keyframe[70]
+    single = skip_cli.annotate(a, p, g[:, 0], labeler="keyframes")
+    assert single.keyframe[40] and not single.keyframe[70]
+
+
+def test_annotate_many_keeps_order_and_equals_annotate() -> None:
+    eps = [demo(t=50 + 13 * i, seed=i) for i in range(9)]
+    eps[3] = (eps[3][0], None, None)
+    many = skip_cli.annotate_many(eps, window=8, q=0.6)
+    for ep, got in zip(eps, many, strict=True):
+        one = skip_cli.annotate(*ep, window=8, q=0.6)
+        np.testing.assert_array_equal(got.ratio, one.ratio)
+        np.testing.assert_array_equal(got.t_star, one.t_star)
+        np.testing.assert_array_equal(got.segments, one.segments)
+
+
+def test_annotate_many_external_masks() -> None:
+    eps = [demo(t=40, seed=i) for i in range(3)]
+    masks = [np.zeros(40, dtype=bool) for _ in eps]
+    for i, m in enumerate(masks):
+        m[20 + i : 30] = True
+    out = skip_cli.annotate_many(eps, labeler="external", external=masks)
+    for i, o in enumerate(out):
+        np.testing.assert_array_equal(o.segments, [[20 + i, 29]])
+    with pytest.raises(DataError, match="external holds 2 masks for 3 episodes"):
+        skip_cli.annotate_many(eps, labeler="external", external=masks[:2])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"window": 1}, "window must be at least 2, got 1"),
+        ({"window": -3}, "window must be at least 2, got -3"),
+        ({"q": 1.2}, r"q must lie in \[0, 1\], got 1.2"),
+        ({"bend_q": -0.1}, r"bend_q must lie in \[0, 1\]"),
+        ({"min_len": -1}, "min_len must be non-negative, got -1"),
+        ({"keyframe_radius": -2}, "keyframe_radius must be non-negative"),
+        ({"bend_expand": -2}, "bend_expand must be non-negative"),
+        ({"exclude_head": 1.0}, r"exclude_head must lie in \[0, 1\)"),
+        ({"labeler": "vlm"}, 'unknown labeler "vlm"'),
+    ],
+)
+def test_parameter_errors(kwargs: dict[str, object], message: str) -> None:
+    a, p, g = demo()
+    with pytest.raises(ParameterError, match=message) as info:
+        skip_cli.annotate(a, p, g, **kwargs)  # type: ignore[arg-type]
+    assert isinstance(info.value, ValueError) and isinstance(info.value, SkipError)
+
+
+def test_data_errors() -> None:
+    a, p, _ = demo()
+    bad = a.copy()
+    bad[5, 2] = np.nan
+    with pytest.raises(DataError, match=r"actions holds a non-finite value .* frame 5, column 2"):
+        skip_cli.annotate(bad)
+    with pytest.raises(DataError, match="positions has 119 frames but actions have 120"):
+        skip_cli.annotate(a, p[:-1])
+    with pytest.raises(DataError, match=r"gripper .* non-finite"):
+        skip_cli.annotate(a, p, np.full(120, np.inf))
+    with pytest.raises(DataError, match="zero columns"):
+        skip_cli.annotate(np.zeros((10, 0)))
+    with pytest.raises(DataError, match=r"shape \(T,\) or \(T, d\)"):
+        skip_cli.annotate(np.zeros((10, 2, 2)))
+    with pytest.raises(DataError, match="numeric"):
+        skip_cli.annotate(np.array(["a", "b"]))
+    with pytest.raises(DataError, match="external mask has 3 entries, the episode has 120"):
+        skip_cli.annotate(a, labeler="external", external=[0, 1, 0])
+    with pytest.raises(DataError, match="external mask holds 2 at frame 0"):
+        skip_cli.annotate(a, labeler="external", external=np.full(120, 2))
+    with pytest.raises(DataError, match="needs a mask"):
+        skip_cli.annotate(a, labeler="external")
+    with pytest.raises(DataError, match="episode 1: actions holds a non-finite"):
+        skip_cli.annotate_many([(a, None, None), (bad, None, None)])
+
+
+def test_empty_episode_gives_empty_labels() -> None:
+    out = skip_cli.annotate(np.zeros((0, 3)))
+    assert len(out) == 0 and out.segments.shape == (0, 2)
+
+
+def test_relabel_chunks_shapes_and_errors() -> None:
+    a, _, _ = demo(t=30, d=2)
+    targets, mask = skip_cli.relabel_chunks(a, np.arange(1, 31), 4)
+    assert targets.shape == (30, 4, 2) and mask.shape == (30, 4)
+    np.testing.assert_array_equal(targets[0], a[1:5])
+    assert not mask[-1].any()
+    with pytest.raises(DataError, match="t_star has 2 frames"):
+        skip_cli.relabel_chunks(a, [1, 2], 4)
+    with pytest.raises(ParameterError, match="horizon must be non-negative"):
+        skip_cli.relabel_chunks(a, np.arange(1, 31), -1)
+
+
+episodes = st.integers(0, 150).flatmap(
+    lambda t: st.tuples(
+        arrays(np.float64, (t, 3), elements=st.floats(-3, 3)),
+        arrays(np.float64, (t, 3), elements=st.floats(-1, 1)),
+        arrays(np.float64, (t,), elements=st.sampled_from([0.0, 1.0])),
+    )
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    ep=episodes,
+    window=st.integers(2, 40),
+    q=st.floats(0, 1),
+    labeler=st.sampled_from([lb for lb in skip_cli.LABELERS if lb != "external"]),
+    horizon=st.integers(1, 12),
+)
+def test_label_invariants(
+    ep: tuple[np.ndarray, np.ndarray, np.ndarray],
+    window: int,
+    q: float,
+    labeler: str,
+    horizon: int,
+) -> None:
+    a, p, g = ep
+    t = len(a)
+    out = skip_cli.annotate(a, p, g, window=window, q=q, labeler=labeler)
+    for arr in (out.ratio, out.bend, out.keyframe, out.key, out.next_key_start, out.t_star):
+        assert arr.shape == (t,)
+    seg = out.segments
+    assert np.all(seg[:, 0] <= seg[:, 1]) and np.all(seg >= 0) and np.all(seg < max(t, 1))
+    assert np.all(seg[1:, 0] > seg[:-1, 1] + 1)
+    assert np.all(out.t_star > np.arange(t))
+    starts = set(seg[:, 0].tolist())
+    for i in range(t):
+        later = any(s > i for s in starts)
+        if not out.key[i] and later:
+            assert out.t_star[i] in starts
+    targets, mask = skip_cli.relabel_chunks(a, out.t_star, horizon)
+    k = out.t_star[:, None] + np.arange(horizon)[None, :]
+    np.testing.assert_array_equal(mask, k <= t - 1)
+    np.testing.assert_array_equal(targets[mask], a[k[mask]])
+    assert not targets[~mask].any()
