@@ -175,6 +175,116 @@ fn add_high_energy<M: MulAdd>(
     }
 }
 
+/// Frames per register block of the fixed-window kernels: one AVX2 register of f64.
+const LANES: usize = 4;
+
+/// Adds the high-band energy of frames `t0..t0+L` for an even window of `2 * FOLD` frames,
+/// keeping the `FOLD` coefficients of each frame in registers across the folds.
+#[inline(always)]
+fn high_block<M: MulAdd, const FOLD: usize, const L: usize>(
+    taps: &[[f64; FOLD]; FOLD],
+    pad: &[f64],
+    t0: usize,
+    high: &mut [f64],
+) {
+    let w = 2 * FOLD;
+    let mut acc = [[0.0_f64; L]; FOLD];
+    for n in 0..FOLD {
+        let lo = &pad[t0 + n..t0 + n + L];
+        let hi = &pad[t0 + w - 1 - n..t0 + w - 1 - n + L];
+        let mut sum = [0.0_f64; L];
+        let mut diff = [0.0_f64; L];
+        for l in 0..L {
+            sum[l] = lo[l] + hi[l];
+            diff[l] = lo[l] - hi[l];
+        }
+        for (j, a) in acc.iter_mut().enumerate() {
+            let tap = taps[j][n];
+            // High k = FOLD + j: even k takes the sums, odd k the differences.
+            let src = if (FOLD + j) % 2 == 0 { &sum } else { &diff };
+            for l in 0..L {
+                a[l] = M::madd(tap, src[l], a[l]);
+            }
+        }
+    }
+    let out = &mut high[t0..t0 + L];
+    for l in 0..L {
+        let mut e = out[l];
+        for a in &acc {
+            e = M::madd(a[l], a[l], e);
+        }
+        out[l] = e;
+    }
+}
+
+/// [`add_high_energy`] for an even window of `2 * FOLD` frames, register-blocked.
+#[inline(always)]
+fn add_high_energy_fixed<M: MulAdd, const FOLD: usize>(
+    taps: &[[f64; FOLD]; FOLD],
+    pad: &[f64],
+    high: &mut [f64],
+) {
+    let t_len = high.len();
+    let full = t_len - t_len % LANES;
+    for t0 in (0..full).step_by(LANES) {
+        high_block::<M, FOLD, LANES>(taps, pad, t0, high);
+    }
+    for t0 in full..t_len {
+        high_block::<M, FOLD, 1>(taps, pad, t0, high);
+    }
+}
+
+/// The folded taps of an even window of `2 * FOLD` frames as a fixed-size table.
+fn fixed_taps<const FOLD: usize>(hb: &HighBasis) -> [[f64; FOLD]; FOLD] {
+    let mut taps = [[0.0; FOLD]; FOLD];
+    for (row, src) in taps.iter_mut().zip(hb.taps.chunks_exact(FOLD)) {
+        row.copy_from_slice(src);
+    }
+    taps
+}
+
+/// The high-band energy of every column: the register-blocked kernel for the common even
+/// windows, the general loop for the rest.
+#[inline(always)]
+fn add_high_energy_columns<M: MulAdd>(
+    hb: &HighBasis,
+    vel: &[f64],
+    t_len: usize,
+    high: &mut [f64],
+    s: &mut Scratch,
+) {
+    macro_rules! fixed {
+        ($fold:literal) => {{
+            let taps = fixed_taps::<$fold>(hb);
+            for col in vel.chunks_exact(t_len) {
+                pad_clamped(col, hb.w, &mut s.pad);
+                add_sq::<M>(&s.pad, &mut s.sq);
+                add_high_energy_fixed::<M, $fold>(&taps, &s.pad, high);
+            }
+        }};
+    }
+    match hb.w {
+        8 => fixed!(4),
+        16 => fixed!(8),
+        32 => fixed!(16),
+        _ => {
+            for col in vel.chunks_exact(t_len) {
+                pad_clamped(col, hb.w, &mut s.pad);
+                add_sq::<M>(&s.pad, &mut s.sq);
+                add_high_energy::<M>(hb, &s.pad, high, &mut s.sum, &mut s.diff, &mut s.acc);
+            }
+        }
+    }
+}
+
+/// `sq[i] += pad[i]^2`.
+#[inline(always)]
+fn add_sq<M: MulAdd>(pad: &[f64], sq: &mut [f64]) {
+    for (q, &x) in sq.iter_mut().zip(pad) {
+        *q = M::madd(x, x, *q);
+    }
+}
+
 /// The window sums of `sq` (length T+W-1): `total[t] = sum_{n<W} sq[t+n]`.
 #[inline(always)]
 fn window_sums<M: MulAdd>(sq: &[f64], w: usize, total: &mut [f64]) {
@@ -201,13 +311,7 @@ fn energies<M: MulAdd>(
     high.fill(0.0);
     s.sq.clear();
     s.sq.resize(t_len + hb.w - 1, 0.0);
-    for col in vel.chunks_exact(t_len) {
-        pad_clamped(col, hb.w, &mut s.pad);
-        for (q, &x) in s.sq.iter_mut().zip(&s.pad) {
-            *q = M::madd(x, x, *q);
-        }
-        add_high_energy::<M>(hb, &s.pad, high, &mut s.sum, &mut s.diff, &mut s.acc);
-    }
+    add_high_energy_columns::<M>(hb, vel, t_len, high, s);
     window_sums::<M>(&s.sq, hb.w, total);
 }
 

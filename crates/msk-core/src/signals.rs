@@ -40,26 +40,83 @@ pub fn speeds(diffs: &[f64], t_len: usize, out: &mut Vec<f64>) {
     }
 }
 
-/// Deviation and path-length sums of every window, from padded position columns
-/// (`cols` columns of `t_len + w - 1` values each).
+/// Frames per register block of the fixed-width deviation kernel.
+const LANES: usize = 4;
+
+/// Deviation sums of frames `t0..t0+L` for positions of `D` columns: the window's first
+/// position and chord stay in registers while n runs over the window.
 #[inline(always)]
-fn bend_sums<M: MulAdd>(
+fn deviation_block<M: MulAdd, const D: usize, const L: usize>(
+    pad: &[f64],
+    plen: usize,
+    w: usize,
+    t0: usize,
+    dev: &mut [f64],
+) {
+    let last = (w - 1) as f64;
+    let mut p0 = [[0.0_f64; L]; D];
+    let mut chord = [[0.0_f64; L]; D];
+    for (c, col) in pad.chunks_exact(plen).take(D).enumerate() {
+        let a = &col[t0..t0 + L];
+        let b = &col[t0 + w - 1..t0 + w - 1 + L];
+        for l in 0..L {
+            p0[c][l] = a[l];
+            chord[c][l] = b[l] - a[l];
+        }
+    }
+    let mut acc = [0.0_f64; L];
+    for n in 0..w {
+        let f = n as f64 / last;
+        let mut sq = [0.0_f64; L];
+        for (c, col) in pad.chunks_exact(plen).take(D).enumerate() {
+            let pn = &col[t0 + n..t0 + n + L];
+            for l in 0..L {
+                let d = pn[l] - M::madd(f, chord[c][l], p0[c][l]);
+                sq[l] = M::madd(d, d, sq[l]);
+            }
+        }
+        for l in 0..L {
+            acc[l] += sq[l].sqrt();
+        }
+    }
+    dev[t0..t0 + L].copy_from_slice(&acc);
+}
+
+/// `dev[t] = sum_n ||p_n - l_n||` over every window, for positions of `D` columns.
+#[inline(always)]
+fn deviation_fixed<M: MulAdd, const D: usize>(
     pad: &[f64],
     t_len: usize,
     w: usize,
     dev: &mut [f64],
-    path: &mut [f64],
+) {
+    let plen = t_len + w - 1;
+    let full = t_len - t_len % LANES;
+    for t0 in (0..full).step_by(LANES) {
+        deviation_block::<M, D, LANES>(pad, plen, w, t0, dev);
+    }
+    for t0 in full..t_len {
+        deviation_block::<M, D, 1>(pad, plen, w, t0, dev);
+    }
+}
+
+/// The same for any number of columns, one pass over the frames per (n, column).
+#[inline(always)]
+fn deviation_any<M: MulAdd>(
+    pad: &[f64],
+    t_len: usize,
+    w: usize,
+    dev: &mut [f64],
     sq: &mut Vec<f64>,
 ) {
     let plen = t_len + w - 1;
-    dev.fill(0.0);
-    path.fill(0.0);
-    sq.clear();
-    sq.resize(plen, 0.0);
     let last = (w - 1) as f64;
+    dev.fill(0.0);
+    sq.clear();
+    sq.resize(t_len, 0.0);
     for n in 0..w {
         let f = n as f64 / last;
-        sq[..t_len].fill(0.0);
+        sq.fill(0.0);
         for col in pad.chunks_exact(plen) {
             let p0 = &col[..t_len];
             let p1 = &col[w - 1..w - 1 + t_len];
@@ -73,8 +130,30 @@ fn bend_sums<M: MulAdd>(
             *o += s.sqrt();
         }
     }
+}
+
+/// Deviation and path-length sums of every window, from padded position columns
+/// (`cols` columns of `t_len + w - 1` values each).
+#[inline(always)]
+fn bend_sums<M: MulAdd>(
+    pad: &[f64],
+    t_len: usize,
+    w: usize,
+    dev: &mut [f64],
+    path: &mut [f64],
+    sq: &mut Vec<f64>,
+) {
+    let plen = t_len + w - 1;
+    match pad.len() / plen {
+        1 => deviation_fixed::<M, 1>(pad, t_len, w, dev),
+        2 => deviation_fixed::<M, 2>(pad, t_len, w, dev),
+        3 => deviation_fixed::<M, 3>(pad, t_len, w, dev),
+        _ => deviation_any::<M>(pad, t_len, w, dev, sq),
+    }
     // Step lengths between consecutive padded frames; clamped repeats step by 0.
-    sq.fill(0.0);
+    path.fill(0.0);
+    sq.clear();
+    sq.resize(plen, 0.0);
     for col in pad.chunks_exact(plen) {
         for (s, (&x1, &x0)) in sq[1..].iter_mut().zip(col[1..].iter().zip(col.iter())) {
             let d = x1 - x0;
