@@ -1,5 +1,6 @@
 //! Frames per second of each stage on 600 episodes x 300 frames x 7 dims, one thread and all
 //! threads: `cargo bench -p msk-core`. A program, not a test: it prints, it asserts nothing.
+#![allow(clippy::unwrap_used)] // a benchmark program: a failure should stop it loudly
 
 use std::hint::black_box;
 use std::time::Instant;

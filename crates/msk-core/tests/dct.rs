@@ -1,4 +1,5 @@
 //! The fast DCT path against the naive sum, Parseval and the basis' orthonormality.
+#![allow(clippy::unwrap_used)]
 
 mod common;
 
@@ -124,7 +125,7 @@ fn fast_ratio_f32_input_is_read_as_f64() {
 
 #[test]
 fn constant_velocity_gives_exactly_zero() {
-    let a: Vec<f64> = (0..80).map(|t| 0.37 * t as f64 - 5.0).collect();
+    let a: Vec<f64> = (0..80).map(|t| 0.37 * f64::from(t) - 5.0).collect();
     let r = high_ratio(&Signal::new("actions", &a[..], 80, 1).unwrap(), 16).unwrap();
     // Frame 0 has v = 0 and its clamped windows mix it in; away from the head, every
     // window holds one constant velocity.
