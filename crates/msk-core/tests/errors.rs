@@ -6,7 +6,7 @@ use msk_core::{
 };
 
 fn actions() -> Vec<f64> {
-    (0..60).map(|t| (t as f64 * 0.3).sin()).collect()
+    (0..60).map(|t| (f64::from(t) * 0.3).sin()).collect()
 }
 
 fn run(params: Params) -> Result<(), MskError> {

@@ -129,7 +129,7 @@ fn stop_entries_need_three_frames() {
 #[test]
 fn bend_is_zero_on_a_straight_line_and_positive_on_a_corner() {
     let line: Vec<f64> = (0..40)
-        .flat_map(|t| [t as f64, 2.0 * t as f64, 0.0])
+        .flat_map(|t| [f64::from(t), 2.0 * f64::from(t), 0.0])
         .collect();
     let b = bend(&Signal::new("p", &line[..], 40, 3).unwrap(), 8).unwrap();
     // Away from the clamped edges the window moves at constant speed along its chord; at the
@@ -138,7 +138,7 @@ fn bend_is_zero_on_a_straight_line_and_positive_on_a_corner() {
     assert!(b[0] > 1.0 && b[39] > 1.0, "{b:?}");
     let corner: Vec<f64> = (0..40)
         .flat_map(|t| {
-            let t = t as f64;
+            let t = f64::from(t);
             if t < 20.0 {
                 [t, 0.0, 0.0]
             } else {
