@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from numpy.lib.stride_tricks import sliding_window_view
+from numpy.lib.stride_tricks import as_strided
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -33,7 +33,9 @@ __all__ = [
     "high_ratio",
     "high_ratio_naive",
     "keyframes",
+    "median",
     "next_key_start",
+    "quantile",
     "segments",
     "t_star",
     "velocities",
@@ -79,10 +81,41 @@ def _pad_index(t_len: int, w: int) -> IntArray:
     return idx
 
 
-def _windows(x: FloatArray, w: int) -> FloatArray:
-    """Step 2 for a (T, d) signal: a (T, d, W) view, ``[t, :, n] = x[j(t, n)]``."""
-    padded = x[_pad_index(len(x), w)]
-    return sliding_window_view(padded, w, axis=0)
+def _window_view(padded: FloatArray, w: int) -> FloatArray:
+    """Step 2 over a padded (T+W-1, d) signal: a read-only (T, d, W) view whose
+    ``[t, :, n]`` is frame ``j(t, n)`` (``sliding_window_view`` without its overhead)."""
+    s0, s1 = padded.strides
+    shape = (padded.shape[0] - w + 1, padded.shape[1], w)
+    return as_strided(padded, shape=shape, strides=(s0, s1, s0), writeable=False)
+
+
+def _window_sums(x: FloatArray, w: int) -> FloatArray:
+    """``out[t] = sum_{n < w} x[t + n]`` for a 1-D ``x`` of length T+w-1."""
+    return np.convolve(x, np.ones(w), mode="valid")
+
+
+def quantile(x: FloatArray, q: float) -> float:
+    """``numpy.quantile(x, q)`` (method "linear"), with NumPy's own arithmetic but without
+    its generic machinery: a partition around the two neighbours and NumPy's ``_lerp``."""
+    n = len(x)
+    virtual = (n - 1) * q  # NumPy's virtual index of the "linear" method
+    if virtual >= n - 1:
+        return float(x.max())
+    prev = max(int(np.floor(virtual)), 0)
+    part = np.partition(x, (prev, prev + 1))
+    a, b, gamma = float(part[prev]), float(part[prev + 1]), virtual - prev
+    diff = b - a
+    return b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma
+
+
+def median(x: FloatArray) -> float:
+    """``numpy.median(x)`` for a non-empty 1-D ``x``."""
+    n = len(x)
+    half = n // 2
+    if n % 2 == 1:
+        return float(np.partition(x, half)[half])
+    part = np.partition(x, (half - 1, half))
+    return float((part[half - 1] + part[half]) / 2)
 
 
 # --- steps 3 and 4: DCT-II and the high-frequency ratio -------------------------------------
@@ -90,11 +123,21 @@ def _windows(x: FloatArray, w: int) -> FloatArray:
 
 @lru_cache(maxsize=64)
 def dct2_matrix(w: int) -> FloatArray:
-    """The W x W orthonormal DCT-II: row k is ``alpha_k cos(pi (2n+1) k / (2W))``."""
-    n = np.arange(w)
-    k = n[:, None]
-    basis = np.cos(np.pi * (2 * n[None, :] + 1) * k / (2 * w)) * np.sqrt(2.0 / w)
-    basis[0] = np.sqrt(1.0 / w)
+    """The W x W orthonormal DCT-II: row k is ``alpha_k cos(pi (2n+1) k / (2W))``.
+
+    Built with its exact symmetry, entry (k, W-1-n) = (-1)^k (k, n) and 0 at the middle
+    sample of odd k, so that mirrored windows give bit-identical energies, as they do in the
+    Rust core's folded basis (mathematically equal ratios then stay equal, see the tests).
+    """
+    half = (w + 1) // 2
+    n = np.arange(half)
+    k = np.arange(w)[:, None]
+    left = np.cos(np.pi * (2 * n[None, :] + 1) * k / (2 * w)) * np.sqrt(2.0 / w)
+    left[0] = np.sqrt(1.0 / w)
+    if w % 2 == 1:
+        left[1::2, -1] = 0.0
+    sign = np.where(np.arange(w) % 2 == 0, 1.0, -1.0)[:, None]
+    basis = np.concatenate([left, sign * left[:, : w // 2][:, ::-1]], axis=1)
     basis.setflags(write=False)
     return basis
 
@@ -118,10 +161,10 @@ def _ratio_from_energies(high: FloatArray, total: FloatArray) -> FloatArray:
 
 
 def _high_ratio_v(v: FloatArray, w: int) -> FloatArray:
-    windows = _windows(v, w)  # (T, d, W)
-    coef = windows @ _high_basis_t(w)  # (T, d, K): the high half of the DCT-II
+    padded = v[_pad_index(len(v), w)]
+    coef = _window_view(padded, w) @ _high_basis_t(w)  # (T, d, K): the DCT-II's high half
     high = np.einsum("tdk,tdk->t", coef, coef)
-    total = np.einsum("tdw,tdw->t", windows, windows)  # Parseval
+    total = _window_sums(np.einsum("td,td->t", padded, padded), w)  # Parseval
     return _ratio_from_energies(high, total)
 
 
@@ -159,14 +202,14 @@ def bend_score(positions: Any, *, window: int = 16) -> FloatArray:
     if t_len == 0:
         return np.zeros(0)
     padded = p[_pad_index(t_len, w)]
-    windows = sliding_window_view(padded, w, axis=0)  # (T, m, W)
-    p0, p_last = windows[..., :1], windows[..., -1:]
-    frac = np.arange(w) / (w - 1)
-    dev = windows - (p0 + frac * (p_last - p0))
+    p0 = padded[:t_len]  # p_0 and p_{W-1} of every window
+    chord = np.einsum("tm,w->tmw", padded[w - 1 :] - p0, np.arange(w) / (w - 1))
+    chord += p0[..., None]  # l_n
+    dev = np.subtract(_window_view(padded, w), chord, out=chord)
     deviation = np.sqrt(np.einsum("tmw,tmw->tw", dev, dev)).sum(axis=1) / w
     step = np.diff(padded, axis=0)
     step_len = np.sqrt(np.einsum("im,im->i", step, step))
-    mean_step = sliding_window_view(step_len, w - 1).sum(axis=1) / (w - 1)
+    mean_step = _window_sums(step_len, w - 1) / (w - 1)
     b = np.zeros(t_len)
     max_step = mean_step.max()
     if max_step > 0.0:
@@ -182,9 +225,7 @@ def _speed(diffs: FloatArray) -> FloatArray:
     return np.sqrt(np.einsum("td,td->t", diffs, diffs))
 
 
-def keyframes(
-    speed: FloatArray, gripper: Any = None, *, stop_frac: float = 0.1
-) -> BoolArray:
+def keyframes(speed: FloatArray, gripper: Any = None, *, stop_frac: float = 0.1) -> BoolArray:
     """Step 7 before dilation: gripper changes, stop entries and the last frame."""
     t_len = len(speed)
     kf = np.zeros(t_len, dtype=bool)
@@ -198,7 +239,7 @@ def keyframes(
             closed = g[:, moving] > (lo[moving] + hi[moving]) / 2
             kf[1:] |= (closed[1:] != closed[:-1]).any(axis=1)
     if t_len >= 3:
-        slow = speed <= stop_frac * np.median(speed[1:])
+        slow = speed <= stop_frac * median(speed[1:])
         kf[2:] |= slow[2:] & ~slow[1:-1]
     kf[-1] = True
     return kf
@@ -209,12 +250,16 @@ def keyframes(
 
 def _run_bounds(mask: BoolArray) -> tuple[IntArray, IntArray]:
     """Starts and exclusive ends of the maximal runs of ``mask``."""
-    edges = np.diff(np.concatenate(([0], mask.view(np.int8), [0])))
-    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    padded = np.zeros(len(mask) + 2, dtype=bool)
+    padded[1:-1] = mask
+    changes = np.flatnonzero(padded[1:] != padded[:-1])  # alternately a start and an end
+    return changes[::2], changes[1::2]
 
 
 def drop_short_runs(mask: BoolArray, min_len: int) -> BoolArray:
     """Step 5: ``mask`` without its maximal runs shorter than ``min_len`` frames."""
+    if min_len <= 1:
+        return mask.copy()
     starts, ends = _run_bounds(mask)
     keep = ends - starts >= min_len
     delta = np.zeros(len(mask) + 1, dtype=np.int8)
@@ -282,18 +327,20 @@ def annotate(
     bend = np.zeros(t_len)
     keyframe = np.zeros(t_len, dtype=bool)
     if t_len == 0:
-        empty = np.zeros(0, dtype=np.int64)
-        return Labels(ratio, bend, keyframe, keyframe, empty, empty, empty.reshape(0, 2), np.nan)
+        none = np.zeros(0, dtype=np.int64)
+        return Labels(
+            ratio, bend, keyframe, keyframe.copy(), none, none.copy(), none.reshape(0, 2), np.nan
+        )
     p = None if positions is None else _as_2d(positions)
     v = velocities(a)
 
     ratio = _high_ratio_v(v, window)
-    threshold = float(np.quantile(ratio, q))
+    threshold = quantile(ratio, q)
     key = drop_short_runs(ratio > threshold, min_len)
 
     if use_bend and p is not None:
         bend = bend_score(p, window=window)
-        cut = max(bend_cutoff, float(np.quantile(bend, bend_q)))
+        cut = max(bend_cutoff, quantile(bend, bend_q))
         key |= dilate(bend > cut, bend_expand)
 
     if use_keyframes:

@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 
 import skip_cli
-from benchmarks.numpy_msk import annotate, bend_score, dct2_matrix, high_ratio, high_ratio_naive
+from benchmarks.numpy_msk import (
+    annotate,
+    bend_score,
+    dct2_matrix,
+    high_ratio,
+    high_ratio_naive,
+    median,
+    quantile,
+)
 from tests.conftest import GOLDEN, assert_close, assert_exact
 
 FIELDS_CLOSE = ("ratio", "bend")
@@ -63,9 +71,12 @@ def _random_episode(
     d = int(rng.integers(1, 9))
     steps = rng.normal(scale=rng.uniform(0.01, 1.0), size=(t_len, d))
     steps += 0.05 * np.sin(np.linspace(0, rng.uniform(1, 20), t_len))[:, None]
-    for _ in range(int(rng.integers(0, 4))):  # stops: stretches without motion
-        s = int(rng.integers(0, t_len))
-        steps[s : s + int(rng.integers(1, 30))] = 0.0
+    for _ in range(int(rng.integers(0, 4))):
+        # Stops: stretches of sensor noise only. Not exact zeros: there, windows holding one
+        # isolated step have mathematically equal ratios whose last bits, and so the strict
+        # `r > tau` of step 5, depend on each implementation's rounding.
+        s, n = int(rng.integers(0, t_len)), int(rng.integers(1, 30))
+        steps[s : s + n] *= 1e-2
     actions = np.cumsum(steps, axis=0)
     toggles = np.sort(rng.integers(0, t_len, size=int(rng.integers(0, 5))))
     grip = (np.searchsorted(toggles, np.arange(t_len), side="right") % 2).astype(np.float64)
@@ -113,6 +124,18 @@ def test_random_episode(seed: int) -> None:
     assert len(got.key) == len(actions)
 
 
+@pytest.mark.parametrize("t_len", [1, 2, 3, 5, 17])
+@pytest.mark.parametrize("window", [2, 3, 16, 33])
+def test_short_episodes(t_len: int, window: int) -> None:
+    rng = np.random.default_rng(t_len * 100 + window)
+    actions = np.cumsum(rng.normal(size=(t_len, 4)), axis=0)
+    positions = np.cumsum(rng.normal(size=(t_len, 3)), axis=0)
+    gripper = (np.arange(t_len) >= t_len // 2).astype(np.float64)
+    for p, g in [(positions, gripper), (None, None)]:
+        got = annotate(actions, p, g, window=window)
+        _assert_same(got, skip_cli.annotate(actions, p, g, window=window))
+
+
 @pytest.mark.parametrize("seed", range(20))
 def test_signals_alone(seed: int) -> None:
     rng = np.random.default_rng(1000 + seed)
@@ -142,3 +165,14 @@ def test_empty_episode() -> None:
     assert len(got.key) == 0
     assert got.segments.shape == (0, 2)
     assert math.isnan(got.threshold)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_quantile_and_median_are_numpys(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for n in (1, 2, 3, 4, 7, 10, 300, 301):
+        x = rng.normal(size=n)
+        x[rng.random(n) < 0.3] = 0.0  # ties
+        for q in (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0, float(rng.uniform())):
+            assert quantile(x, q) == np.quantile(x, q)
+        assert median(x) == np.median(x)
