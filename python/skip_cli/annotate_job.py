@@ -1,0 +1,335 @@
+"""The annotation job: one pure function per episode, a process pool, results in order.
+
+:func:`annotate_episode` is the whole per-episode work, a pure function of (source,
+episode, :class:`Job`) returning an :class:`EpisodeResult` of arrays; :func:`run` maps it over
+episodes on ``workers`` processes (``spawn`` start method, each worker opening the source
+itself with one Rayon thread) and yields the results in source order, with a bounded number
+of batches in flight so memory stays flat however long the dataset is. The writer
+(:class:`skip_cli.labels.LabelsWriter`) consumes them in that order. A cluster backend
+reuses :func:`annotate_episode` and :func:`annotate_batch` unchanged.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from skip_cli.exceptions import DataError, ParameterError
+from skip_cli.sources.base import KeySelection, Source, SourceError
+
+CORE_KEYWORDS = (
+    "window",
+    "q",
+    "min_len",
+    "bend_cutoff",
+    "bend_q",
+    "bend_expand",
+    "keyframe_radius",
+    "exclude_head",
+    "stop_frac",
+    "use_bend",
+    "use_keyframes",
+    "labeler",
+)
+"""The keywords of :func:`skip_cli.annotate` that a job passes through."""
+
+
+def default_params() -> dict[str, Any]:
+    """The SPEC defaults of every labeling parameter."""
+    return {
+        "window": 16,
+        "q": 0.75,
+        "min_len": 3,
+        "bend_cutoff": 0.30,
+        "bend_q": 0.90,
+        "bend_expand": 2,
+        "keyframe_radius": 5,
+        "exclude_head": 0.20,
+        "stop_frac": 0.1,
+        "use_bend": True,
+        "use_keyframes": True,
+        "labeler": "msk",
+    }
+
+
+def check_params(params: dict[str, Any]) -> None:
+    """Raise :class:`ParameterError` for parameters the core refuses (before any work)."""
+    import skip_cli
+
+    unknown = set(params) - set(CORE_KEYWORDS)
+    if unknown:
+        raise ParameterError(f"unknown parameters: {', '.join(sorted(unknown))}")
+    probe = np.zeros((2, 1))
+    mask = np.zeros(2) if params.get("labeler") == "external" else None
+    # The core validates every parameter before it looks at data: a tiny probe episode
+    # gives exactly the core's checks and messages.
+    skip_cli.annotate(probe, external=mask, **params)
+
+
+@dataclass(frozen=True)
+class External:
+    """The external labeler's masks (SPEC section 5): a ``.npz`` of one 0/1 array per
+    episode name, or a ``.npy`` / zarr array of the concatenated frames."""
+
+    path: str
+    kind: str
+    """``npz``, ``npy`` or ``zarr``."""
+
+    @staticmethod
+    def from_path(path: str) -> External:
+        p = Path(path)
+        if not p.exists():
+            raise SourceError("no such external mask file", file=path, key="--external")
+        if p.is_dir():
+            return External(path, "zarr")
+        suffix = p.suffix.lower()
+        if suffix in (".npz", ".npy"):
+            return External(path, suffix[1:])
+        raise SourceError(
+            "the external mask must be a .npz, a .npy or a zarr array", file=path, key="--external"
+        )
+
+    @property
+    def concatenated(self) -> bool:
+        """True when masks are sliced out of one array by frame offset."""
+        return self.kind != "npz"
+
+    def open(self) -> Any:
+        """The opened mask container (an ``NpzFile``, a memory-mapped array or a zarr array)."""
+        try:
+            if self.kind == "npz":
+                return np.load(self.path, allow_pickle=False)
+            if self.kind == "npy":
+                return np.load(self.path, mmap_mode="r", allow_pickle=False)
+            import zarr
+
+            return zarr.open_array(self.path, mode="r")
+        except (OSError, ValueError) as e:
+            raise SourceError(
+                f"cannot read the external masks: {e}", file=self.path, key="--external"
+            ) from None
+
+    def length(self, opened: Any) -> int:
+        """Entries of a concatenated mask array."""
+        shape = tuple(opened.shape)
+        if len(shape) != 1:
+            raise SourceError(
+                f"the concatenated mask must be 1-D, got shape {shape}",
+                file=self.path,
+                key="--external",
+            )
+        return int(shape[0])
+
+    def mask(self, opened: Any, name: str, offset: int | None, frames: int) -> np.ndarray[Any, Any]:
+        """The mask of one episode."""
+        if self.kind == "npz":
+            if name not in opened.files:
+                raise SourceError(
+                    "no mask for this episode", file=self.path, episode=name, key=name
+                )
+            return np.asarray(opened[name])
+        assert offset is not None
+        return np.asarray(opened[offset : offset + frames])
+
+
+@dataclass(frozen=True)
+class Job:
+    """Everything a worker needs to label an episode; picklable, so it crosses processes."""
+
+    source: str
+    """The source path as given."""
+    format: str
+    selection: KeySelection = field(default_factory=KeySelection)
+    params: dict[str, Any] = field(default_factory=default_params)
+    """Keywords of :func:`skip_cli.annotate` (see :data:`CORE_KEYWORDS`)."""
+    external: External | None = None
+
+
+@dataclass(frozen=True)
+class Task:
+    """One episode to label: its position in the source and, for concatenated external
+    masks, the frame offset of the episode in the output."""
+
+    position: int
+    offset: int | None = None
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """The labels of one episode in the dtypes of labels.zarr, and the selectors used."""
+
+    position: int
+    name: str
+    ratio: np.ndarray[Any, np.dtype[np.float32]]
+    bend: np.ndarray[Any, np.dtype[np.float32]]
+    keyframe: np.ndarray[Any, np.dtype[np.bool_]]
+    key: np.ndarray[Any, np.dtype[np.bool_]]
+    next_key_start: np.ndarray[Any, np.dtype[np.int64]]
+    t_star: np.ndarray[Any, np.dtype[np.int64]]
+    segments: np.ndarray[Any, np.dtype[np.int64]]
+    threshold: float
+    keys: dict[str, str | None]
+
+    @property
+    def frames(self) -> int:
+        return len(self.key)
+
+
+_SIGNAL_KEYS = {"actions": "actions", "positions": "eef", "gripper": "gripper"}
+
+
+def annotate_episode(
+    source: Source,
+    task: Task | int,
+    job: Job,
+    external: Any = None,
+) -> EpisodeResult:
+    """Label one episode of an open ``source`` with ``job``'s selectors and parameters.
+
+    ``external`` is the opened mask container of ``job.external`` (see
+    :meth:`External.open`), needed only by the external labeler. Raises
+    :class:`SourceError` naming the file, the episode and the key.
+    """
+    import skip_cli
+
+    t = task if isinstance(task, Task) else Task(int(task))
+    signals = source.read(t.position, job.selection)
+    mask = None
+    if job.external is not None and job.params.get("labeler") == "external":
+        opened = external if external is not None else job.external.open()
+        mask = job.external.mask(opened, signals.name, t.offset, signals.frames)
+    try:
+        spectrum = signals.spectrum_actions(job.selection.dims)
+        labels = skip_cli.annotate(
+            spectrum, signals.positions, signals.gripper, external=mask, **job.params
+        )
+    except ParameterError:
+        raise
+    except DataError as e:
+        message = str(e)
+        if message.startswith("external") and job.external is not None:
+            raise SourceError(
+                message, file=job.external.path, episode=signals.name, key="--external"
+            ) from None
+        signal = message.split(" ", 1)[0]
+        key = signals.keys.get(_SIGNAL_KEYS.get(signal, "actions"))
+        raise source.error(message, episode=t.position, key=key) from None
+    return EpisodeResult(
+        position=t.position,
+        name=signals.name,
+        ratio=labels.ratio.astype(np.float32),
+        bend=labels.bend.astype(np.float32),
+        keyframe=labels.keyframe,
+        key=labels.key,
+        next_key_start=labels.next_key_start,
+        t_star=labels.t_star,
+        segments=labels.segments,
+        threshold=float(labels.threshold),
+        keys=dict(signals.keys),
+    )
+
+
+# -- worker processes ------------------------------------------------------------------
+
+_worker_job: Job | None = None
+_worker_source: Source | None = None
+_worker_external: Any = None
+
+
+def _init_worker(job: Job) -> None:
+    """Process-pool initializer: one Rayon thread, the source opened in this process."""
+    os.environ["RAYON_NUM_THREADS"] = "1"
+    global _worker_job, _worker_source, _worker_external
+    from skip_cli.sources import open_source
+
+    _worker_job = job
+    _worker_source = open_source(job.source, format=job.format)
+    _worker_external = None if job.external is None else job.external.open()
+
+
+def annotate_batch(tasks: Sequence[Task]) -> list[EpisodeResult]:
+    """Label consecutive episodes in a worker set up by the pool initializer."""
+    assert _worker_job is not None and _worker_source is not None
+    return [annotate_episode(_worker_source, t, _worker_job, _worker_external) for t in tasks]
+
+
+def default_workers() -> int:
+    """All the cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def batch_size(episodes: int, workers: int) -> int:
+    """Episodes per task: enough tasks to balance the workers, few enough to amortise IPC."""
+    return max(1, min(256, episodes // (workers * 8) or 1))
+
+
+def run(
+    job: Job,
+    tasks: Sequence[Task],
+    *,
+    workers: int,
+    source: Source | None = None,
+) -> Iterator[EpisodeResult]:
+    """Label ``tasks`` and yield the results in the order given.
+
+    With one worker (or one task) the work runs in this process on ``source`` (opened here
+    when not given). Otherwise ``workers`` spawned processes each open the source; at most
+    two batches per worker are in flight, so results never pile up ahead of the writer.
+    """
+    if workers < 1:
+        raise ParameterError(f"workers must be at least 1, got {workers}")
+    if workers == 1 or len(tasks) <= 1:
+        yield from _run_here(job, tasks, source)
+        return
+    import multiprocessing
+
+    size = batch_size(len(tasks), workers)
+    batches = [tasks[i : i + size] for i in range(0, len(tasks), size)]
+    workers = min(workers, len(batches))
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(job,),
+    )
+    pending: deque[Future[list[EpisodeResult]]] = deque()
+    try:
+        queue = iter(batches)
+        for batch in queue:
+            pending.append(pool.submit(annotate_batch, batch))
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            results = pending.popleft().result()
+            nxt = next(queue, None)
+            if nxt is not None:
+                pending.append(pool.submit(annotate_batch, nxt))
+            yield from results
+    finally:
+        for fut in pending:
+            fut.cancel()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_here(job: Job, tasks: Sequence[Task], source: Source | None) -> Iterator[EpisodeResult]:
+    from skip_cli.sources import open_source
+
+    own = source is None
+    src = open_source(job.source, format=job.format) if source is None else source
+    opened = None if job.external is None else job.external.open()
+    try:
+        for t in tasks:
+            yield annotate_episode(src, t, job, opened)
+    finally:
+        if own:
+            src.close()

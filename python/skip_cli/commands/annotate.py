@@ -1,0 +1,364 @@
+"""``skip-annotate SOURCE``: label a dataset's key segments into labels.zarr (SPEC sections 2-7)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from skip_cli.commands import fail
+from skip_cli.options import (
+    ActionsOption,
+    DimsOption,
+    EefOption,
+    EpisodesOption,
+    ExternalOption,
+    FilterKeyOption,
+    GripperOption,
+    JsonOption,
+    OverwriteOption,
+    QuietOption,
+    WorkersOption,
+)
+
+if TYPE_CHECKING:
+    from skip_cli.annotate_job import Job, Task
+    from skip_cli.labels import LabelsWriter
+    from skip_cli.sources.base import Source
+
+COMMAND = "skip-annotate"
+
+app = typer.Typer(
+    add_completion=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+    pretty_exceptions_enable=False,
+)
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line, parsed."""
+
+    source: str
+    out: Path
+    params: dict[str, Any]
+    actions: str | None
+    eef: str | None
+    gripper: str | None
+    dims: str | None
+    external: str | None
+    filter_key: str | None
+    episodes: str | None
+    workers: int | None
+    overwrite: bool
+    json: bool
+    quiet: bool
+
+
+@app.command(help="Find the key segments of a dataset's episodes and write labels.zarr.")
+def annotate(
+    source: Annotated[
+        str,
+        typer.Argument(
+            help="Dataset: robomimic/robosuite/Isaac Lab HDF5, an ACT folder, "
+            "or a zarr store (folder or .zarr.zip).",
+            show_default=False,
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output labels store.")] = Path(
+        "labels.zarr"
+    ),
+    window: Annotated[int, typer.Option(help="DCT window size W.")] = 16,
+    q: Annotated[float, typer.Option("--q", help="Quantile of the spectral threshold.")] = 0.75,
+    min_len: Annotated[int, typer.Option(help="Shortest spectral run kept, in frames.")] = 3,
+    bend_cutoff: Annotated[float, typer.Option(help="Floor of the bend threshold.")] = 0.30,
+    bend_q: Annotated[float, typer.Option(help="Quantile of the bend threshold.")] = 0.90,
+    bend_expand: Annotated[int, typer.Option(help="Frames each bend positive is dilated by.")] = 2,
+    keyframe_radius: Annotated[int, typer.Option(help="Frames each keyframe is dilated by.")] = 5,
+    exclude_head: Annotated[
+        float, typer.Option(help="Leading fraction of each episode never key.")
+    ] = 0.20,
+    stop_frac: Annotated[
+        float, typer.Option(help="Speed fraction of the median that counts as a stop.")
+    ] = 0.1,
+    no_bend: Annotated[bool, typer.Option("--no-bend", help="Drop the bend term.")] = False,
+    no_keyframes: Annotated[
+        bool, typer.Option("--no-keyframes", help="Drop the keyframe term.")
+    ] = False,
+    labeler: Annotated[
+        str,
+        typer.Option(help="msk, keyframes, velocity, low-velocity, random-stride or external."),
+    ] = "msk",
+    external: ExternalOption = None,
+    actions: ActionsOption = None,
+    eef: EefOption = None,
+    gripper: GripperOption = None,
+    dims: DimsOption = None,
+    filter_key: FilterKeyOption = None,
+    episodes: EpisodesOption = None,
+    workers: WorkersOption = None,
+    overwrite: OverwriteOption = False,
+    json_: JsonOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    opts = Options(
+        source=source,
+        out=out,
+        params={
+            "window": window,
+            "q": q,
+            "min_len": min_len,
+            "bend_cutoff": bend_cutoff,
+            "bend_q": bend_q,
+            "bend_expand": bend_expand,
+            "keyframe_radius": keyframe_radius,
+            "exclude_head": exclude_head,
+            "stop_frac": stop_frac,
+            "use_bend": not no_bend,
+            "use_keyframes": not no_keyframes,
+            "labeler": labeler,
+        },
+        actions=actions,
+        eef=eef,
+        gripper=gripper,
+        dims=dims,
+        external=None if external is None else str(external),
+        filter_key=filter_key,
+        episodes=episodes,
+        workers=workers,
+        overwrite=overwrite,
+        json=json_,
+        quiet=quiet,
+    )
+    from skip_cli.exceptions import SkipError
+
+    try:
+        summary = run_annotate(opts)
+    except SkipError as e:
+        fail(COMMAND, str(e))
+    except OSError as e:
+        fail(COMMAND, f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
+    except KeyboardInterrupt:
+        print(
+            f"{COMMAND}: interrupted; the unfinished output is left in {opts.out}.partial",
+            file=sys.stderr,
+        )
+        raise typer.Exit(130) from None
+    if opts.json:
+        print(json.dumps(summary))
+    elif not opts.quiet:
+        print_summary(summary)
+
+
+def run_annotate(opts: Options) -> dict[str, Any]:
+    """The whole command: check, read, label, write; returns the summary."""
+    from skip_cli.annotate_job import Job, check_params, default_workers
+    from skip_cli.exceptions import ParameterError
+    from skip_cli.labels import LabelsWriter, check_output
+    from skip_cli.sources import KeySelection, open_source
+
+    started = time.perf_counter()
+    check_params(opts.params)
+    labeler = opts.params["labeler"]
+    if labeler == "external" and opts.external is None:
+        raise ParameterError("--labeler external needs --external FILE")
+    if opts.external is not None and labeler != "external":
+        raise ParameterError("--external is only read by --labeler external")
+    workers = default_workers() if opts.workers is None else opts.workers
+    if workers < 1:
+        raise ParameterError(f"--workers must be at least 1, got {workers}")
+    selection = KeySelection.parse(opts.actions, opts.eef, opts.gripper, opts.dims)
+    _check_out_of_source(opts.source, opts.out)
+    check_output(opts.out, overwrite=opts.overwrite)
+
+    from skip_cli.annotate_job import External
+
+    ext = None if opts.external is None else External.from_path(opts.external)
+    src = open_source(opts.source)
+    try:
+        positions = _positions(src, opts)
+        job = Job(
+            source=opts.source,
+            format=src.format,
+            selection=selection,
+            params=opts.params,
+            external=ext,
+        )
+        tasks = _tasks(src, job, positions)
+        writer = LabelsWriter(opts.out, overwrite=opts.overwrite)
+        try:
+            source_attr = _label_all(
+                job, tasks, src, writer, workers=workers, progress=_show_progress(opts)
+            )
+            writer.finish(
+                labeler=labeler,
+                params={
+                    **opts.params,
+                    "external": opts.external,
+                    "filter_key": opts.filter_key,
+                    "episodes": opts.episodes,
+                },
+                source=source_attr,
+                dims=None if selection.dims is None else str(selection.dims),
+            )
+        except KeyboardInterrupt:
+            raise
+        except BaseException:
+            writer.abort()
+            raise
+    finally:
+        src.close()
+    seconds = time.perf_counter() - started
+    stats = writer.stats()
+    return {
+        "out": str(opts.out),
+        "source": source_attr,
+        "labeler": labeler,
+        **stats,
+        "horizon": writer.horizon,
+        "seconds": seconds,
+        "frames_per_second": stats["frames"] / seconds if seconds > 0 else 0.0,
+        "keys": writer.keys(None if selection.dims is None else str(selection.dims)),
+    }
+
+
+def _check_out_of_source(source: str, out: Path) -> None:
+    from skip_cli.exceptions import ParameterError
+
+    src = Path(source).resolve()
+    dst = out.resolve()
+    if dst == src or src in dst.parents:
+        raise ParameterError(f"{out}: the output must not be the source or lie inside it")
+
+
+def _positions(src: Source, opts: Options) -> list[int]:
+    from skip_cli.selectors import select_episodes
+    from skip_cli.sources import SourceError
+
+    names = src.episodes()
+    chosen = list(range(len(names)))
+    if opts.filter_key is not None:
+        chosen = src.filter(opts.filter_key)
+    if opts.episodes is not None:
+        try:
+            picked = set(select_episodes(names, opts.episodes))
+        except SourceError:
+            raise
+        except ValueError as e:
+            raise SourceError(f"--episodes: {e}", file=opts.source) from None
+        chosen = [p for p in chosen if p in picked]
+    if not chosen:
+        raise SourceError("the selection holds no episodes", file=opts.source)
+    return chosen
+
+
+def _tasks(src: Source, job: Job, positions: list[int]) -> list[Task]:
+    """One task per episode; a concatenated external mask needs each episode's frame offset."""
+    from skip_cli.annotate_job import Task
+    from skip_cli.sources import SourceError
+
+    if job.external is None or not job.external.concatenated:
+        return [Task(p) for p in positions]
+    opened = job.external.open()
+    offsets = []
+    total = 0
+    for p in positions:
+        offsets.append(total)
+        total += src.frames(p, job.selection)
+    length = job.external.length(opened)
+    if length != total:
+        raise SourceError(
+            f"the mask has {length} entries, the episodes have {total} frames",
+            file=job.external.path,
+            key="--external",
+        )
+    return [Task(p, off) for p, off in zip(positions, offsets, strict=True)]
+
+
+def _show_progress(opts: Options) -> bool:
+    return not opts.quiet and sys.stderr.isatty()
+
+
+def _label_all(
+    job: Job, tasks: list[Task], src: Source, writer: LabelsWriter, *, workers: int, progress: bool
+) -> dict[str, Any]:
+    """Label every task into ``writer``; returns the ``source`` attribute."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from skip_cli.annotate_job import run
+    from skip_cli.sources import source_sha256, source_size
+
+    # Hash the source on a thread while the episodes are labeled (hashlib drops the GIL).
+    with ThreadPoolExecutor(max_workers=1) as hasher:
+        digest = hasher.submit(source_sha256, job.source)
+        results = run(job, tasks, workers=workers, source=src)
+        if progress:
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeRemainingColumn,
+            )
+
+            with Progress(
+                TextColumn("labeling"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("episodes"),
+                TimeRemainingColumn(),
+                transient=True,
+            ) as bar:
+                tid = bar.add_task("labeling", total=len(tasks))
+                for r in results:
+                    writer.append(r.name, r, r.keys)
+                    bar.advance(tid)
+        else:
+            for r in results:
+                writer.append(r.name, r, r.keys)
+        return {
+            "path": job.source,
+            "format": job.format,
+            "size": source_size(job.source),
+            "sha256": digest.result(),
+        }
+
+
+def print_summary(summary: dict[str, Any]) -> None:
+    """The summary table on stdout."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{COMMAND}: {summary['out']}", show_header=False, title_justify="left")
+    table.add_column("", style="bold")
+    table.add_column("", justify="right")
+    rows = [
+        ("episodes", f"{summary['episodes']:,}"),
+        ("frames", f"{summary['frames']:,}"),
+        ("key ratio", f"{summary['key_ratio']:.3f}"),
+        ("segments / episode", f"{summary['segments_per_episode']:.2f}"),
+        ("mean segment length", f"{summary['mean_segment_length']:.1f}"),
+        ("horizon", f"{summary['horizon']}"),
+        ("mean skip distance", f"{summary['mean_skip_distance']:.1f}"),
+        ("seconds", f"{summary['seconds']:.2f}"),
+        ("frames / second", f"{summary['frames_per_second']:,.0f}"),
+    ]
+    for what, selector in summary["keys"].items():
+        rows.append((f"{what} selector", "-" if selector is None else str(selector)))
+    for name, value in rows:
+        table.add_row(name, value)
+    Console(soft_wrap=True).print(table)
+
+
+def main() -> None:
+    """The ``skip-annotate`` console script."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,610 @@
+"""labels.zarr, schema v1 (SPEC section 5): the ordered writer and the reader.
+
+:class:`LabelsWriter` appends episodes in source order into ``<out>.partial/`` (a zarr v3
+group), writing whole chunks only, and on :meth:`LabelsWriter.finish` writes the attributes
+and renames the store to ``<out>`` (SPEC section 6): a finished store only ever appears by
+rename. :func:`open` reads a finished store back for ``skip-view`` and ``skip-train``.
+
+Attributes, all strict JSON (NaN written as null):
+
+- ``schema`` ``"skip-labels/1"``; ``tool`` ``{"name", "version"}``; ``labeler``;
+- ``params``: exactly :data:`PARAM_KEYS` (the labeling keywords of
+  :func:`skip_cli.annotate`, plus ``external`` (the mask file as given, or null),
+  ``filter_key`` and ``episodes`` (the selection as given, or null));
+- ``horizon``: the longest key segment over the dataset, 0 when there is none;
+- ``source``: exactly :data:`SOURCE_KEYS` (``path`` as given, ``format``, ``size``, ``sha256``);
+- ``keys``: exactly :data:`KEYS_KEYS`: the selectors that gave a, p and g, and ``dims``. A
+  default that resolved differently across episodes is a list of the selectors used, in
+  order of first use; one that never resolved (no eef, no gripper) is null;
+- ``created``: UTC ISO-8601 (``2025-01-31T12:00:00Z``);
+- ``stats``: exactly :data:`STATS_KEYS`. ``mean_skip_distance`` is the mean of
+  ``t_star[t] - t`` over the frames that skip (not key, with a later key segment), 0 when
+  none does.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import uuid
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Protocol
+
+import numpy as np
+
+from skip_cli.exceptions import DataError
+from skip_cli.selectors import select_episodes
+from skip_cli.sources.base import SourceError
+
+SCHEMA = "skip-labels/1"
+PARAM_KEYS = (
+    "window",
+    "q",
+    "min_len",
+    "bend_cutoff",
+    "bend_q",
+    "bend_expand",
+    "keyframe_radius",
+    "exclude_head",
+    "stop_frac",
+    "use_bend",
+    "use_keyframes",
+    "labeler",
+    "external",
+    "filter_key",
+    "episodes",
+)
+SOURCE_KEYS = ("path", "format", "size", "sha256")
+KEYS_KEYS = ("actions", "eef", "gripper", "dims")
+STATS_KEYS = (
+    "episodes",
+    "frames",
+    "key_ratio",
+    "segments_per_episode",
+    "mean_segment_length",
+    "mean_skip_distance",
+)
+ATTR_KEYS = ("schema", "tool", "labeler", "params", "horizon", "source", "keys", "created", "stats")
+
+FRAME_ARRAYS: dict[str, str] = {
+    "key": "bool",
+    "ratio": "float32",
+    "bend": "float32",
+    "keyframe": "bool",
+    "next_key_start": "int64",
+    "t_star": "int64",
+}
+"""Per-frame arrays and their stored dtypes."""
+FRAME_CHUNK = 1 << 18
+EPISODE_CHUNK = 1 << 16
+SEGMENT_CHUNK = 1 << 16
+
+
+class EpisodeArrays(Protocol):
+    """What the writer takes per episode (:class:`skip_cli.EpisodeLabels` is one)."""
+
+    @property
+    def ratio(self) -> Any: ...
+    @property
+    def bend(self) -> Any: ...
+    @property
+    def keyframe(self) -> Any: ...
+    @property
+    def key(self) -> Any: ...
+    @property
+    def next_key_start(self) -> Any: ...
+    @property
+    def t_star(self) -> Any: ...
+    @property
+    def segments(self) -> Any: ...
+    @property
+    def threshold(self) -> float: ...
+
+
+def strict_json(value: Any) -> Any:
+    """``value`` as plain JSON types, with NaN and infinities written as None."""
+    if isinstance(value, Mapping):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return [strict_json(v) for v in value.tolist()]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    return value
+
+
+def utc_now() -> str:
+    """The current time as UTC ISO-8601 with a ``Z``, to the second."""
+    return datetime.now(timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
+
+
+def partial_path(out: str | os.PathLike[str]) -> Path:
+    """Where a run builds ``out`` before the rename: the sibling ``<out>.partial``."""
+    p = Path(out)
+    return p.with_name(p.name + ".partial")
+
+
+class OutputError(DataError):
+    """The output cannot be written (exists without --overwrite, or a write failed)."""
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+
+
+class _Column:
+    """One growing 1-D or (n, 2) zarr array, written in whole chunks."""
+
+    def __init__(self, array: Any, chunk: int) -> None:
+        self.array = array
+        self.chunk = chunk
+        self.pending: list[np.ndarray[Any, Any]] = []
+        self.pending_rows = 0
+        self.written = 0
+
+    def add(self, values: np.ndarray[Any, Any]) -> None:
+        if len(values):
+            self.pending.append(values)
+            self.pending_rows += len(values)
+        if self.pending_rows >= self.chunk:
+            self.flush(final=False)
+
+    def flush(self, *, final: bool) -> None:
+        if not self.pending_rows:
+            return
+        block = np.concatenate(self.pending) if len(self.pending) > 1 else self.pending[0]
+        rows = len(block) if final else len(block) // self.chunk * self.chunk
+        if rows == 0:
+            return
+        start = self.written
+        self.array.resize((start + rows, *block.shape[1:]))
+        self.array[start : start + rows] = block[:rows]
+        self.written += rows
+        rest = block[rows:]
+        self.pending = [rest] if len(rest) else []
+        self.pending_rows = len(rest)
+
+
+class LabelsWriter:
+    """The single ordered writer of a labels store.
+
+    ``LabelsWriter(out, overwrite=False)`` refuses an existing ``out`` and starts an empty
+    ``<out>.partial/`` (replacing a stale one). :meth:`append` takes episodes in source
+    order; :meth:`finish` writes the attributes and renames; :meth:`abort` removes the
+    partial store (bad input leaves nothing behind).
+    """
+
+    def __init__(self, out: str | os.PathLike[str], *, overwrite: bool = False) -> None:
+        import zarr
+
+        self.out = Path(out)
+        self.partial = partial_path(self.out)
+        self.overwrite = overwrite
+        check_output(self.out, overwrite=overwrite)
+        if self.partial.exists() or self.partial.is_symlink():
+            _remove(self.partial)
+        self.partial.parent.mkdir(parents=True, exist_ok=True)
+        group = zarr.open_group(str(self.partial), mode="w", zarr_format=3)
+        self._group = group
+        self._frames = {
+            name: _Column(
+                group.create_array(name, shape=(0,), dtype=dtype, chunks=(FRAME_CHUNK,)),
+                FRAME_CHUNK,
+            )
+            for name, dtype in FRAME_ARRAYS.items()
+        }
+        episodes = group.create_group("episodes")
+        self._names = _Column(
+            episodes.create_array("name", shape=(0,), dtype=str, chunks=(EPISODE_CHUNK,)),
+            EPISODE_CHUNK,
+        )
+        self._ends = _Column(
+            episodes.create_array("ends", shape=(0,), dtype="int64", chunks=(EPISODE_CHUNK,)),
+            EPISODE_CHUNK,
+        )
+        self._thresholds = _Column(
+            episodes.create_array(
+                "threshold", shape=(0,), dtype="float64", chunks=(EPISODE_CHUNK,), fill_value=np.nan
+            ),
+            EPISODE_CHUNK,
+        )
+        segments = group.create_group("segments")
+        self._bounds = _Column(
+            segments.create_array("bounds", shape=(0, 2), dtype="int64", chunks=(SEGMENT_CHUNK, 2)),
+            SEGMENT_CHUNK,
+        )
+        self._segment_ends = _Column(
+            segments.create_array("ends", shape=(0,), dtype="int64", chunks=(EPISODE_CHUNK,)),
+            EPISODE_CHUNK,
+        )
+        self.episodes = 0
+        self.frames = 0
+        self.segments = 0
+        self._key_frames = 0
+        self._segment_frames = 0
+        self._horizon = 0
+        self._skip_frames = 0
+        self._skip_sum = 0
+        self._keys: dict[str, list[str]] = {"actions": [], "eef": [], "gripper": []}
+
+    def append(
+        self, name: str, labels: EpisodeArrays, keys: Mapping[str, str | None] | None = None
+    ) -> None:
+        """Add the next episode (in source order) and the selectors that gave its signals."""
+        key = np.asarray(labels.key, dtype=bool)
+        frames = len(key)
+        columns = {
+            "key": key,
+            "ratio": np.asarray(labels.ratio, dtype=np.float32),
+            "bend": np.asarray(labels.bend, dtype=np.float32),
+            "keyframe": np.asarray(labels.keyframe, dtype=bool),
+            "next_key_start": np.asarray(labels.next_key_start, dtype=np.int64),
+            "t_star": np.asarray(labels.t_star, dtype=np.int64),
+        }
+        for col_name, values in columns.items():
+            if values.shape != (frames,):
+                raise OutputError(
+                    f"episode {name}: {col_name} has shape {values.shape}, expected ({frames},)"
+                )
+            self._frames[col_name].add(values)
+        bounds = np.asarray(labels.segments, dtype=np.int64).reshape(-1, 2)
+        self.episodes += 1
+        self.frames += frames
+        self.segments += len(bounds)
+        self._names.add(np.array([name], dtype=object))
+        self._ends.add(np.array([self.frames], dtype=np.int64))
+        self._thresholds.add(np.array([labels.threshold], dtype=np.float64))
+        self._bounds.add(bounds)
+        self._segment_ends.add(np.array([self.segments], dtype=np.int64))
+        self._key_frames += int(key.sum())
+        if len(bounds):
+            lengths = bounds[:, 1] - bounds[:, 0] + 1
+            self._segment_frames += int(lengths.sum())
+            self._horizon = max(self._horizon, int(lengths.max()))
+        t_star = columns["t_star"]
+        skipping = ~key & (columns["next_key_start"] >= 0)
+        self._skip_frames += int(skipping.sum())
+        self._skip_sum += int((t_star[skipping] - np.flatnonzero(skipping)).sum())
+        for what, selector in (keys or {}).items():
+            used = self._keys.setdefault(what, [])
+            if selector is not None and selector not in used:
+                used.append(selector)
+
+    @property
+    def horizon(self) -> int:
+        """The longest key segment so far (SPEC section 4's ``auto``), 0 when none."""
+        return self._horizon
+
+    def stats(self) -> dict[str, Any]:
+        """The ``stats`` attribute for the episodes appended so far."""
+        return {
+            "episodes": self.episodes,
+            "frames": self.frames,
+            "key_ratio": self._key_frames / self.frames if self.frames else 0.0,
+            "segments_per_episode": self.segments / self.episodes if self.episodes else 0.0,
+            "mean_segment_length": self._segment_frames / self.segments if self.segments else 0.0,
+            "mean_skip_distance": self._skip_sum / self._skip_frames if self._skip_frames else 0.0,
+        }
+
+    def keys(self, dims: str | None) -> dict[str, Any]:
+        """The ``keys`` attribute: the selectors the appended episodes used."""
+        out: dict[str, Any] = {}
+        for what in ("actions", "eef", "gripper"):
+            used = self._keys.get(what, [])
+            out[what] = None if not used else used[0] if len(used) == 1 else list(used)
+        out["dims"] = dims
+        return out
+
+    def finish(
+        self,
+        *,
+        labeler: str,
+        params: Mapping[str, Any],
+        source: Mapping[str, Any],
+        dims: str | None,
+        created: str | None = None,
+        tool_version: str | None = None,
+    ) -> Path:
+        """Write the remaining chunks and the attributes, then rename to ``out``."""
+        if self.episodes == 0:
+            raise OutputError("no episodes to write")
+        for column in (
+            *self._frames.values(),
+            self._names,
+            self._ends,
+            self._thresholds,
+            self._bounds,
+            self._segment_ends,
+        ):
+            column.flush(final=True)
+        if tool_version is None:
+            from skip_cli import __version__ as tool_version
+        attrs = {
+            "schema": SCHEMA,
+            "tool": {"name": "skip-cli", "version": tool_version},
+            "labeler": labeler,
+            "params": {k: params.get(k) for k in PARAM_KEYS},
+            "horizon": self._horizon,
+            "source": {k: source.get(k) for k in SOURCE_KEYS},
+            "keys": self.keys(dims),
+            "created": created or utc_now(),
+            "stats": self.stats(),
+        }
+        self._group.update_attributes(strict_json(attrs))
+        check_output(self.out, overwrite=self.overwrite)
+        aside = None
+        if self.out.exists() or self.out.is_symlink():
+            # os.replace cannot replace a non-empty folder: move the old store aside first.
+            aside = self.out.with_name(f"{self.out.name}.old-{uuid.uuid4().hex[:8]}")
+            os.replace(self.out, aside)
+        os.replace(self.partial, self.out)
+        if aside is not None:
+            _remove(aside)
+        return self.out
+
+    def abort(self) -> None:
+        """Remove ``<out>.partial`` (nothing is left behind on bad input)."""
+        if self.partial.exists() or self.partial.is_symlink():
+            _remove(self.partial)
+
+
+def check_output(out: Path, *, overwrite: bool) -> None:
+    """Refuse an existing ``out`` unless ``overwrite`` (SPEC section 6)."""
+    if (out.exists() or out.is_symlink()) and not overwrite:
+        raise OutputError(f"{out}: the output exists; pass --overwrite to replace it")
+
+
+# -- reading ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LabeledEpisode:
+    """One episode of a labels store; per-frame arrays have ``frames`` entries."""
+
+    name: str
+    index: int
+    """Position in the store (source order of the labeled episodes)."""
+    start: int
+    """First row of the episode in the concatenated per-frame arrays."""
+    stop: int
+    key: np.ndarray[Any, np.dtype[np.bool_]]
+    ratio: np.ndarray[Any, np.dtype[np.float32]]
+    bend: np.ndarray[Any, np.dtype[np.float32]]
+    keyframe: np.ndarray[Any, np.dtype[np.bool_]]
+    next_key_start: np.ndarray[Any, np.dtype[np.int64]]
+    t_star: np.ndarray[Any, np.dtype[np.int64]]
+    segments: np.ndarray[Any, np.dtype[np.int64]]
+    """(M, 2) episode-local inclusive ``[start, end]``."""
+    threshold: float
+    """tau of step 5 for msk, NaN for other labelers."""
+
+    @property
+    def frames(self) -> int:
+        return self.stop - self.start
+
+
+class Labels:
+    """A finished labels store opened read-only (see :func:`open`)."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        import zarr
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise SourceError("no such labels store", file=str(path))
+        try:
+            group: Any = zarr.open_group(str(self.path), mode="r")
+        except (FileNotFoundError, ValueError, OSError, KeyError) as e:
+            raise SourceError(f"not a zarr labels store: {e}", file=str(path)) from None
+        self._group: Any = group
+        self.attrs: dict[str, Any] = dict(group.attrs.asdict())
+        if self.attrs.get("schema") != SCHEMA:
+            raise SourceError(
+                f"not a {SCHEMA} store (schema {self.attrs.get('schema')!r})", file=str(path)
+            )
+        try:
+            self.names: list[str] = [str(n) for n in self._group["episodes/name"][...]]
+            self.ends = np.asarray(self._group["episodes/ends"][...], dtype=np.int64)
+            self.thresholds = np.asarray(self._group["episodes/threshold"][...], dtype=np.float64)
+            self.segment_ends = np.asarray(self._group["segments/ends"][...], dtype=np.int64)
+        except KeyError as e:
+            raise SourceError(f"the store lacks {e}", file=str(path)) from None
+        self.starts = np.concatenate([[0], self.ends[:-1]]).astype(np.int64)
+        self._by_name = {name: i for i, name in enumerate(self.names)}
+
+    # attributes
+    @property
+    def schema(self) -> str:
+        return str(self.attrs["schema"])
+
+    @property
+    def labeler(self) -> str:
+        return str(self.attrs["labeler"])
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return dict(self.attrs["params"])
+
+    @property
+    def horizon(self) -> int:
+        return int(self.attrs["horizon"])
+
+    @property
+    def source(self) -> dict[str, Any]:
+        return dict(self.attrs["source"])
+
+    @property
+    def keys(self) -> dict[str, Any]:
+        return dict(self.attrs["keys"])
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        return dict(self.attrs["stats"])
+
+    @property
+    def created(self) -> str:
+        return str(self.attrs["created"])
+
+    @property
+    def frames(self) -> int:
+        return int(self.ends[-1]) if len(self.ends) else 0
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __iter__(self) -> Iterator[LabeledEpisode]:
+        for i in range(len(self)):
+            yield self.episode(i)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._by_name
+
+    # episodes
+    def index(self, which: str | int) -> int:
+        """The position of one episode: an exact name wins, else ``episode_N`` or ``N``."""
+        if isinstance(which, (int, np.integer)) and not isinstance(which, bool):
+            if not 0 <= int(which) < len(self):
+                raise SourceError(
+                    f"episode {which} is out of range: the labels hold {len(self)} episodes",
+                    file=str(self.path),
+                )
+            return int(which)
+        text = str(which)
+        if ":" in text or "," in text:
+            raise SourceError(f"{text!r} names several episodes; use select()", file=str(self.path))
+        try:
+            return select_episodes(self.names, text)[0]
+        except DataError as e:
+            raise SourceError(str(e), file=str(self.path)) from None
+
+    def select(self, spec: str | None) -> list[int]:
+        """Positions of the episodes a selection (names, ``N``, ``A:B``, comma lists) names."""
+        try:
+            return select_episodes(self.names, spec)
+        except DataError as e:
+            raise SourceError(str(e), file=str(self.path)) from None
+
+    def episode(self, which: str | int) -> LabeledEpisode:
+        """One episode's labels, by name or position (SPEC section 5)."""
+        i = self.index(which)
+        start, stop = int(self.starts[i]), int(self.ends[i])
+        seg_start = int(self.segment_ends[i - 1]) if i else 0
+        seg_stop = int(self.segment_ends[i])
+        g = self._group
+        return LabeledEpisode(
+            name=self.names[i],
+            index=i,
+            start=start,
+            stop=stop,
+            key=np.asarray(g["key"][start:stop], dtype=bool),
+            ratio=np.asarray(g["ratio"][start:stop], dtype=np.float32),
+            bend=np.asarray(g["bend"][start:stop], dtype=np.float32),
+            keyframe=np.asarray(g["keyframe"][start:stop], dtype=bool),
+            next_key_start=np.asarray(g["next_key_start"][start:stop], dtype=np.int64),
+            t_star=np.asarray(g["t_star"][start:stop], dtype=np.int64),
+            segments=np.asarray(g["segments/bounds"][seg_start:seg_stop], dtype=np.int64).reshape(
+                -1, 2
+            ),
+            threshold=float(self.thresholds[i]),
+        )
+
+    def array(self, name: str) -> np.ndarray[Any, Any]:
+        """A whole stored array by its path (``key``, ``episodes/ends``, ``segments/bounds``)."""
+        try:
+            return np.asarray(self._group[name][...])
+        except KeyError:
+            raise SourceError(f"no array {name!r} in the labels", file=str(self.path)) from None
+
+    # the source
+    def source_path(self) -> Path:
+        """The recorded source path (as given at annotation time, so relative to the cwd)."""
+        return Path(str(self.source["path"]))
+
+    def check_source(self, *, strict: bool = False) -> list[str]:
+        """SPEC section 6: the source must exist (else :class:`SourceError`); a size change
+        is returned as a warning; with ``strict`` the SHA-256 is recomputed and any mismatch
+        is a :class:`SourceError`."""
+        from skip_cli.sources import source_sha256, source_size
+
+        src = self.source
+        path = self.source_path()
+        if not path.exists():
+            raise SourceError("the labels' source is gone", file=str(path))
+        warnings = []
+        size = source_size(path)
+        if size != src.get("size"):
+            warnings.append(
+                f"{path}: the source has changed size since labeling "
+                f"({src.get('size')} -> {size} bytes)"
+            )
+        if strict:
+            digest = source_sha256(path)
+            if digest != src.get("sha256"):
+                raise SourceError(
+                    f"the source's SHA-256 differs from the labels' ({digest[:12]}... != "
+                    f"{str(src.get('sha256'))[:12]}...)",
+                    file=str(path),
+                )
+        return warnings
+
+    def open_source(self) -> Any:
+        """The recorded source, opened with its recorded format (a
+        :class:`~skip_cli.sources.base.Source`)."""
+        from skip_cli.sources import open_source
+
+        return open_source(self.source_path(), format=self.source.get("format"))
+
+    def close(self) -> None:
+        """Nothing is held open between reads; kept for symmetry with sources."""
+
+    def __enter__(self) -> Labels:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def open(path: str | os.PathLike[str]) -> Labels:
+    """Open a labels store read-only: ``labels.open("labels.zarr").episode("demo_3")``."""
+    return Labels(path)
+
+
+__all__ = [
+    "ATTR_KEYS",
+    "KEYS_KEYS",
+    "PARAM_KEYS",
+    "SCHEMA",
+    "SOURCE_KEYS",
+    "STATS_KEYS",
+    "EpisodeArrays",
+    "LabeledEpisode",
+    "Labels",
+    "LabelsWriter",
+    "OutputError",
+    "check_output",
+    "open",
+    "partial_path",
+    "strict_json",
+    "utc_now",
+]

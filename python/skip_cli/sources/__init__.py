@@ -1,0 +1,151 @@
+"""Dataset readers behind one interface (:class:`~skip_cli.sources.base.Source`).
+
+``open_source(path)`` detects the format (SPEC section 7) and opens it read-only;
+``open_source(path, format="zarr")`` skips detection (the labels record the format). Readers
+import their heavy dependencies (h5py, zarr) only when used. New formats call
+:func:`register`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from skip_cli.sources.base import (
+    EpisodeSignals,
+    KeySelection,
+    Source,
+    SourceError,
+    binary_like,
+    natural_sorted,
+)
+
+__all__ = [
+    "EpisodeSignals",
+    "KeySelection",
+    "Source",
+    "SourceError",
+    "binary_like",
+    "detect",
+    "folder_files",
+    "formats",
+    "natural_sorted",
+    "open_source",
+    "register",
+    "source_sha256",
+    "source_size",
+]
+
+_LOADERS: dict[str, Callable[[], type[Source]]] = {}
+
+
+def register(format: str, loader: Callable[[], type[Source]]) -> None:
+    """Add a format; ``loader`` imports and returns its :class:`Source` class. Formats are
+    tried in registration order, so more specific layouts register first."""
+    _LOADERS[format] = loader
+
+
+def formats() -> list[str]:
+    """The registered format names, in detection order."""
+    return list(_LOADERS)
+
+
+def _zarr() -> type[Source]:
+    from skip_cli.sources.zarr import ZarrSource
+
+    return ZarrSource
+
+
+def _act() -> type[Source]:
+    from skip_cli.sources.act import ActSource
+
+    return ActSource
+
+
+def _hdf5() -> type[Source]:
+    from skip_cli.sources.hdf5 import Hdf5Source
+
+    return Hdf5Source
+
+
+register("zarr", _zarr)
+register("act", _act)
+register("hdf5", _hdf5)
+
+
+def detect(path: str | os.PathLike[str]) -> type[Source]:
+    """The :class:`Source` class that reads ``path``; a :class:`SourceError` when none does."""
+    p = Path(path)
+    if not p.exists():
+        raise SourceError("no such file or folder", file=str(path))
+    if p.is_dir() and not any(p.iterdir()):
+        raise SourceError("the folder is empty: no episodes to read", file=str(path))
+    if not os.access(p, os.R_OK):
+        raise SourceError("permission denied", file=str(path))
+    for loader in _LOADERS.values():
+        cls = loader()
+        if cls.sniff(p):
+            return cls
+    if (p / "meta" / "info.json").is_file():
+        hint = "a LeRobot dataset, which this version cannot read yet"
+    elif p.is_dir() and any(p.glob("*.mcap")):
+        hint = "MCAP files, which this version cannot read yet"
+    elif p.is_dir() and ((p / ".zgroup").is_file() or (p / "zarr.json").is_file()):
+        hint = "a zarr store without meta/episode_ends"
+    elif p.is_dir():
+        hint = "a folder with no episode_*.hdf5 files and no zarr meta/episode_ends"
+    else:
+        hint = "neither an HDF5 file nor a .zarr.zip"
+    raise SourceError(
+        f"unknown layout: {hint} (expected robomimic HDF5, an ACT folder of episode_*.hdf5, "
+        "or a Diffusion Policy zarr store)",
+        file=str(path),
+    )
+
+
+def open_source(path: str | os.PathLike[str], format: str | None = None) -> Source:
+    """Open ``path`` read-only, detecting its format unless ``format`` names one."""
+    if format is None:
+        return detect(path)(path)
+    if format not in _LOADERS:
+        raise SourceError(
+            f"unknown source format {format!r} (known: {', '.join(_LOADERS)})", file=str(path)
+        )
+    if not Path(path).exists():
+        raise SourceError("no such file or folder", file=str(path))
+    return _LOADERS[format]()(path)
+
+
+def folder_files(root: Path) -> list[tuple[str, int]]:
+    """``(relative/posix/path, size)`` of every file under ``root``, sorted by path."""
+    out = []
+    for dirpath, _dirs, files in os.walk(root):
+        for name in files:
+            full = Path(dirpath) / name
+            out.append((full.relative_to(root).as_posix(), full.stat().st_size))
+    return sorted(out)
+
+
+def source_size(path: str | os.PathLike[str]) -> int:
+    """Bytes of the file, or summed over a folder's files (SPEC section 5)."""
+    p = Path(path)
+    if p.is_dir():
+        return sum(size for _, size in folder_files(p))
+    return p.stat().st_size
+
+
+def source_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of the file's bytes; for a folder, of its sorted ``relative/path<TAB>size``
+    lines, each ended by a newline (SPEC section 5)."""
+    p = Path(path)
+    digest = hashlib.sha256()
+    if p.is_dir():
+        for rel, size in folder_files(p):
+            digest.update(f"{rel}\t{size}\n".encode())
+        return digest.hexdigest()
+    with p.open("rb") as f:
+        while block := f.read(1 << 22):
+            digest.update(block)
+    return digest.hexdigest()

@@ -1,0 +1,107 @@
+"""ACT / ALOHA: a folder of ``episode_*.hdf5`` files, each with ``/action`` (SPEC section 7).
+
+One file is one episode, named by its stem, in natural order; keys are paths inside the file
+(``action``, ``observations/qpos``). A single such file is read as a one-episode source.
+Errors name the episode's own file.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from skip_cli.sources.base import Array, Source, SourceError, natural_sorted
+from skip_cli.sources.hdf5 import is_hdf5_file, list_arrays, load, open_hdf5, read_dataset
+
+EPISODE_GLOB = "episode_*.hdf5"
+
+
+def _has_root_action(path: Path) -> bool:
+    """True for an HDF5 file with a root ``action`` dataset and no robomimic ``data`` group."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return isinstance(f.get("action"), h5py.Dataset) and "data" not in f
+    except OSError:
+        return False
+
+
+class ActSource(Source):
+    """A folder of ACT episode files (or one such file)."""
+
+    format = "act"
+    default_actions = ("action",)
+    default_eef = ()
+    default_gripper = ()
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        super().__init__(path)
+        root = Path(self.path)
+        if root.is_dir():
+            files = [p for p in root.glob(EPISODE_GLOB) if p.is_file()]
+            if not files:
+                raise SourceError(f"no {EPISODE_GLOB} files in the folder", file=self.path)
+            self._files = [root / name for name in natural_sorted([p.name for p in files])]
+        else:
+            self._files = [root]
+        self._names = [p.stem for p in self._files]
+        self._open_index = -1
+        self._open: Any = None
+
+    @classmethod
+    def sniff(cls, path: Path) -> bool:
+        if path.is_dir():
+            return any(p.is_file() for p in path.glob(EPISODE_GLOB))
+        return is_hdf5_file(path) and _has_root_action(path)
+
+    def episodes(self) -> list[str]:
+        return list(self._names)
+
+    def episode_file(self, episode: int) -> str:
+        """The path of the episode's file, as errors name it."""
+        return str(self._files[episode])
+
+    def error(
+        self, message: str, *, episode: int | None = None, key: str | None = None
+    ) -> SourceError:
+        file = self.path if episode is None else self.episode_file(episode)
+        name = None if episode is None else self._names[episode]
+        return SourceError(message, file=file, episode=name, key=key)
+
+    def _handle(self, episode: int) -> Any:
+        if self._open_index != episode:
+            self.close()
+            self._open = open_hdf5(self.episode_file(episode))
+            self._open_index = episode
+        return self._open
+
+    def _dataset(self, episode: int, key: str) -> Any:
+        try:
+            f = self._handle(episode)
+        except SourceError as e:
+            raise self.error(e.message, episode=episode) from None
+        dsid = read_dataset(f.id, key.lstrip("/").encode())
+        if dsid is False:
+            raise self.error("is a group, not an array", episode=episode, key=key)
+        return dsid
+
+    def has(self, episode: int, key: str) -> bool:
+        try:
+            return self._dataset(episode, key) is not None
+        except SourceError:
+            return False
+
+    def read_array(self, episode: int, key: str) -> Array | None:
+        dsid = self._dataset(episode, key)
+        return None if dsid is None else load(dsid)
+
+    def keys(self, episode: int) -> list[str]:
+        return list_arrays(self._handle(episode))
+
+    def close(self) -> None:
+        if self._open is not None:
+            self._open.close()
+        self._open = None
+        self._open_index = -1

@@ -1,0 +1,378 @@
+"""The small interface every dataset reader implements, and the rules they share.
+
+A :class:`Source` lists its episodes (names in source order) and reads one episode's arrays
+by key. :meth:`Source.read` turns a :class:`KeySelection` (the ``--actions``, ``--eef``,
+``--gripper`` selectors, or the format's defaults) into the :class:`EpisodeSignals` the
+labeling functions take, applying the fallbacks of SPEC sections 1 and 7 (binary-like last
+action column, finger-joint gripper keys reduced to one column) and the input checks of
+SPEC section 6 (missing keys, wrong ranks, non-numbers, empty episodes, NaN or Inf), each
+failing with a :class:`SourceError` that names the file, the episode and the key.
+
+A new format subclasses :class:`Source`, implements :meth:`Source.sniff`,
+:meth:`Source.episodes` and :meth:`Source.read_array` (and :meth:`Source.keys` for helpful
+messages), and registers itself with :func:`skip_cli.sources.register`.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, ClassVar
+
+import numpy as np
+
+from skip_cli.exceptions import DataError
+from skip_cli.selectors import Columns, Selector
+
+Array = np.ndarray[Any, Any]
+
+BINARY_RANGE_MIN = 1e-6
+"""A column whose max - min is at most this is constant, not a gripper (SPEC section 1)."""
+BINARY_BAND = 0.05
+"""Values within this fraction of the range from the min or the max count as an end value."""
+BINARY_SHARE = 0.95
+"""The share of end values that makes a column binary-like."""
+
+FINGER_JOINT_KEYS = re.compile(r"^(robot\d+_)?gripper_(qpos|pos)$")
+"""Gripper keys whose two columns are the finger joints of one gripper (robomimic
+``robot0_gripper_qpos``, Isaac Lab ``gripper_pos``): reduced to their mean absolute value."""
+
+
+class SourceError(DataError):
+    """Bad input: one line that names the file, the episode and the key where they are known."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        episode: str | None = None,
+        key: str | None = None,
+    ) -> None:
+        self.message = message
+        self.file = file
+        self.episode = episode
+        self.key = key
+        super().__init__(self._line())
+
+    def _line(self) -> str:
+        parts = []
+        if self.file is not None:
+            parts.append(self.file)
+        if self.episode is not None:
+            parts.append(f"episode {self.episode}")
+        if self.key is not None:
+            parts.append(f"key {self.key}")
+        parts.append(self.message)
+        return ": ".join(parts)
+
+    def __str__(self) -> str:
+        return self._line()
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Pickled across worker processes: keep every field, not only the message.
+        return (
+            _rebuild_source_error,
+            (self.message, self.file, self.episode, self.key),
+        )
+
+
+def _rebuild_source_error(
+    message: str, file: str | None, episode: str | None, key: str | None
+) -> SourceError:
+    return SourceError(message, file=file, episode=episode, key=key)
+
+
+@dataclass(frozen=True)
+class KeySelection:
+    """Which arrays give a, p and g: a selector each, or None for the format's default."""
+
+    actions: Selector | None = None
+    eef: Selector | None = None
+    gripper: Selector | None = None
+    dims: Columns | None = None
+    """Action columns used for the spectrum only (``--dims``); all when None."""
+
+    @staticmethod
+    def parse(
+        actions: str | None = None,
+        eef: str | None = None,
+        gripper: str | None = None,
+        dims: str | None = None,
+    ) -> KeySelection:
+        """Parse the command-line strings; raises :class:`~skip_cli.ParameterError`."""
+        from skip_cli.selectors import parse_dims
+
+        return KeySelection(
+            actions=None if actions is None else Selector.parse(actions),
+            eef=None if eef is None else Selector.parse(eef),
+            gripper=None if gripper is None else Selector.parse(gripper),
+            dims=parse_dims(dims),
+        )
+
+
+@dataclass(frozen=True)
+class EpisodeSignals:
+    """One episode's signals as SPEC section 1 names them, and the selectors that gave them."""
+
+    name: str
+    actions: Array
+    """The full actions (T, d): all columns the actions selector took."""
+    positions: Array | None
+    """End-effector positions (T, m), or None."""
+    gripper: Array | None
+    """Gripper signal (T, k), or None."""
+    keys: dict[str, str | None] = field(default_factory=dict)
+    """The selectors that gave ``actions``, ``eef`` and ``gripper`` (None where absent)."""
+
+    @property
+    def frames(self) -> int:
+        return int(self.actions.shape[0])
+
+    def spectrum_actions(self, dims: Columns | None) -> Array:
+        """The action columns used for the spectrum (``--dims``), as (T, k)."""
+        if dims is None:
+            return self.actions
+        cols = dims.resolve(self.actions.shape[1])
+        return self.actions[:, cols]
+
+
+def binary_like(column: Array) -> bool:
+    """SPEC section 1: range above 1e-6 and >= 95% of values within 5% of it from an end."""
+    col = np.asarray(column, dtype=np.float64).reshape(-1)
+    if col.size == 0 or not np.isfinite(col).all():
+        return False
+    lo = float(col.min())
+    hi = float(col.max())
+    span = hi - lo
+    if not span > BINARY_RANGE_MIN:
+        return False
+    band = BINARY_BAND * span
+    near = (col - lo <= band) | (hi - col <= band)
+    return bool(near.mean() >= BINARY_SHARE)
+
+
+def natural_key(name: str) -> tuple[Any, ...]:
+    """Sort key that puts ``demo_2`` before ``demo_10``."""
+    return tuple(
+        (0, int(part), "") if part.isdigit() else (1, 0, part)
+        for part in re.split(r"(\d+)", name)
+        if part
+    )
+
+
+def natural_sorted(names: Sequence[str]) -> list[str]:
+    """``names`` in natural order (never by range: Isaac Lab names have gaps)."""
+    return sorted(names, key=natural_key)
+
+
+class Source(ABC):
+    """A dataset of episodes, opened read-only.
+
+    Subclasses set :attr:`format` and the default keys, and implement :meth:`sniff`,
+    :meth:`episodes` and :meth:`read_array`. Sources are opened inside each worker process
+    (never shared across ``fork``) and are context managers.
+    """
+
+    format: ClassVar[str] = ""
+    """Short name written to the labels' ``source.format`` attribute."""
+    default_actions: ClassVar[tuple[str, ...]] = ()
+    """Keys tried in turn for the actions."""
+    default_eef: ClassVar[tuple[str, ...]] = ()
+    """Keys tried in turn for the end-effector positions (absent when none exists)."""
+    default_gripper: ClassVar[tuple[str, ...]] = ()
+    """Keys tried in turn for the gripper, before the binary-like last action column."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = str(path)
+        """The path as the user gave it."""
+
+    # -- what a format implements ------------------------------------------------------
+
+    @classmethod
+    @abstractmethod
+    def sniff(cls, path: Path) -> bool:
+        """True when ``path`` looks like this format (cheap: no full parse)."""
+
+    @abstractmethod
+    def episodes(self) -> list[str]:
+        """Episode names in source order (SPEC section 5)."""
+
+    @abstractmethod
+    def read_array(self, episode: int, key: str) -> Array | None:
+        """The raw array stored under ``key`` for the episode at position ``episode``, or
+        None when the episode has no such key. Raises :class:`SourceError` when the key
+        exists but cannot be read as an array."""
+
+    def keys(self, episode: int) -> list[str]:
+        """The array keys this episode holds, for error messages (may be empty)."""
+        return []
+
+    def filter(self, filter_key: str) -> list[int]:
+        """Positions of the episodes a filter key lists (robomimic ``mask/K``)."""
+        raise SourceError(
+            f"--filter-key applies to robomimic HDF5 files (mask/K); this source is {self.format}",
+            file=self.path,
+        )
+
+    def close(self) -> None:  # noqa: B027 - formats without handles need not override it
+        """Release file handles; the source may be reopened by creating a new one."""
+
+    def __enter__(self) -> Source:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- shared behaviour --------------------------------------------------------------
+
+    def error(
+        self, message: str, *, episode: int | None = None, key: str | None = None
+    ) -> SourceError:
+        """A :class:`SourceError` naming this file and, where given, the episode and key."""
+        name = None if episode is None else self.episode_name(episode)
+        return SourceError(message, file=self.path, episode=name, key=key)
+
+    def episode_name(self, episode: int) -> str:
+        return self.episodes()[episode]
+
+    def read(self, episode: int, selection: KeySelection | None = None) -> EpisodeSignals:
+        """The signals of the episode at position ``episode`` (SPEC sections 1 and 7)."""
+        sel = selection or KeySelection()
+        actions_sel = sel.actions or self._default(episode, self.default_actions, "actions")
+        actions, raw_width = self._take(episode, actions_sel, "actions")
+        frames = actions.shape[0]
+        if frames == 0:
+            raise self.error(
+                "the episode is empty (no frames)", episode=episode, key=str(actions_sel)
+            )
+        if sel.dims is not None:
+            try:
+                sel.dims.resolve(actions.shape[1])
+            except ValueError as e:
+                raise self.error(
+                    f"--dims {sel.dims}: {e}", episode=episode, key=str(actions_sel)
+                ) from None
+
+        eef_sel = sel.eef or self._first_present(episode, self.default_eef)
+        positions = None
+        if eef_sel is not None:
+            positions, _ = self._take(episode, eef_sel, "eef", frames=frames)
+
+        gripper_sel = sel.gripper or self._first_present(episode, self.default_gripper)
+        gripper = None
+        if gripper_sel is not None:
+            gripper, _ = self._take(episode, gripper_sel, "gripper", frames=frames)
+            if gripper.shape[1] == 2 and FINGER_JOINT_KEYS.match(
+                gripper_sel.path.rsplit("/", 1)[-1]
+            ):
+                gripper = np.abs(gripper.astype(np.float64)).mean(axis=1, keepdims=True)
+        elif binary_like(actions[:, -1]):
+            gripper = actions[:, -1:]
+            gripper_sel = _last_column(actions_sel, raw_width)
+
+        return EpisodeSignals(
+            name=self.episode_name(episode),
+            actions=actions,
+            positions=positions,
+            gripper=gripper,
+            keys={
+                "actions": str(actions_sel),
+                "eef": None if eef_sel is None else str(eef_sel),
+                "gripper": None if gripper_sel is None else str(gripper_sel),
+            },
+        )
+
+    def frames(self, episode: int, selection: KeySelection | None = None) -> int:
+        """The episode's frame count (a format may answer from metadata alone)."""
+        return self.read(episode, selection).frames
+
+    def _default(self, episode: int, candidates: tuple[str, ...], what: str) -> Selector:
+        found = self._first_present(episode, candidates)
+        if found is None:
+            held = self.keys(episode)
+            hint = f" (it holds: {', '.join(held)})" if held else ""
+            raise self.error(
+                f"no {what} found{hint}; choose an array with --{what}",
+                episode=episode,
+                key=" or ".join(candidates) if candidates else what,
+            )
+        return found
+
+    def _first_present(self, episode: int, candidates: tuple[str, ...]) -> Selector | None:
+        for key in candidates:
+            if self.has(episode, key):
+                return Selector(key)
+        return None
+
+    def has(self, episode: int, key: str) -> bool:
+        """True when the episode holds an array under ``key``."""
+        return key in self.keys(episode)
+
+    def _take(
+        self,
+        episode: int,
+        sel: Selector,
+        what: str,
+        *,
+        frames: int | None = None,
+    ) -> tuple[Array, int]:
+        """The selected (T, k) array and the column count of the stored array."""
+        key = str(sel)
+        raw = self.read_array(episode, sel.path)
+        if raw is None:
+            held = self.keys(episode)
+            hint = f" (it holds: {', '.join(held)})" if held else ""
+            raise self.error(f"no such array for --{what}{hint}", episode=episode, key=sel.path)
+        arr = np.asarray(raw)
+        if arr.dtype.kind not in "fiub":
+            raise self.error(
+                f"{what} must hold numbers, got dtype {arr.dtype}", episode=episode, key=key
+            )
+        if arr.ndim not in (1, 2):
+            raise self.error(
+                f"{what} must have shape (T,) or (T, d), got rank {arr.ndim} {tuple(arr.shape)}",
+                episode=episode,
+                key=key,
+            )
+        width = 1 if arr.ndim == 1 else int(arr.shape[1])
+        try:
+            arr = sel.take(arr)
+        except ValueError as e:
+            raise self.error(f"{what} {e}", episode=episode, key=key) from None
+        if arr.shape[1] == 0:
+            raise self.error(f"{what} has no columns", episode=episode, key=key)
+        if frames is not None and arr.shape[0] != frames:
+            raise self.error(
+                f"{what} has {arr.shape[0]} frames but the actions have {frames}",
+                episode=episode,
+                key=key,
+            )
+        if arr.dtype.kind == "f":
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                t, c = (int(i) for i in np.argwhere(bad)[0])
+                raise self.error(
+                    f"{what} holds a non-finite value (NaN or Inf) at frame {t}, column {c}",
+                    episode=episode,
+                    key=key,
+                )
+        return arr, width
+
+
+def _last_column(actions_sel: Selector, width: int) -> Selector:
+    """The selector of the last column the actions selector took."""
+    if actions_sel.columns is None:
+        return Selector(actions_sel.path, Columns(indices=(-1,)))
+    last = actions_sel.columns.resolve(width)[-1]
+    return Selector(actions_sel.path, Columns(indices=(last,)))

@@ -1,0 +1,193 @@
+"""robomimic / robosuite / Isaac Lab HDF5: a ``data`` group of episode groups (SPEC section 7).
+
+Episodes are ``data/<name>`` in natural order (``demo_2`` before ``demo_10``; Isaac Lab names
+have gaps); keys are paths inside the episode group (``actions``, ``obs/robot0_eef_pos``).
+The robosuite v0 layout (``states`` and per-signal arrays such as ``joint_velocities`` but
+no ``actions``) is read through selectors: ``--actions joint_velocities
+--gripper gripper_actuations``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from skip_cli.sources.base import Array, Source, SourceError, natural_sorted
+
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def is_hdf5_file(path: Path) -> bool:
+    """True for a file carrying the HDF5 signature (at 0 or after a user block)."""
+    if not path.is_file():
+        return False
+    try:
+        with path.open("rb") as f:
+            for offset in (0, 512, 1024, 2048, 4096):
+                f.seek(offset)
+                if f.read(8) == HDF5_SIGNATURE:
+                    return True
+    except OSError:
+        return False
+    return False
+
+
+def open_hdf5(path: str) -> Any:
+    """``h5py.File(path, "r")``, or a :class:`SourceError` naming the file."""
+    import h5py
+
+    try:
+        return h5py.File(path, "r")
+    except FileNotFoundError:
+        raise SourceError("no such file", file=path) from None
+    except OSError as e:
+        reason = str(e).split("(", 1)[-1].rstrip(")") if "(" in str(e) else str(e)
+        raise SourceError(
+            f"cannot read as HDF5 (truncated or damaged?): {reason}", file=path
+        ) from None
+
+
+def read_dataset(fid: Any, path: bytes) -> Any:
+    """The low-level dataset id at ``path``, None when absent, ``False`` for a group.
+
+    The low-level API halves the per-episode cost of h5py's high-level indexing.
+    """
+    import h5py
+
+    try:
+        return h5py.h5d.open(fid, path)
+    except KeyError as e:
+        return False if "not a dataset" in str(e) else None
+
+
+def load(dsid: Any) -> Array:
+    """Read a whole dataset through its low-level id.
+
+    Arrays that cannot be signals (strings, compounds, images) are not read: an empty
+    array of the same dtype and shape lets the caller report them.
+    """
+    import h5py
+
+    if dsid.dtype.kind not in "fiub" or len(dsid.shape) not in (1, 2):
+        return np.empty(dsid.shape, dtype=dsid.dtype if dsid.dtype.kind != "O" else object)
+    out = np.empty(dsid.shape, dtype=dsid.dtype)
+    if out.size:
+        dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+    return out
+
+
+def list_arrays(group: Any) -> list[str]:
+    """Paths of the datasets under ``group``, for error messages."""
+    import h5py
+
+    found: list[str] = []
+
+    def visit(name: str, obj: Any) -> None:
+        if isinstance(obj, h5py.Dataset):
+            found.append(name)
+
+    group.visititems(visit)
+    return sorted(found)
+
+
+class Hdf5Source(Source):
+    """A robomimic-style HDF5 file."""
+
+    format = "hdf5"
+    default_actions = ("actions",)
+    default_eef = ("obs/robot0_eef_pos", "obs/eef_pos")
+    default_gripper = ()
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        super().__init__(path)
+        import h5py
+
+        self._file = open_hdf5(self.path)
+        data = self._file.get("data")
+        if not isinstance(data, h5py.Group):
+            top = ", ".join(sorted(self._file.keys())) or "nothing"
+            self._file.close()
+            raise SourceError(
+                f"no 'data' group of episodes (robomimic layout); the file holds: {top}",
+                file=self.path,
+            )
+        self._names = natural_sorted([k for k, v in data.items() if isinstance(v, h5py.Group)])
+        if not self._names:
+            self._file.close()
+            raise SourceError("the 'data' group holds no episodes", file=self.path)
+        self._fid = self._file.id
+        self._cache: dict[tuple[int, str], Any] = {}
+
+    @classmethod
+    def sniff(cls, path: Path) -> bool:
+        return is_hdf5_file(path)
+
+    def episodes(self) -> list[str]:
+        return list(self._names)
+
+    def _dataset(self, episode: int, key: str) -> Any:
+        hit = self._cache.get((episode, key))
+        if hit is not None:
+            return hit
+        if len(self._cache) > 16:
+            self._cache.clear()
+        path = f"data/{self._names[episode]}/{key.lstrip('/')}".encode()
+        dsid = read_dataset(self._fid, path)
+        if dsid is False:
+            raise self.error("is a group, not an array", episode=episode, key=key)
+        if dsid is not None:
+            self._cache[(episode, key)] = dsid
+        return dsid
+
+    def has(self, episode: int, key: str) -> bool:
+        try:
+            return self._dataset(episode, key) is not None
+        except SourceError:
+            return False
+
+    def read_array(self, episode: int, key: str) -> Array | None:
+        dsid = self._dataset(episode, key)
+        if dsid is None:
+            return None
+        self._cache.pop((episode, key), None)
+        return load(dsid)
+
+    def keys(self, episode: int) -> list[str]:
+        return list_arrays(self._file["data"][self._names[episode]])
+
+    def filter(self, filter_key: str) -> list[int]:
+        import h5py
+
+        mask = self._file.get("mask")
+        if not isinstance(mask, h5py.Group):
+            raise SourceError(
+                "no 'mask' group, so no filter keys", file=self.path, key=f"mask/{filter_key}"
+            )
+        if filter_key not in mask:
+            have = ", ".join(sorted(mask.keys())) or "none"
+            raise SourceError(
+                f"no such filter key (the file has: {have})",
+                file=self.path,
+                key=f"mask/{filter_key}",
+            )
+        listed = [
+            v.decode() if isinstance(v, bytes) else str(v)
+            for v in np.asarray(mask[filter_key][()]).reshape(-1)
+        ]
+        position = {name: i for i, name in enumerate(self._names)}
+        missing = [name for name in listed if name not in position]
+        if missing:
+            raise SourceError(
+                f"lists episodes the data group lacks: {', '.join(missing[:5])}",
+                file=self.path,
+                key=f"mask/{filter_key}",
+            )
+        return sorted({position[name] for name in listed})
+
+    def close(self) -> None:
+        self._cache.clear()
+        if getattr(self, "_file", None) is not None:
+            self._file.close()
