@@ -1,15 +1,19 @@
 # skip-cli: `make check` installs what the tests need and runs every check CI runs.
 PYTHON ?= python3
 PY_DIRS := python tests benchmarks fixtures examples
+# torch from PyPI is a multi-GB CUDA build: one exact version, installed before the extras.
+TORCH ?= torch==2.15.0
+EXTRAS ?= cli,lerobot,mcap,view,train,bench,dev
 
 .PHONY: help dev check lint-rust test-rust lint-python test-python bench
 
 help:  ## List the targets.
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
 
-dev:  ## Build the extension (release) and install the package with the test extras.
+dev:  ## Build the extension (release) and install the package with every extra the tests use.
 	$(PYTHON) -m pip install -q --upgrade pip
-	$(PYTHON) -m pip install -q -e '.[cli,lerobot,dev]'
+	$(PYTHON) -m pip install -q '$(TORCH)'
+	$(PYTHON) -m pip install -q -e '.[$(EXTRAS)]'
 
 lint-rust:  ## rustfmt and clippy (pedantic, warnings are errors) on both crates.
 	cargo fmt --all --check
@@ -30,4 +34,6 @@ test-python:  ## pytest: golden vectors, real data, API, CLI.
 check: dev lint-rust test-rust lint-python test-python  ## Everything, from a fresh clone.
 
 bench:  ## The speed benchmarks (not tests; they print ratios against baselines).
+	cargo bench -p msk-core
 	$(PYTHON) benchmarks/bench_core.py
+	$(PYTHON) benchmarks/bench_annotate.py
