@@ -114,7 +114,10 @@ class Selector:
             if open_at <= 0:
                 raise ParameterError(f"selector {text!r} has no path before its '['")
             path = raw[:open_at].rstrip()
-            columns = Columns.parse(raw[open_at + 1 : -1])
+            try:
+                columns = Columns.parse(raw[open_at + 1 : -1])
+            except ParameterError as e:
+                raise ParameterError(f"selector {text!r}: {e}") from None
         if "[" in path or "]" in path:
             raise ParameterError(f"selector {text!r} has unbalanced brackets")
         return Selector(path=path, columns=columns)

@@ -106,13 +106,24 @@ class KeySelection:
         dims: str | None = None,
     ) -> KeySelection:
         """Parse the command-line strings; raises :class:`~skip_cli.ParameterError`."""
+        from skip_cli.exceptions import ParameterError
         from skip_cli.selectors import parse_dims
 
+        def parse(option: str, text: str | None) -> Selector | None:
+            try:
+                return None if text is None else Selector.parse(text)
+            except ParameterError as e:
+                raise ParameterError(f"--{option}: {e}") from None
+
+        try:
+            columns = parse_dims(dims)
+        except ParameterError as e:
+            raise ParameterError(f"--dims: {e}") from None
         return KeySelection(
-            actions=None if actions is None else Selector.parse(actions),
-            eef=None if eef is None else Selector.parse(eef),
-            gripper=None if gripper is None else Selector.parse(gripper),
-            dims=parse_dims(dims),
+            actions=parse("actions", actions),
+            eef=parse("eef", eef),
+            gripper=parse("gripper", gripper),
+            dims=columns,
         )
 
 

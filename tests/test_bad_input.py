@@ -1,0 +1,304 @@
+"""Bad input (SPEC section 6): one line naming file, episode and key, exit 2, no traceback,
+nothing written, the input byte-identical."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from fixtures.make_fixtures import make_bad, make_fixtures
+from skip_cli.commands.annotate import app
+from tests.conftest import DATA, REPO, need
+
+
+@pytest.fixture(scope="module")
+def fx(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return make_fixtures(tmp_path_factory.mktemp("fixtures"))
+
+
+def fingerprint(path: Path) -> dict[str, str]:
+    """SHA-256 of every file at or under ``path`` (empty when it does not exist)."""
+    if path.is_file():
+        return {path.name: hashlib.sha256(path.read_bytes()).hexdigest()}
+    if not path.exists():
+        return {}
+    return {
+        str(p.relative_to(path)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(path.rglob("*"))
+        if p.is_file()
+    }
+
+
+def refused(source: Path, *args: object, out: Path, names: tuple[str, ...]) -> str:
+    """Run the CLI on bad input; check every rule of SPEC section 6; return the error line."""
+    before = fingerprint(source)
+    result = CliRunner().invoke(
+        app, [str(source), "--out", str(out), "--workers", "1", *map(str, args)]
+    )
+    assert result.exit_code == 2, result.output + result.stderr
+    assert result.stdout == ""
+    line = result.stderr.strip()
+    assert "\n" not in line, line
+    assert line.startswith("skip-annotate: error: "), line
+    assert "Traceback" not in result.stderr
+    for name in names:
+        assert name in line, (name, line)
+    assert not out.exists(), "an output was written"
+    assert not Path(str(out) + ".partial").exists(), "a partial output was left"
+    assert fingerprint(source) == before, "the input changed"
+    return line
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    refused(tmp_path / "nope.hdf5", out=tmp_path / "o.zarr", names=("nope.hdf5", "no such file"))
+
+
+@pytest.mark.parametrize(
+    ("kind", "names"),
+    [
+        ("truncated", ("bad.hdf5", "truncated")),
+        ("not_hdf5", ("bad.hdf5", "unknown layout")),
+        ("nan", ("bad.hdf5", "episode demo_1", "key actions", "NaN", "frame 7, column 2")),
+        ("inf", ("bad.hdf5", "episode demo_1", "key actions", "Inf", "frame 9, column 0")),
+        ("empty", ("bad.hdf5", "episode demo_1", "key actions", "empty")),
+        ("rank3", ("bad.hdf5", "episode demo_1", "key actions", "rank 3")),
+        ("strings", ("bad.hdf5", "episode demo_1", "key actions", "numbers")),
+    ],
+)
+def test_broken_hdf5(kind: str, names: tuple[str, ...], tmp_path: Path) -> None:
+    bad = make_bad(tmp_path / "bad.hdf5", kind)
+    refused(bad, out=tmp_path / "o.zarr", names=names)
+
+
+def test_file_with_no_actions_real(tmp_path: Path) -> None:
+    path = need(DATA / "robosuite-v0-BaxterLift" / "demo.hdf5")
+    line = refused(
+        path, out=tmp_path / "o.zarr", names=(str(path), "episode demo_1", "key actions", "states")
+    )
+    assert "--actions" in line
+
+
+def test_file_with_no_actions_fixture(fx: dict[str, Path], tmp_path: Path) -> None:
+    refused(
+        fx["robosuite_v0"],
+        out=tmp_path / "o.zarr",
+        names=("robosuite_v0.hdf5", "demo_1", "joint_velocities"),
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "names"),
+    [
+        (("--eef", "obs/nope"), ("episode demo_0", "key obs/nope", "no such array")),
+        (("--actions", "nothing"), ("episode demo_0", "key nothing")),
+        (("--actions", "actions[0:9]"), ("episode demo_0", "key actions[0:9]", "out of range")),
+        (("--gripper", "actions[7]"), ("episode demo_0", "key actions[7]", "out of range")),
+        (("--eef", "obs/agentview_image"), ("episode demo_0", "key obs/agentview_image", "rank 4")),
+        (("--dims", "5:9"), ("episode demo_0", "--dims", "out of range")),
+    ],
+)
+def test_selector_that_names_nothing(
+    args: tuple[str, ...], names: tuple[str, ...], fx: dict[str, Path], tmp_path: Path
+) -> None:
+    refused(fx["robomimic"], *args, out=tmp_path / "o.zarr", names=("robomimic.hdf5", *names))
+
+
+def test_selector_in_a_zarr_store(fx: dict[str, Path], tmp_path: Path) -> None:
+    refused(
+        fx["pusht_v2"],
+        "--eef",
+        "data/state[5]",
+        out=tmp_path / "o.zarr",
+        names=("pusht_v2.zarr", "episode episode_0", "key data/state[5]", "out of range"),
+    )
+
+
+def test_empty_folder(tmp_path: Path) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    refused(empty, out=tmp_path / "o.zarr", names=("empty", "empty"))
+
+
+def test_unknown_folder_layout(tmp_path: Path) -> None:
+    folder = tmp_path / "stuff"
+    folder.mkdir()
+    (folder / "readme.txt").write_text("hello")
+    refused(folder, out=tmp_path / "o.zarr", names=("stuff", "unknown layout"))
+
+
+def test_empty_episode_in_a_zarr_store(tmp_path: Path) -> None:
+    import zarr
+
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
+    root.create_array("data/action", data=np.random.default_rng(0).normal(size=(40, 2)))
+    root.create_array("meta/episode_ends", data=np.array([20, 20, 40]))
+    refused(
+        tmp_path / "s.zarr", out=tmp_path / "o.zarr", names=("s.zarr", "episode episode_1", "empty")
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "names"),
+    [
+        (("--window", "1"), ("window", "at least 2")),
+        (("--q", "1.5"), ("q", "[0, 1]")),
+        (("--bend-q", "-0.1"), ("bend_q",)),
+        (("--exclude-head", "1"), ("exclude_head",)),
+        (("--min-len", "-1"), ("min_len",)),
+        (("--keyframe-radius", "-2"), ("keyframe_radius",)),
+        (("--stop-frac", "nan"), ("stop_frac",)),
+        (("--labeler", "oracle"), ("unknown labeler", "oracle")),
+        (("--workers", "0"), ("--workers",)),
+        (("--labeler", "external"), ("--external",)),
+        (("--filter-key", "test"), ("mask/test", "train, valid")),
+        (("--episodes", "0:9"), ("0:9", "out of range")),
+        (("--episodes", "demo_99"), ("demo_99",)),
+        (("--actions", "actions[1:"), ("--actions", "actions[1:", "unbalanced")),
+        (("--gripper", "actions[x]"), ("--gripper", "actions[x]")),
+        (("--dims", "a:b"), ("--dims", "a:b")),
+    ],
+)
+def test_out_of_range_parameters(
+    args: tuple[str, ...], names: tuple[str, ...], fx: dict[str, Path], tmp_path: Path
+) -> None:
+    refused(fx["robomimic"], *args, out=tmp_path / "o.zarr", names=names)
+
+
+def _masks(fx: dict[str, Path]) -> dict[str, np.ndarray]:
+    with h5py.File(fx["robomimic"], "r") as f:
+        return {n: np.zeros(len(f["data"][n]["actions"]), dtype=np.uint8) for n in f["data"]}
+
+
+@pytest.mark.parametrize(
+    ("make", "names"),
+    [
+        (
+            lambda m: {**m, "demo_2": m["demo_2"][:-3]},
+            ("masks.npz", "episode demo_2", "107 entries", "110 frames"),
+        ),
+        (
+            lambda m: {**m, "demo_1": np.full(len(m["demo_1"]), 2)},
+            ("masks.npz", "episode demo_1", "holds 2"),
+        ),
+        (
+            lambda m: {k: v for k, v in m.items() if k != "demo_10"},
+            ("masks.npz", "episode demo_10", "no mask"),
+        ),
+    ],
+)
+def test_external_npz_of_wrong_length_or_values(
+    make: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]],
+    names: tuple[str, ...],
+    fx: dict[str, Path],
+    tmp_path: Path,
+) -> None:
+    np.savez(tmp_path / "masks.npz", **make(_masks(fx)))
+    refused(
+        fx["robomimic"],
+        "--labeler",
+        "external",
+        "--external",
+        tmp_path / "masks.npz",
+        out=tmp_path / "o.zarr",
+        names=names,
+    )
+
+
+def test_external_npy_of_wrong_length(fx: dict[str, Path], tmp_path: Path) -> None:
+    np.save(tmp_path / "masks.npy", np.zeros(349, dtype=np.uint8))
+    refused(
+        fx["robomimic"],
+        "--labeler",
+        "external",
+        "--external",
+        tmp_path / "masks.npy",
+        out=tmp_path / "o.zarr",
+        names=("masks.npy", "349 entries", "350 frames"),
+    )
+
+
+def test_external_file_missing_or_unused(fx: dict[str, Path], tmp_path: Path) -> None:
+    refused(
+        fx["robomimic"],
+        "--labeler",
+        "external",
+        "--external",
+        tmp_path / "none.npz",
+        out=tmp_path / "o.zarr",
+        names=("none.npz", "no such"),
+    )
+    np.savez(tmp_path / "m.npz", **_masks(fx))
+    refused(
+        fx["robomimic"],
+        "--external",
+        tmp_path / "m.npz",
+        out=tmp_path / "o.zarr",
+        names=("--labeler external",),
+    )
+
+
+def test_existing_output_without_overwrite(fx: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "labels.zarr"
+    out.mkdir()
+    (out / "precious").write_text("keep me")
+    before = fingerprint(out)
+    result = CliRunner().invoke(app, [str(fx["robomimic"]), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 2
+    line = result.stderr.strip()
+    assert "\n" not in line and str(out) in line and "--overwrite" in line
+    assert fingerprint(out) == before
+    assert not Path(str(out) + ".partial").exists()
+
+
+def test_output_inside_the_source_is_refused(fx: dict[str, Path], tmp_path: Path) -> None:
+    store = tmp_path / "umi.zarr"
+    shutil.copytree(fx["umi_v3"], store)
+    refused(store, out=store / "labels.zarr", names=("inside",))
+
+
+def test_error_in_a_worker_process_leaves_nothing(tmp_path: Path) -> None:
+    """A bad last episode, found by a spawned worker: same line, exit 2, no output."""
+    path = tmp_path / "late.hdf5"
+    with h5py.File(path, "w") as f:
+        rng = np.random.default_rng(3)
+        for i in range(12):
+            a = rng.normal(size=(30, 3))
+            if i == 11:
+                a[4, 1] = np.nan
+            f[f"data/demo_{i}/actions"] = a
+    before = fingerprint(path)
+    out = tmp_path / "o.zarr"
+    env = {**os.environ, "PYTHONPATH": str(REPO / "python")}
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "skip_cli.commands.annotate",
+            str(path),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+    )
+    assert proc.returncode == 2
+    line = proc.stderr.strip()
+    assert "\n" not in line and "Traceback" not in line
+    for name in ("late.hdf5", "episode demo_11", "key actions", "frame 4, column 1"):
+        assert name in line, (name, line)
+    assert not out.exists() and not Path(str(out) + ".partial").exists()
+    assert fingerprint(path) == before

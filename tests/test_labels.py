@@ -1,0 +1,303 @@
+"""labels.zarr schema v1 (SPEC section 5): the writer, the attributes, and ``labels.open``."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+import skip_cli
+from fixtures.make_fixtures import make_fixtures
+from skip_cli import labels
+from skip_cli.commands.annotate import app
+from skip_cli.sources import SourceError
+from tests.conftest import assert_exact
+
+
+@pytest.fixture(scope="module")
+def fx(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return make_fixtures(tmp_path_factory.mktemp("fixtures"))
+
+
+def annotate(*args: object) -> None:
+    result = CliRunner().invoke(app, [str(a) for a in args] + ["--quiet", "--workers", "1"])
+    assert result.exit_code == 0, result.output + result.stderr
+
+
+@pytest.fixture(scope="module")
+def store(fx: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("labels") / "labels.zarr"
+    annotate(fx["robomimic"], "--out", out)
+    return out
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"not strict JSON: {name}")
+
+
+def test_group_is_zarr_v3_with_strict_json(store: Path) -> None:
+    meta = json.loads((store / "zarr.json").read_text(), parse_constant=_reject_constant)
+    assert meta["zarr_format"] == 3
+    assert meta["node_type"] == "group"
+    for sub in ("key", "episodes/name", "segments/bounds"):
+        assert json.loads((store / sub / "zarr.json").read_text())["zarr_format"] == 3
+
+
+def test_names_use_the_vlen_utf8_codec(store: Path) -> None:
+    meta = json.loads((store / "episodes" / "name" / "zarr.json").read_text())
+    assert meta["data_type"] == "string"
+    assert meta["codecs"][0]["name"] == "vlen-utf8"
+
+
+def test_arrays_dtypes_and_shapes(store: Path) -> None:
+    lab = labels.open(store)
+    n = lab.frames
+    assert n == 350
+    want = {
+        "key": (np.bool_, (n,)),
+        "ratio": (np.float32, (n,)),
+        "bend": (np.float32, (n,)),
+        "keyframe": (np.bool_, (n,)),
+        "next_key_start": (np.int64, (n,)),
+        "t_star": (np.int64, (n,)),
+        "episodes/ends": (np.int64, (4,)),
+        "episodes/threshold": (np.float64, (4,)),
+        "segments/ends": (np.int64, (4,)),
+    }
+    for name, (dtype, shape) in want.items():
+        arr = lab.array(name)
+        assert arr.dtype == dtype, name
+        assert arr.shape == shape, name
+    bounds = lab.array("segments/bounds")
+    assert bounds.dtype == np.int64 and bounds.shape == (int(lab.array("segments/ends")[-1]), 2)
+    assert [str(s) for s in lab.array("episodes/name")] == ["demo_0", "demo_1", "demo_2", "demo_10"]
+
+
+def test_attribute_key_sets_are_the_documented_ones(store: Path) -> None:
+    attrs = labels.open(store).attrs
+    assert set(attrs) == set(labels.ATTR_KEYS)
+    assert set(attrs["params"]) == set(labels.PARAM_KEYS)
+    assert set(attrs["source"]) == set(labels.SOURCE_KEYS) == {"path", "format", "size", "sha256"}
+    assert set(attrs["keys"]) == set(labels.KEYS_KEYS) == {"actions", "eef", "gripper", "dims"}
+    assert set(attrs["stats"]) == set(labels.STATS_KEYS)
+    assert attrs["schema"] == "skip-labels/1"
+    assert attrs["tool"] == {"name": "skip-cli", "version": skip_cli.__version__}
+    assert attrs["labeler"] == "msk"
+    # every labeling keyword of the Python API is recorded, resolved
+    assert {k: attrs["params"][k] for k in ("window", "q", "min_len", "use_bend", "labeler")} == {
+        "window": 16,
+        "q": 0.75,
+        "min_len": 3,
+        "use_bend": True,
+        "labeler": "msk",
+    }
+    assert attrs["params"]["external"] is None and attrs["params"]["episodes"] is None
+
+
+def test_source_attribute_of_a_file(store: Path, fx: dict[str, Path]) -> None:
+    src = labels.open(store).source
+    assert src["path"] == str(fx["robomimic"])
+    assert src["format"] == "hdf5"
+    assert src["size"] == fx["robomimic"].stat().st_size
+    assert src["sha256"] == hashlib.sha256(fx["robomimic"].read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize("name", ["act", "umi_v3"])
+def test_source_attribute_of_a_folder(name: str, fx: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "labels.zarr"
+    annotate(fx[name], "--out", out)
+    root = fx[name]
+    files = sorted(
+        (p.relative_to(root).as_posix(), p.stat().st_size) for p in root.rglob("*") if p.is_file()
+    )
+    listing = "".join(f"{rel}\t{size}\n" for rel, size in files)
+    src = labels.open(out).source
+    assert src["size"] == sum(size for _, size in files)
+    assert src["sha256"] == hashlib.sha256(listing.encode()).hexdigest()
+
+
+def test_created_is_utc_iso8601(store: Path) -> None:
+    created = labels.open(store).created
+    assert created.endswith("Z")
+    when = datetime.fromisoformat(created.replace("Z", "+00:00"))
+    assert when.tzinfo == timezone.utc
+    assert abs((datetime.now(timezone.utc) - when).total_seconds()) < 24 * 3600
+
+
+def test_stats_and_horizon_match_the_arrays(store: Path) -> None:
+    lab = labels.open(store)
+    key = lab.array("key")
+    bounds = lab.array("segments/bounds")
+    lengths = bounds[:, 1] - bounds[:, 0] + 1
+    skip = []
+    for ep in lab:
+        t = np.arange(ep.frames)
+        jumping = ~ep.key & (ep.next_key_start >= 0)
+        skip.extend((ep.t_star - t)[jumping])
+        assert (ep.t_star[jumping] == ep.next_key_start[jumping]).all()
+    stats = lab.stats
+    assert stats["episodes"] == 4
+    assert stats["frames"] == len(key)
+    assert stats["key_ratio"] == pytest.approx(key.mean())
+    assert stats["segments_per_episode"] == pytest.approx(len(bounds) / 4)
+    assert stats["mean_segment_length"] == pytest.approx(lengths.mean())
+    assert stats["mean_skip_distance"] == pytest.approx(np.mean(skip))
+    assert lab.horizon == int(lengths.max())
+
+
+def test_nan_thresholds_stay_in_arrays_and_never_reach_attributes(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "labels.zarr"
+    annotate(fx["robomimic"], "--out", out, "--labeler", "velocity")
+    assert np.isnan(labels.open(out).array("episodes/threshold")).all()
+    text = (out / "zarr.json").read_text()
+    json.loads(text, parse_constant=_reject_constant)
+    assert "NaN" not in text and "Infinity" not in text
+
+
+def test_strict_json() -> None:
+    value = {
+        "a": math.nan,
+        "b": [1.0, math.inf, np.float32(2.5)],
+        "c": np.int64(3),
+        "d": (True, None),
+    }
+    assert labels.strict_json(value) == {
+        "a": None,
+        "b": [1.0, None, 2.5],
+        "c": 3,
+        "d": [True, None],
+    }
+    json.dumps(labels.strict_json(value), allow_nan=False)
+
+
+def test_reader_by_name_and_position(store: Path) -> None:
+    lab = labels.open(store)
+    by_name = lab.episode("demo_10")
+    assert by_name.index == 3
+    for which in (3, "3", "episode_3"):
+        ep = lab.episode(which)
+        assert ep.name == "demo_10"
+        assert_exact(ep.key, by_name.key, "key")
+    assert lab.select("1:3") == [1, 2]
+    assert "demo_2" in lab and "demo_7" not in lab
+    ep = lab.episode("demo_1")
+    assert (ep.start, ep.stop) == (90, 160)
+    assert_exact(ep.key, lab.array("key")[90:160], "key slice")
+    for bad in ("demo_7", 4, "episode_9", "0:2"):
+        with pytest.raises(SourceError):
+            lab.episode(bad)
+
+
+def test_reader_opens_the_recorded_source(store: Path, fx: dict[str, Path]) -> None:
+    lab = labels.open(store)
+    assert lab.check_source(strict=True) == []
+    with lab.open_source() as src:
+        assert src.episodes() == lab.names
+        assert src.read(1).frames == lab.episode(1).frames
+
+
+def test_check_source_gone_changed_and_strict(fx: dict[str, Path], tmp_path: Path) -> None:
+    copy = tmp_path / "copy.hdf5"
+    shutil.copyfile(fx["robomimic"], copy)
+    out = tmp_path / "labels.zarr"
+    annotate(copy, "--out", out)
+    lab = labels.open(out)
+    data = bytearray(copy.read_bytes())
+    data[-1] ^= 0xFF  # same size, other bytes
+    copy.write_bytes(bytes(data))
+    assert lab.check_source() == []
+    with pytest.raises(SourceError, match="SHA-256"):
+        lab.check_source(strict=True)
+    copy.write_bytes(bytes(data) + b"\0")
+    warnings = lab.check_source()
+    assert len(warnings) == 1 and "size" in warnings[0]
+    copy.unlink()
+    with pytest.raises(SourceError, match="gone"):
+        lab.check_source()
+
+
+def test_open_refuses_what_is_not_labels(fx: dict[str, Path], tmp_path: Path) -> None:
+    with pytest.raises(SourceError, match="no such labels"):
+        labels.open(tmp_path / "missing.zarr")
+    with pytest.raises(SourceError, match="skip-labels/1"):
+        labels.open(fx["umi_v3"])
+
+
+def _random_episode(rng: np.random.Generator, frames: int) -> skip_cli.EpisodeLabels:
+    return skip_cli.annotate(
+        np.cumsum(rng.normal(size=(frames, 3)), axis=0), rng.normal(size=(frames, 3))
+    )
+
+
+@settings(
+    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(frames=st.lists(st.integers(1, 60), min_size=1, max_size=12), seed=st.integers(0, 2**32 - 1))
+def test_writer_round_trip_across_chunks(
+    frames: list[int],
+    seed: int,
+    tmp_path_factory: pytest.TempPathFactory,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Tiny chunks: episodes straddle chunk boundaries, the last chunk is partial."""
+    for name, size in (("FRAME_CHUNK", 16), ("EPISODE_CHUNK", 3), ("SEGMENT_CHUNK", 4)):
+        monkeypatch.setattr(labels, name, size)
+    rng = np.random.default_rng(seed)
+    eps = [_random_episode(rng, n) for n in frames]
+    out = tmp_path_factory.mktemp("rt") / "labels.zarr"
+    writer = labels.LabelsWriter(out)
+    for i, ep in enumerate(eps):
+        writer.append(f"ep_{i}", ep, {"actions": "a", "eef": "p", "gripper": None})
+        assert writer.partial.is_dir() and not out.exists()
+    writer.finish(labeler="msk", params={}, source={"path": "x"}, dims=None)
+    assert out.is_dir() and not writer.partial.exists()
+    lab = labels.open(out)
+    assert lab.names == [f"ep_{i}" for i in range(len(eps))]
+    assert_exact(lab.ends, np.cumsum(frames), "ends")
+    assert lab.keys == {"actions": "a", "eef": "p", "gripper": None, "dims": None}
+    for ep, want in zip(lab, eps, strict=True):
+        assert_exact(ep.ratio, want.ratio.astype(np.float32), "ratio")
+        assert_exact(ep.t_star, want.t_star, "t_star")
+        assert_exact(ep.key, want.key, "key")
+        assert_exact(ep.segments, want.segments, "segments")
+        assert ep.threshold == want.threshold
+
+
+def test_writer_refuses_existing_output_and_abort_leaves_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "labels.zarr"
+    out.mkdir()
+    with pytest.raises(labels.OutputError, match="--overwrite"):
+        labels.LabelsWriter(out)
+    os.rmdir(out)
+    writer = labels.LabelsWriter(out)
+    writer.append("a", _random_episode(np.random.default_rng(0), 20))
+    writer.abort()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_writer_overwrite_replaces_a_store(tmp_path: Path) -> None:
+    out = tmp_path / "labels.zarr"
+    rng = np.random.default_rng(1)
+    for n in (30, 12):
+        writer = labels.LabelsWriter(out, overwrite=True)
+        writer.append("only", _random_episode(rng, n))
+        writer.finish(
+            labeler="msk", params={}, source={}, dims=None, created="2020-01-01T00:00:00Z"
+        )
+    lab = labels.open(out)
+    assert lab.frames == 12
+    assert lab.created == "2020-01-01T00:00:00Z"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["labels.zarr"]
