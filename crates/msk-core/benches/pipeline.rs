@@ -93,6 +93,39 @@ fn main() {
             }
         }),
     );
+    for (name, p) in [
+        (
+            "  without bend",
+            Params {
+                use_bend: false,
+                ..params
+            },
+        ),
+        (
+            "  without keyframes",
+            Params {
+                use_keyframes: false,
+                ..params
+            },
+        ),
+        (
+            "  spectrum only",
+            Params {
+                use_bend: false,
+                use_keyframes: false,
+                ..params
+            },
+        ),
+    ] {
+        report(
+            name,
+            best_of(5, || {
+                for ep in &eps {
+                    black_box(ws.annotate(ep, &p).unwrap());
+                }
+            }),
+        );
+    }
     report(
         "annotate, 1 thread",
         best_of(5, || {
