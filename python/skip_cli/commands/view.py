@@ -1,0 +1,367 @@
+"""``skip-view EPISODE...``: show labeled episodes in Rerun (issue 5; SPEC sections 5 and 6).
+
+The recording and its blueprint are built by :mod:`skip_cli.view`; this command picks the
+episodes, checks the labels' source, and sends the recordings to the native viewer (the
+default), a ``.rrd`` file (``--save``), the web viewer (``--web``) or a running viewer
+(``--connect``). Rerun is imported only once the command runs, so ``--help`` is instant.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from skip_cli.commands import fail
+from skip_cli.options import OverwriteOption
+
+if TYPE_CHECKING:
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    from skip_cli.labels import Labels
+    from skip_cli.view import EpisodeData
+
+COMMAND = "skip-view"
+GRPC_PORT = 9876
+WEB_PORT = 9090
+
+app = typer.Typer(
+    add_completion=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+    pretty_exceptions_enable=False,
+)
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line, parsed."""
+
+    episodes: list[str]
+    all: bool
+    labels: Path
+    source: str | None
+    save: Path | None
+    web: bool
+    connect: str | None
+    strict: bool
+    overwrite: bool
+
+    @property
+    def mode(self) -> str:
+        """``save``, ``web``, ``connect`` or ``spawn`` (the native viewer)."""
+        if self.save is not None:
+            return "save"
+        if self.web:
+            return "web"
+        if self.connect is not None:
+            return "connect"
+        return "spawn"
+
+
+@app.command(
+    help="Show labeled episodes in Rerun: the key segments, where each skip frame jumps, "
+    "over the robot's trajectory, cameras and actions."
+)
+def view(
+    episodes: Annotated[
+        list[str] | None,
+        typer.Argument(
+            help="Episodes: a name in the labels (demo_12), episode_N (the N-th) or a bare "
+            "index N.",
+            show_default=False,
+        ),
+    ] = None,
+    all_: Annotated[bool, typer.Option("--all", help="Show every episode of the labels.")] = False,
+    labels: Annotated[Path, typer.Option("--labels", help="The labels store.")] = Path(
+        "labels.zarr"
+    ),
+    source: Annotated[
+        str | None,
+        typer.Option(
+            "--source",
+            help="The dataset. [default: the one recorded in the labels]",
+            show_default=False,
+        ),
+    ] = None,
+    save: Annotated[
+        Path | None,
+        typer.Option(
+            "--save",
+            help="Write the recording to FILE.rrd and exit (no display needed).",
+            metavar="FILE.rrd",
+            show_default=False,
+        ),
+    ] = None,
+    web: Annotated[
+        bool, typer.Option("--web", help="Serve the web viewer on localhost until Ctrl-C.")
+    ] = False,
+    connect: Annotated[
+        str | None,
+        typer.Option(
+            "--connect",
+            help="Send to a running viewer: host:port, a port, or a rerun+http:// URL.",
+            metavar="ADDR",
+            show_default=False,
+        ),
+    ] = None,
+    strict: Annotated[
+        bool,
+        typer.Option("--strict", help="Recompute the source's SHA-256; any mismatch is an error."),
+    ] = False,
+    overwrite: OverwriteOption = False,
+) -> None:
+    opts = Options(
+        episodes=list(episodes or []),
+        all=all_,
+        labels=labels,
+        source=source,
+        save=save,
+        web=web,
+        connect=connect,
+        strict=strict,
+        overwrite=overwrite,
+    )
+    from skip_cli.exceptions import SkipError
+
+    try:
+        run_view(opts)
+    except SkipError as e:
+        fail(COMMAND, str(e))
+    except OSError as e:
+        fail(COMMAND, f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
+    except ViewerError as e:
+        fail(COMMAND, str(e), code=1)
+    except KeyboardInterrupt:
+        print(f"{COMMAND}: interrupted", file=sys.stderr)
+        raise typer.Exit(130) from None
+
+
+class ViewerError(RuntimeError):
+    """Rerun could not start a viewer, a server or a connection (not an input error)."""
+
+
+def warn(message: str) -> None:
+    print(f"{COMMAND}: warning: {message}", file=sys.stderr)
+
+
+def check_usage(opts: Options) -> None:
+    """Usage errors, found before anything is read."""
+    from skip_cli.exceptions import ParameterError
+    from skip_cli.labels import check_output
+    from skip_cli.view import has_display
+
+    chosen = [
+        flag
+        for flag, on in (
+            ("--save", opts.save is not None),
+            ("--web", opts.web),
+            ("--connect", opts.connect is not None),
+        )
+        if on
+    ]
+    if len(chosen) > 1:
+        raise ParameterError(f"{' and '.join(chosen)} exclude each other: choose one")
+    if opts.all and opts.episodes:
+        raise ParameterError("name episodes or pass --all, not both")
+    if not opts.all and not opts.episodes:
+        raise ParameterError("name at least one episode (demo_12, episode_3, 3) or pass --all")
+    if opts.mode == "spawn" and not has_display():
+        raise ParameterError(
+            "no display to open the viewer on (DISPLAY is not set): pass --save FILE.rrd "
+            "to write a recording, or --web to serve the web viewer"
+        )
+    if opts.save is not None:
+        check_output(opts.save, overwrite=opts.overwrite)
+
+
+def chosen_episodes(labels: Labels, opts: Options) -> list[int]:
+    """Positions in the labels of the episodes named (in the order given, without repeats)."""
+    if opts.all:
+        return list(range(len(labels)))
+    out: list[int] = []
+    for which in opts.episodes:
+        i = labels.index(which.strip())
+        if i not in out:
+            out.append(i)
+    return out
+
+
+def run_view(opts: Options) -> None:
+    """The whole command: check, read, then save, serve or send the recordings."""
+    from skip_cli.labels import open as open_labels
+    from skip_cli.sources import open_source
+    from skip_cli.view import (
+        CameraFinder,
+        blueprint_for,
+        check_source,
+        load_episode,
+        selection_from_keys,
+    )
+
+    check_usage(opts)
+    labels = open_labels(opts.labels)
+    positions = chosen_episodes(labels, opts)
+    source_path = Path(opts.source) if opts.source is not None else labels.source_path()
+    for message in check_source(labels, source_path, strict=opts.strict):
+        warn(message)
+    selection = selection_from_keys(labels.keys)
+    serve = False
+    with (
+        open_source(source_path, format=labels.source.get("format")) as src,
+        CameraFinder(src) as cameras,
+    ):
+        episodes = [
+            load_episode(labels, i, src, selection=selection, cameras=cameras) for i in positions
+        ]
+        blueprint = blueprint_for(episodes)
+        if opts.mode == "save":
+            assert opts.save is not None
+            save_rrd(episodes, blueprint, opts.save, overwrite=opts.overwrite)
+            frames = sum(ep.frames for ep in episodes)
+            count = f"{len(episodes)} episode{'s' if len(episodes) > 1 else ''}"
+            print(f"{COMMAND}: wrote {opts.save} ({count}, {frames} frames)")
+        else:
+            serve = stream(episodes, blueprint, opts)
+    if serve:
+        wait_for_interrupt()
+
+
+def save_rrd(
+    episodes: list[EpisodeData], blueprint: rrb.Blueprint, out: Path, *, overwrite: bool
+) -> None:
+    """Write one recording per episode into ``out`` (with the blueprint), by way of a
+    temporary sibling renamed into place (SPEC section 6)."""
+    import os
+    import shutil
+    import uuid
+
+    from skip_cli.labels import check_output
+
+    tag = uuid.uuid4().hex[:8]
+    partial = out.with_name(f".{out.name}.{tag}.partial")
+    parts_dir = out.with_name(f".{out.name}.{tag}.parts")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        if len(episodes) == 1:
+            _save_one(episodes[0], blueprint, partial)
+        else:
+            parts_dir.mkdir()
+            parts = []
+            for k, ep in enumerate(episodes):
+                part = parts_dir / f"{k}.rrd"
+                _save_one(ep, blueprint if k == 0 else None, part)
+                parts.append(part)
+            merge_rrd(parts, partial)
+        check_output(out, overwrite=overwrite)
+        os.replace(partial, out)
+    finally:
+        if parts_dir.exists():
+            shutil.rmtree(parts_dir)
+        if partial.exists():
+            partial.unlink()
+
+
+def _save_one(ep: EpisodeData, blueprint: rrb.Blueprint | None, path: Path) -> None:
+    from skip_cli.view import log_episode, new_recording
+
+    rec = new_recording()
+    rec.save(path, default_blueprint=blueprint)
+    log_episode(rec, ep)
+    rec.flush()
+    rec.disconnect()
+
+
+def merge_rrd(parts: list[Path], out: Path) -> None:
+    """Merge several ``.rrd`` files (one recording each) into one with Rerun's own
+    ``rerun rrd merge``: the SDK writes one recording per file, and files with footers
+    cannot simply be concatenated."""
+    import subprocess
+
+    cmd = [sys.executable, "-m", "rerun_cli", "rrd", "merge", *map(str, parts), "-o", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0 or not out.exists():
+        lines = [line for line in done.stderr.splitlines() if line.strip()]
+        raise ViewerError(
+            f"{out}: rerun rrd merge failed: {lines[-1] if lines else done.returncode}"
+        )
+
+
+def stream(episodes: list[EpisodeData], blueprint: rrb.Blueprint, opts: Options) -> bool:
+    """Send the recordings to the native viewer, the web viewer or a running viewer.
+    True when a server was started that must be kept alive (``--web``)."""
+    import rerun as rr
+
+    from skip_cli.view import grpc_url, has_display, log_episode, new_recording
+
+    recs = [new_recording() for _ in episodes]
+    try:
+        if opts.mode == "web":
+            url = recs[0].serve_grpc(grpc_port=GRPC_PORT, default_blueprint=blueprint)
+            for rec in recs[1:]:
+                rec.connect_grpc(url)
+            rr.serve_web_viewer(web_port=WEB_PORT, open_browser=has_display(), connect_to=url)
+        else:
+            if opts.mode == "connect":
+                assert opts.connect is not None
+                url = grpc_url(opts.connect)
+            else:
+                rr.spawn(port=GRPC_PORT, connect=False)
+                url = f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy"
+            for rec in recs:
+                rec.connect_grpc(url, default_blueprint=blueprint)
+        recs[0].send_blueprint(blueprint, make_active=True, make_default=True)
+    except (RuntimeError, ValueError, OSError) as e:
+        raise ViewerError(f"cannot start the Rerun {opts.mode}: {e}") from None
+    for rec, ep in zip(recs, episodes, strict=True):
+        log_episode(rec, ep)
+    for rec in recs:
+        rec.flush()
+    if opts.mode == "web":
+        from urllib.parse import quote
+
+        print(
+            f"{COMMAND}: serving {len(episodes)} episode(s) at "
+            f"http://localhost:{WEB_PORT}/?url={quote(url, safe='')} (Ctrl-C stops)",
+            file=sys.stderr,
+            flush=True,
+        )
+        _keep.extend(recs)
+        return True
+    for rec in recs:
+        rec.disconnect()
+    return False
+
+
+_keep: list[rr.RecordingStream] = []
+"""The served recordings: the gRPC server lives as long as its recording."""
+
+
+def wait_for_interrupt() -> None:
+    """Keep the web viewer's servers up until Ctrl-C (or SIGTERM)."""
+    import signal
+    import time
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        print(f"{COMMAND}: stopped", file=sys.stderr)
+    finally:
+        _keep.clear()
+
+
+def main() -> None:
+    """The ``skip-view`` console script."""
+    app()
+
+
+if __name__ == "__main__":
+    main()
