@@ -545,21 +545,25 @@ class SkipChunkDataset(Dataset[Sample]):
                 "no training samples: every episode has a single frame",
                 file=str(demos.labels),
             )
-        self._obs = torch.from_numpy(np.concatenate(obs_parts))
-        self._actions = torch.from_numpy(np.concatenate(action_parts))
-        self._start = torch.from_numpy(np.concatenate(starts))
-        self._count = torch.from_numpy(np.concatenate(counts))
-        self._steps = torch.arange(h, dtype=torch.long)
+        # NumPy arrays are the store; batches on CPU are gathered with np.take, which on a
+        # busy 2-core machine is several times faster than torch's threaded indexing.
+        self._obs_np = np.concatenate(obs_parts)
+        self._actions_np = np.concatenate(action_parts)
+        self._start_np = np.concatenate(starts)
+        self._count_np = np.concatenate(counts)
+        self._steps_np = np.arange(h, dtype=np.int64)
+        self._device = torch.device("cpu")
+        self._tensors: tuple[torch.Tensor, ...] = ()
 
     # -- what a user reads ---------------------------------------------------------------
 
     @property
     def obs_dim(self) -> int:
-        return int(self._obs.shape[1])
+        return int(self._obs_np.shape[1])
 
     @property
     def action_dim(self) -> int:
-        return int(self._actions.shape[1])
+        return int(self._actions_np.shape[1])
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
@@ -571,30 +575,39 @@ class SkipChunkDataset(Dataset[Sample]):
 
     @property
     def device(self) -> torch.device:
-        return self._obs.device
+        return self._device
 
     def mask_counts(self) -> Array:
         """Per sample, the number of valid target steps (1..H)."""
-        return self._count.cpu().numpy().copy()
+        return self._count_np.copy()
 
     def target_frames(self, i: int) -> Array:
         """The episode-local frames of sample ``i``'s valid target steps."""
-        local = int(self._start[i]) - self._offsets[int(self.sample_episode[i])]
-        return (local + np.arange(int(self._count[i]), dtype=np.int64)) * self.stride
+        local = int(self._start_np[i]) - self._offsets[int(self.sample_episode[i])]
+        return (local + np.arange(int(self._count_np[i]), dtype=np.int64)) * self.stride
 
     def to(self, device: str | torch.device) -> SkipChunkDataset:
         """Move the stored tensors (to gather batches on a GPU); returns self."""
-        self._obs = self._obs.to(device)
-        self._actions = self._actions.to(device)
-        self._start = self._start.to(device)
-        self._count = self._count.to(device)
-        self._steps = self._steps.to(device)
+        self._device = torch.device(device)
+        if self._device.type == "cpu":
+            self._tensors = ()
+        else:
+            self._tensors = tuple(
+                torch.from_numpy(x).to(self._device)
+                for x in (
+                    self._obs_np,
+                    self._actions_np,
+                    self._start_np,
+                    self._count_np,
+                    self._steps_np,
+                )
+            )
         return self
 
     # -- torch Dataset ---------------------------------------------------------------------
 
     def __len__(self) -> int:
-        return int(self._start.shape[0])
+        return int(self._start_np.shape[0])
 
     def __getitem__(self, index: Any) -> Sample:
         if isinstance(index, (int, np.integer)) and not isinstance(index, bool):
@@ -606,14 +619,29 @@ class SkipChunkDataset(Dataset[Sample]):
         return self.gather(_as_index(index, len(self)).to(self.device))
 
     def gather(self, idx: torch.Tensor) -> Sample:
-        """The batch of samples ``idx`` (1-D long tensor on :attr:`device`)."""
-        start = self._start[idx]
-        count = self._count[idx]
-        steps = self._steps.unsqueeze(0)
+        """The batch of samples ``idx`` (a 1-D long tensor on :attr:`device`), on
+        :attr:`device`."""
+        if not self._tensors:
+            i = idx.numpy()
+            count_np = self._count_np[i]
+            steps_np = self._steps_np[None, :]
+            mask_np = steps_np < count_np[:, None]
+            rows_np = self._start_np[i][:, None] + np.minimum(steps_np, count_np[:, None] - 1)
+            target_np = np.take(self._actions_np, rows_np, axis=0)
+            target_np *= mask_np[:, :, None]
+            return (
+                torch.from_numpy(np.take(self._obs_np, i, axis=0)),
+                torch.from_numpy(target_np),
+                torch.from_numpy(mask_np),
+            )
+        obs, actions, starts, counts, steps_all = self._tensors
+        start = starts[idx]
+        count = counts[idx]
+        steps = steps_all.unsqueeze(0)
         mask = steps < count.unsqueeze(1)
         rows = start.unsqueeze(1) + torch.minimum(steps, (count - 1).unsqueeze(1))
-        target = self._actions[rows] * mask.unsqueeze(2).to(self._actions.dtype)
-        return self._obs[idx], target, mask
+        target = actions[rows] * mask.unsqueeze(2).to(actions.dtype)
+        return obs[idx], target, mask
 
     def batches(
         self,

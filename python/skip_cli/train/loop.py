@@ -35,7 +35,13 @@ import torch
 
 from skip_cli.exceptions import ParameterError
 from skip_cli.labels import Labels, OutputError, check_output, partial_path, strict_json, utc_now
-from skip_cli.train.dataset import Demonstrations, SkipChunkDataset, read_demonstrations
+from skip_cli.train.dataset import (
+    Demonstrations,
+    SkipChunkDataset,
+    read_demonstrations,
+    resolve_horizon,
+    resolve_mode,
+)
 from skip_cli.train.policy import (
     LOSSES,
     POLICY_FILE,
@@ -103,6 +109,10 @@ class TrainOptions:
             raise ParameterError(f"--val-fraction must lie in [0, 1), got {self.val_fraction}")
         if self.obs is not None and not self.obs:
             raise ParameterError("--obs names no observations")
+        resolve_mode(dense=self.dense, stride=self.stride)
+        if not (isinstance(self.horizon, str) and self.horizon.strip().lower() == "auto"):
+            # A number is checked now; auto needs the labels (see resolve_horizon).
+            resolve_horizon(self.horizon, labels=Path("."), labels_horizon=1)
 
 
 def split_episodes(count: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
@@ -214,11 +224,11 @@ def train(
     opts.check()
     out_path = Path(out)
     check_output(out_path, overwrite=overwrite)
+    device = resolve_device(opts.device)
     if isinstance(labels, Demonstrations):
         demos = labels
     else:
         demos = read_demonstrations(labels, source, obs=opts.obs, strict=strict)
-    device = resolve_device(opts.device)
     train_eps, val_eps = split_episodes(len(demos), opts.val_fraction, opts.seed)
     train_ds = SkipChunkDataset(
         demos, horizon=opts.horizon, dense=opts.dense, stride=opts.stride, episodes=train_eps

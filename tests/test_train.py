@@ -1,0 +1,479 @@
+"""skip-train and skip_cli.train on labels annotated from generated fixtures: the dataset
+against skip_cli.relabel_chunks, the masked loss, a short CPU run whose loss falls, the saved
+policy, determinism for a seed, and every bad input as one line with exit 2."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import Result
+from typer.testing import CliRunner
+
+torch = pytest.importorskip("torch")
+
+import skip_cli  # noqa: E402
+from fixtures.make_fixtures import make_fixtures  # noqa: E402
+from skip_cli import labels  # noqa: E402
+from skip_cli.commands.annotate import app as annotate_app  # noqa: E402
+from skip_cli.commands.train import app  # noqa: E402
+from skip_cli.sources import KeySelection, open_source  # noqa: E402
+from skip_cli.train import (  # noqa: E402
+    SkipChunkDataset,
+    TrainOptions,
+    load_policy,
+    masked_loss,
+    read_demonstrations,
+    train,
+)
+from tests.conftest import REPO  # noqa: E402
+
+Array = np.ndarray[Any, Any]
+TINY = ("--hidden", "32", "--layers", "1", "--device", "cpu", "--quiet")
+"""A tiny model on CPU, so that a run takes a fraction of a second."""
+
+
+def annotate(source: Path, out: Path, *args: object) -> Path:
+    result = CliRunner().invoke(
+        annotate_app, [str(source), "--out", str(out), "--workers", "1", "--quiet", *map(str, args)]
+    )
+    assert result.exit_code == 0, result.output + result.stderr
+    return out
+
+
+def cli(*args: object) -> Result:
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def ok(*args: object) -> Result:
+    result = cli(*args)
+    assert result.exit_code == 0, result.output + result.stderr
+    return result
+
+
+@pytest.fixture(scope="module")
+def fx(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("train")
+    paths = make_fixtures(root / "fixtures")
+    return {
+        **paths,
+        "rm_labels": annotate(paths["robomimic"], root / "rm.zarr"),
+        "pusht_labels": annotate(paths["pusht_v2"], root / "pusht.zarr"),
+    }
+
+
+def source_episodes(labels_path: Path) -> list[tuple[Array, Array]]:
+    """(full actions, t_star) of each labeled episode, read here through the source reader."""
+    lab = labels.open(labels_path)
+    out = []
+    with lab.open_source() as src:
+        names = src.episodes()
+        for ep in lab:
+            actions = src.read(names.index(ep.name), KeySelection()).actions
+            out.append((np.asarray(actions, dtype=np.float64), ep.t_star))
+    return out
+
+
+def all_samples(ds: SkipChunkDataset) -> tuple[Array, Array, Array]:
+    """Every sample at once: obs and targets in their own units, and the mask."""
+    obs, target, mask = ds[np.arange(len(ds))]
+    raw_obs = obs.numpy() * ds.normalizer.obs_std + ds.normalizer.obs_mean
+    return raw_obs, ds.denormalize(target), mask.numpy()
+
+
+# -- the dataset ------------------------------------------------------------------------
+
+
+def test_skip_and_dense_against_relabel_chunks(fx: dict[str, Path]) -> None:
+    horizon = 8
+    skip = SkipChunkDataset(fx["rm_labels"], horizon=horizon)
+    dense = SkipChunkDataset(fx["rm_labels"], horizon=horizon, dense=True)
+    assert (skip.mode, dense.mode) == ("skip", "dense")
+    episodes = source_episodes(fx["rm_labels"])
+    # Every frame but the last of each episode has a target; both modes list them in order.
+    want_frames = np.concatenate([np.arange(len(a) - 1) for a, _ in episodes])
+    assert np.array_equal(skip.sample_frame, want_frames)
+    assert np.array_equal(dense.sample_frame, want_frames)
+    _, skip_target, skip_mask = all_samples(skip)
+    _, dense_target, dense_mask = all_samples(dense)
+    assert skip_mask.any(axis=1).all() and dense_mask.any(axis=1).all(), "an empty mask"
+
+    row = 0
+    skip_frames = 0
+    for a, t_star in episodes:
+        frames = len(a) - 1
+        rows = slice(row, row + frames)
+        row += frames
+        for ds_target, ds_mask, ts in (
+            (skip_target, skip_mask, t_star),
+            (dense_target, dense_mask, np.arange(1, len(a) + 1)),
+        ):
+            want, want_mask = skip_cli.relabel_chunks(a, ts, horizon)
+            assert np.array_equal(ds_mask[rows], want_mask[:frames])
+            m = want_mask[:frames]
+            np.testing.assert_allclose(ds_target[rows][m], want[:frames][m], rtol=1e-5, atol=1e-6)
+        skipping = t_star[:frames] != np.arange(1, frames + 1)
+        skip_frames += int(skipping.sum())
+        differs = (skip_mask[rows] != dense_mask[rows]).any(axis=1) | (
+            np.abs(skip_target[rows] - dense_target[rows]).max(axis=(1, 2)) > 1e-6
+        )
+        assert np.array_equal(differs, skipping), "targets differ exactly on the skip frames"
+        same = ~skipping
+        assert np.array_equal(skip_target[rows][same], dense_target[rows][same])
+    assert skip_frames > 0, "the fixture has frames that skip"
+
+
+def test_observations_are_the_default_low_dim_arrays(fx: dict[str, Path]) -> None:
+    ds = SkipChunkDataset(fx["rm_labels"], horizon=4)
+    assert ds.obs_keys == ("obs/robot0_eef_pos", "obs/robot0_eef_quat", "obs/robot0_gripper_qpos")
+    raw_obs, _, _ = all_samples(ds)
+    lab = labels.open(fx["rm_labels"])
+    with h5py.File(fx["robomimic"], "r") as f:
+        want = np.concatenate(
+            [
+                np.concatenate([f["data"][name][k][()] for k in ds.obs_keys], axis=1)[:-1]
+                for name in lab.names
+            ]
+        )
+    np.testing.assert_allclose(raw_obs, want, rtol=1e-5, atol=1e-6)
+
+
+def test_default_observations_per_format(fx: dict[str, Path], tmp_path: Path) -> None:
+    want = {
+        "pusht_v2": ("data/state",),
+        "umi_v3": ("data/robot0_eef_pos", "data/robot0_gripper_width"),
+        "act": ("observations/qpos",),
+    }
+    for name, keys in want.items():
+        demos = read_demonstrations(annotate(fx[name], tmp_path / f"{name}.zarr"))
+        assert demos.obs_keys == keys, name
+    chosen = read_demonstrations(fx["rm_labels"], obs=["obs/robot0_eef_pos[0:2]", "actions[-1]"])
+    assert chosen.obs_keys == ("obs/robot0_eef_pos[0:2]", "actions[-1]")
+    assert chosen.obs_dim == 3 and chosen.obs_widths == (2, 1)
+
+
+def test_subsample_trains_on_every_kth_frame(fx: dict[str, Path]) -> None:
+    k, horizon = 3, 4
+    ds = SkipChunkDataset(fx["rm_labels"], horizon=horizon, dense=True, stride=k)
+    assert ds.mode == "subsample" and ds.stride == k
+    episodes = source_episodes(fx["rm_labels"])
+    want_frames = np.concatenate([np.arange(0, len(a), k)[:-1] for a, _ in episodes])
+    assert np.array_equal(ds.sample_frame, want_frames)
+    _, target, mask = all_samples(ds)
+    offsets = np.cumsum([0] + [len(np.arange(0, len(a), k)) - 1 for a, _ in episodes])
+    for i in range(len(ds)):
+        a = episodes[int(np.searchsorted(offsets, i, side="right")) - 1][0]
+        t = int(ds.sample_frame[i])
+        frames = t + k * (1 + np.arange(horizon))
+        valid = frames <= len(a) - 1
+        assert np.array_equal(mask[i], valid)
+        assert np.array_equal(ds.target_frames(i), frames[valid])
+        np.testing.assert_allclose(target[i][valid], a[frames[valid]], rtol=1e-5, atol=1e-6)
+    assert SkipChunkDataset(fx["rm_labels"], horizon=horizon, dense=True, stride=1).mode == "dense"
+
+
+def test_normalisation_uses_the_training_episodes(fx: dict[str, Path]) -> None:
+    episodes = source_episodes(fx["rm_labels"])
+    train_ds = SkipChunkDataset(fx["rm_labels"], horizon=4, episodes=[0, 2])
+    actions = np.concatenate([episodes[0][0], episodes[2][0]])
+    np.testing.assert_allclose(train_ds.normalizer.action_mean, actions.mean(axis=0), rtol=1e-5)
+    np.testing.assert_allclose(train_ds.normalizer.action_std, actions.std(axis=0), rtol=1e-5)
+    everything = np.concatenate([a for a, _ in episodes])
+    assert not np.allclose(train_ds.normalizer.action_mean, everything.mean(axis=0), rtol=1e-3)
+    assert train_ds.episode_names == ["demo_0", "demo_2"]
+    assert set(train_ds.sample_episode.tolist()) == {0, 2}
+    val_ds = SkipChunkDataset(
+        fx["rm_labels"], horizon=4, episodes=["demo_1"], normalizer=train_ds.normalizer
+    )
+    assert val_ds.normalizer is train_ds.normalizer
+    _, target, mask = all_samples(val_ds)
+    a = episodes[1][0]
+    want, want_mask = skip_cli.relabel_chunks(a, episodes[1][1], 4)
+    np.testing.assert_allclose(target[mask], want[:-1][want_mask[:-1]], rtol=1e-5, atol=1e-6)
+
+
+def test_batches_and_dataloader_agree_with_indexing(fx: dict[str, Path]) -> None:
+    from torch.utils.data import BatchSampler, DataLoader, SequentialSampler
+
+    ds = SkipChunkDataset(fx["rm_labels"], horizon=5)
+    obs, target, mask = ds[7]
+    assert obs.shape == (ds.obs_dim,) and target.shape == (5, ds.action_dim)
+    assert mask.shape == (5,) and mask.dtype == torch.bool
+    sampler = BatchSampler(SequentialSampler(range(len(ds))), batch_size=64, drop_last=False)
+    loaded = list(DataLoader(ds, sampler=sampler, batch_size=None))
+    assert sum(len(b[0]) for b in loaded) == len(ds)
+    for part, whole in zip(loaded[1], ds[range(64, 128)], strict=True):
+        assert torch.equal(part, whole)
+    assert torch.equal(ds[[7]][1][0], target)
+    assert sum(
+        len(b[0]) for b in ds.batches(50, generator=torch.Generator().manual_seed(1))
+    ) == len(ds)
+
+
+def test_masked_loss_is_the_per_sample_masked_mean() -> None:
+    pred = torch.zeros(2, 3, 2)
+    target = torch.tensor(
+        [[[1.0, 1.0], [2.0, 2.0], [100.0, 100.0]], [[3.0, 3.0], [5.0, 5.0], [5.0, 5.0]]]
+    )
+    mask = torch.tensor([[True, True, False], [True, False, False]])
+    # l2: (1 + 4) / 2 and 9 / 1; l1: (1 + 2) / 2 and 3 / 1; the masked steps never count.
+    per_sample = masked_loss(pred, target, mask, "l2", reduction="none")
+    assert torch.allclose(per_sample, torch.tensor([2.5, 9.0]))
+    assert masked_loss(pred, target, mask, "l2").item() == pytest.approx(5.75)
+    assert masked_loss(pred, target, mask, "l1").item() == pytest.approx(2.25)
+    with pytest.raises(ValueError, match="l1, l2"):
+        masked_loss(pred, target, mask, "huber")
+
+
+# -- training ---------------------------------------------------------------------------
+
+
+def test_loss_falls_and_the_policy_predicts_chunks_in_action_units(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    ok("--labels", fx["pusht_labels"], "--out", out, "--steps", 120, "--batch-size", 64,
+       "--lr", "3e-3", "--seed", 1, *TINY)  # fmt: skip
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "metrics.json", "policy.pt"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    epochs = metrics["epochs"]
+    assert metrics["steps"] == 120 and epochs[-1]["steps"] == 120
+    assert epochs[-1]["train_loss"] < 0.75 * epochs[0]["train_loss"], epochs
+    assert metrics["val_episodes"] == 1 and metrics["train_episodes"] == 2
+    assert metrics["val_samples"] > 0 and all(e["val_loss"] is not None for e in epochs)
+    assert set(metrics) == {
+        "epochs", "train_samples", "val_samples", "train_episodes", "val_episodes", "steps",
+        "seconds", "samples_per_second", "final_train_loss", "final_val_loss",
+    }  # fmt: skip
+    config = json.loads((out / "config.json").read_text())
+    lab = labels.open(fx["pusht_labels"])
+    assert config["horizon"] == lab.horizon and config["mode"] == "skip"
+    assert config["obs"] == ["data/state"] and config["device"] == "cpu"
+    assert sorted(config["train_episodes"] + config["val_episodes"]) == sorted(lab.names)
+
+    checkpoint = torch.load(out / "policy.pt", weights_only=True)
+    assert checkpoint["format"] == "skip-policy/1"
+    assert checkpoint["source"]["sha256"] == lab.source["sha256"]
+    assert checkpoint["horizon"] == lab.horizon and checkpoint["mode"] == "skip"
+    assert set(checkpoint["normalizer"]) == {"obs_mean", "obs_std", "action_mean", "action_std"}
+
+    policy = load_policy(out, device="cpu")
+    with open_source(fx["pusht_v2"]) as src:
+        state = np.asarray(src.read_array(0, "data/state"), dtype=np.float32)
+        actions = np.asarray(src.read_array(0, "data/action"), dtype=np.float32)
+    chunk = policy.predict(state[10])
+    assert chunk.shape == (lab.horizon, 2) and chunk.dtype == np.float32
+    # pusht actions lie near 250: a chunk in normalised units would lie near 0.
+    assert np.abs(chunk - actions.mean(axis=0)).max() < 10 * actions.std(axis=0).max()
+    norm = checkpoint["normalizer"]
+    model = torch.nn.Sequential(
+        torch.nn.Linear(5, 32), torch.nn.ReLU(), torch.nn.Linear(32, lab.horizon * 2)
+    )
+    model.load_state_dict({k.removeprefix("net."): v for k, v in checkpoint["state_dict"].items()})
+    x = (torch.from_numpy(state[10]) - norm["obs_mean"]) / norm["obs_std"]
+    want = model(x).detach().view(lab.horizon, 2) * norm["action_std"] + norm["action_mean"]
+    np.testing.assert_allclose(chunk, want.numpy(), rtol=1e-5, atol=1e-4)
+    batch = policy.predict(state[:4])
+    assert batch.shape == (4, lab.horizon, 2)
+    np.testing.assert_allclose(batch[2], policy.predict(state[2]), rtol=1e-6, atol=1e-5)
+    np.testing.assert_array_equal(policy.predict({"data/state": state[10]}), chunk)
+    with pytest.raises(ValueError, match="5 values"):
+        policy.predict(state[10, :3])
+
+
+def test_same_seed_gives_bitwise_equal_losses(fx: dict[str, Path], tmp_path: Path) -> None:
+    runs = []
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        out = tmp_path / name
+        ok("--labels", fx["rm_labels"], "--out", out, "--epochs", 4, "--batch-size", 32,
+           "--seed", seed, *TINY)  # fmt: skip
+        metrics = json.loads((out / "metrics.json").read_text())
+        runs.append([(e["train_loss"], e["val_loss"]) for e in metrics["epochs"]])
+    assert runs[0] == runs[1]
+    assert runs[0] != runs[2]
+    a = torch.load(tmp_path / "a" / "policy.pt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "b" / "policy.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_programmatic_train_modes(fx: dict[str, Path], tmp_path: Path) -> None:
+    demos = read_demonstrations(fx["rm_labels"])
+    for name, options in (
+        ("dense", TrainOptions(dense=True, horizon=6)),
+        ("subsample", TrainOptions(dense=True, stride=2, horizon=6)),
+    ):
+        options = TrainOptions(**{**options.__dict__, "steps": 3, "hidden": 16, "layers": 1,
+                                  "device": "cpu", "val_fraction": 0.0})  # fmt: skip
+        out = train(demos, out=tmp_path / name, options=options)
+        policy = load_policy(out, device="cpu")
+        assert (policy.mode, policy.horizon, policy.stride) == (name, 6, options.stride)
+        assert policy.predict(np.zeros(demos.obs_dim)).shape == (6, demos.action_dim)
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert metrics["val_samples"] == 0 and metrics["final_val_loss"] is None
+        assert metrics["steps"] == 3
+
+
+def test_a_moved_source_is_given_with_source(fx: dict[str, Path], tmp_path: Path) -> None:
+    first = tmp_path / "first.hdf5"
+    shutil.copy(fx["robomimic"], first)
+    lab = annotate(first, tmp_path / "labels.zarr")
+    moved = first.rename(tmp_path / "moved.hdf5")
+    line = refused("--labels", lab, "--out", tmp_path / "p", names=("first.hdf5", "gone"))
+    assert "--source" in line
+    ok("--labels", lab, "--source", moved, "--out", tmp_path / "p", "--steps", 1, *TINY)
+    config = json.loads((tmp_path / "p" / "config.json").read_text())
+    assert config["source"]["path"] == str(moved)
+
+
+# -- bad input ---------------------------------------------------------------------------
+
+
+def refused(*args: object, names: tuple[str, ...] = ()) -> str:
+    """Run the command on bad input; one line, exit 2, nothing written; the line."""
+    argv = [str(a) for a in args]
+    out = Path(argv[argv.index("--out") + 1]) if "--out" in argv else None
+    existed = out is not None and out.exists()
+    result = cli(*argv)
+    assert result.exit_code == 2, result.output + result.stderr
+    line = result.stderr.strip()
+    assert "\n" not in line, line
+    assert line.startswith("skip-train: error: "), line
+    assert "Traceback" not in result.stderr
+    for name in names:
+        assert name in line, (name, line)
+    if out is not None:
+        assert existed or not out.exists(), "an output was written"
+        assert not Path(str(out) + ".partial").exists(), "a partial output was left"
+    return line
+
+
+def test_missing_labels(tmp_path: Path) -> None:
+    refused("--labels", tmp_path / "nope.zarr", "--out", tmp_path / "p", names=("nope.zarr",))
+
+
+def test_source_gone(fx: dict[str, Path], tmp_path: Path) -> None:
+    src = tmp_path / "data.hdf5"
+    shutil.copy(fx["robomimic"], src)
+    lab = annotate(src, tmp_path / "labels.zarr")
+    src.unlink()
+    refused("--labels", lab, "--out", tmp_path / "p", names=("data.hdf5", "gone"))
+
+
+def test_source_changed(fx: dict[str, Path], tmp_path: Path) -> None:
+    src = tmp_path / "data.hdf5"
+    shutil.copy(fx["robomimic"], src)
+    lab = annotate(src, tmp_path / "labels.zarr")
+    size = src.stat().st_size
+    with h5py.File(src, "r+") as f:
+        f["data/demo_0/actions"][0, 0] = 0.5
+    assert src.stat().st_size == size
+    # Same size: accepted without --strict; --strict recomputes the SHA-256 and refuses.
+    ok("--labels", lab, "--out", tmp_path / "p", "--steps", 1, *TINY)
+    refused("--labels", lab, "--out", tmp_path / "q", "--strict", names=("data.hdf5", "SHA-256"))
+    with h5py.File(src, "r+") as f:
+        f["extra"] = np.zeros(1000)
+    result = ok("--labels", lab, "--out", tmp_path / "r", "--steps", 1, *TINY)
+    assert "skip-train: warning: " in result.stderr and "changed size" in result.stderr
+
+
+def test_observation_selector_that_names_nothing(fx: dict[str, Path], tmp_path: Path) -> None:
+    base = ("--labels", fx["rm_labels"], "--out", tmp_path / "p")
+    refused(*base, "--obs", "obs/nope", names=("obs/nope", "demo_0", "robomimic.hdf5"))
+    refused(*base, "--obs", "obs/robot0_eef_pos[5]", names=("obs/robot0_eef_pos[5]",))
+    refused(*base, "--obs", "obs/agentview_image", names=("obs/agentview_image", "images"))
+    refused(*base, "--obs", "obs/x[a", names=("obs/x[a",))
+
+
+def test_no_default_observations(fx: dict[str, Path], tmp_path: Path) -> None:
+    lab = annotate(
+        fx["robosuite_v0"],
+        tmp_path / "v0.zarr",
+        "--actions",
+        "joint_velocities",
+        "--gripper",
+        "gripper_actuations",
+    )
+    refused("--labels", lab, "--out", tmp_path / "p", names=("robosuite_v0.hdf5", "--obs"))
+
+
+@pytest.mark.parametrize("horizon", ["0", "-3", "abc"])
+def test_bad_horizon(fx: dict[str, Path], tmp_path: Path, horizon: str) -> None:
+    refused("--labels", fx["rm_labels"], "--out", tmp_path / "p", "--horizon", horizon,
+            names=("--horizon",))  # fmt: skip
+
+
+def test_auto_horizon_on_labels_without_key_segments(fx: dict[str, Path], tmp_path: Path) -> None:
+    with h5py.File(fx["robomimic"], "r") as f:
+        masks = {name: np.zeros(len(f["data"][name]["actions"])) for name in f["data"]}
+    np.savez(tmp_path / "zeros.npz", **masks)
+    lab = annotate(fx["robomimic"], tmp_path / "flat.zarr", "--labeler", "external",
+                   "--external", tmp_path / "zeros.npz")  # fmt: skip
+    assert labels.open(lab).horizon == 0
+    refused("--labels", lab, "--out", tmp_path / "p", names=("flat.zarr", "--horizon N"))
+    ok("--labels", lab, "--out", tmp_path / "p", "--horizon", 4, "--steps", 1, *TINY)
+
+
+@pytest.mark.parametrize(
+    ("args", "names"),
+    [
+        (("--stride", "2"), ("--stride", "--dense")),
+        (("--dense", "--stride", "0"), ("--stride",)),
+        (("--epochs", "1", "--steps", "1"), ("--epochs", "--steps")),
+        (("--loss", "l3"), ("--loss",)),
+        (("--val-fraction", "1"), ("--val-fraction",)),
+        (("--device", "tpu"), ("--device",)),
+        (("--batch-size", "0"), ("--batch-size",)),
+        (("--lr", "-1"), ("--lr",)),
+    ],
+)
+def test_bad_options(
+    fx: dict[str, Path], tmp_path: Path, args: tuple[str, ...], names: tuple[str, ...]
+) -> None:
+    refused("--labels", fx["rm_labels"], "--out", tmp_path / "p", *args, names=names)
+
+
+def test_existing_output_is_refused(fx: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "p"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    refused("--labels", fx["rm_labels"], "--out", out, "--steps", 1, *TINY, names=("--overwrite",))
+    assert (out / "keep.txt").read_text() == "mine"
+    ok("--labels", fx["rm_labels"], "--out", out, "--steps", 1, "--overwrite", *TINY)
+    assert not (out / "keep.txt").exists() and (out / "policy.pt").is_file()
+
+
+# -- the command ------------------------------------------------------------------------
+
+
+def test_help_lists_every_option_and_imports_no_torch() -> None:
+    result = ok("--help")
+    for option in ("--labels", "--source", "--obs", "--horizon", "--dense", "--epochs", "--steps",
+                   "--batch-size", "--lr", "--hidden", "--layers", "--loss", "--stride",
+                   "--val-fraction", "--device", "--seed", "--strict", "--out"):  # fmt: skip
+        assert option in result.stdout, option
+    code = "import sys, skip_cli.commands.train; print('torch' in sys.modules)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "False"
+    proc = subprocess.run(
+        [sys.executable, "-m", "skip_cli.commands.train", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
+    assert proc.returncode == 0 and "--labels" in proc.stdout
+
+
+def test_json_summary(fx: dict[str, Path], tmp_path: Path) -> None:
+    result = ok("--labels", fx["rm_labels"], "--out", tmp_path / "p", "--steps", 2, "--json",
+                "--dense", "--stride", 2, "--horizon", 3, "--hidden", 8,
+                "--device", "cpu")  # fmt: skip
+    summary = json.loads(result.stdout)
+    assert summary["mode"] == "subsample" and summary["stride"] == 2 and summary["horizon"] == 3
+    assert summary["steps"] == 2 and summary["out"] == str(tmp_path / "p")
