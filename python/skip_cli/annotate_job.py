@@ -15,14 +15,15 @@ import os
 from collections import deque
 from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from skip_cli.exceptions import DataError, ParameterError
-from skip_cli.sources.base import KeySelection, Source, SourceError
+from skip_cli.exceptions import DataError, ParameterError, SkipError
+from skip_cli.sources.base import EpisodeSignals, KeySelection, Source, SourceError
 
 CORE_KEYWORDS = (
     "window",
@@ -39,6 +40,10 @@ CORE_KEYWORDS = (
     "labeler",
 )
 """The keywords of :func:`skip_cli.annotate` that a job passes through."""
+
+
+class WorkerError(SkipError):
+    """A worker process died (not an input error: the command exits with 1)."""
 
 
 def default_params() -> dict[str, Any]:
@@ -185,45 +190,37 @@ class EpisodeResult:
 _SIGNAL_KEYS = {"actions": "actions", "positions": "eef", "gripper": "gripper"}
 
 
-def annotate_episode(
-    source: Source,
-    task: Task | int,
-    job: Job,
-    external: Any = None,
-) -> EpisodeResult:
-    """Label one episode of an open ``source`` with ``job``'s selectors and parameters.
+@dataclass(frozen=True)
+class Prepared:
+    """One episode read and ready for the core: the first half of :func:`annotate_episode`."""
 
-    ``external`` is the opened mask container of ``job.external`` (see
-    :meth:`External.open`), needed only by the external labeler. Raises
-    :class:`SourceError` naming the file, the episode and the key.
-    """
-    import skip_cli
+    task: Task
+    signals: EpisodeSignals
+    spectrum: np.ndarray[Any, Any]
+    """The action columns of the spectrum (``--dims``)."""
+    mask: np.ndarray[Any, Any] | None
 
-    t = task if isinstance(task, Task) else Task(int(task))
-    signals = source.read(t.position, job.selection)
+
+def prepare(source: Source, task: Task, job: Job, external: Any = None) -> Prepared:
+    """Read one episode's signals (and its external mask) from an open ``source``."""
+    signals = source.read(task.position, job.selection)
     mask = None
     if job.external is not None and job.params.get("labeler") == "external":
         opened = external if external is not None else job.external.open()
-        mask = job.external.mask(opened, signals.name, t.offset, signals.frames)
+        mask = job.external.mask(opened, signals.name, task.offset, signals.frames)
     try:
         spectrum = signals.spectrum_actions(job.selection.dims)
-        labels = skip_cli.annotate(
-            spectrum, signals.positions, signals.gripper, external=mask, **job.params
-        )
-    except ParameterError:
-        raise
-    except DataError as e:
-        message = str(e)
-        if message.startswith("external") and job.external is not None:
-            raise SourceError(
-                message, file=job.external.path, episode=signals.name, key="--external"
-            ) from None
-        signal = message.split(" ", 1)[0]
-        key = signals.keys.get(_SIGNAL_KEYS.get(signal, "actions"))
-        raise source.error(message, episode=t.position, key=key) from None
+    except ValueError as e:
+        raise source.error(
+            f"--dims: {e}", episode=task.position, key=signals.keys["actions"]
+        ) from None
+    return Prepared(task, signals, spectrum, mask)
+
+
+def _result(prep: Prepared, labels: Any) -> EpisodeResult:
     return EpisodeResult(
-        position=t.position,
-        name=signals.name,
+        position=prep.task.position,
+        name=prep.signals.name,
         ratio=labels.ratio.astype(np.float32),
         bend=labels.bend.astype(np.float32),
         keyframe=labels.keyframe,
@@ -232,8 +229,68 @@ def annotate_episode(
         t_star=labels.t_star,
         segments=labels.segments,
         threshold=float(labels.threshold),
-        keys=dict(signals.keys),
+        keys=dict(prep.signals.keys),
     )
+
+
+def label(source: Source, prep: Prepared, job: Job) -> EpisodeResult:
+    """Run the core on one prepared episode; its errors name the file, episode and key."""
+    import skip_cli
+
+    sig = prep.signals
+    try:
+        labels = skip_cli.annotate(
+            prep.spectrum, sig.positions, sig.gripper, external=prep.mask, **job.params
+        )
+    except ParameterError:
+        raise
+    except DataError as e:
+        message = str(e)
+        if message.startswith("external") and job.external is not None:
+            raise SourceError(
+                message, file=job.external.path, episode=sig.name, key="--external"
+            ) from None
+        signal = message.split(" ", 1)[0]
+        key = sig.keys.get(_SIGNAL_KEYS.get(signal, "actions"))
+        raise source.error(message, episode=prep.task.position, key=key) from None
+    return _result(prep, labels)
+
+
+def label_many(source: Source, preps: Sequence[Prepared], job: Job) -> list[EpisodeResult]:
+    """:func:`label` over consecutive episodes in one call of the core (Rayon threads, no
+    GIL); an error is re-raised by labeling episode by episode, so that it names its key."""
+    import skip_cli
+
+    external = None
+    if job.external is not None and job.params.get("labeler") == "external":
+        external = [p.mask for p in preps]
+    try:
+        many = skip_cli.annotate_many(
+            [(p.spectrum, p.signals.positions, p.signals.gripper) for p in preps],
+            external=external,
+            **job.params,
+        )
+    except DataError:
+        return [label(source, p, job) for p in preps]
+    return [_result(p, labels) for p, labels in zip(preps, many, strict=True)]
+
+
+def annotate_episode(
+    source: Source,
+    task: Task | int,
+    job: Job,
+    external: Any = None,
+) -> EpisodeResult:
+    """Label one episode of an open ``source`` with ``job``'s selectors and parameters:
+    the pure per-episode function that every backend (this process, the process pool, a
+    cluster) runs.
+
+    ``external`` is the opened mask container of ``job.external`` (see
+    :meth:`External.open`), needed only by the external labeler. Raises
+    :class:`SourceError` naming the file, the episode and the key.
+    """
+    t = task if isinstance(task, Task) else Task(int(task))
+    return label(source, prepare(source, t, job, external), job)
 
 
 # -- worker processes ------------------------------------------------------------------
@@ -257,7 +314,8 @@ def _init_worker(job: Job) -> None:
 def annotate_batch(tasks: Sequence[Task]) -> list[EpisodeResult]:
     """Label consecutive episodes in a worker set up by the pool initializer."""
     assert _worker_job is not None and _worker_source is not None
-    return [annotate_episode(_worker_source, t, _worker_job, _worker_external) for t in tasks]
+    src, job = _worker_source, _worker_job
+    return label_many(src, [prepare(src, t, job, _worker_external) for t in tasks], job)
 
 
 def default_workers() -> int:
@@ -273,24 +331,60 @@ def batch_size(episodes: int, workers: int) -> int:
     return max(1, min(256, episodes // (workers * 8) or 1))
 
 
+MIN_EPISODES_PER_WORKER = 16
+"""Below this many episodes per process, starting processes costs more than it saves."""
+
+
+def auto_workers(episodes: int, cores: int | None = None) -> int:
+    """The default ``--workers``: every core, but no process with fewer than
+    :data:`MIN_EPISODES_PER_WORKER` episodes (small datasets run in this process)."""
+    cores = default_workers() if cores is None else cores
+    return max(1, min(cores, episodes // MIN_EPISODES_PER_WORKER))
+
+
+class Results:
+    """The ordered results of :func:`run`; iterate once, then (or on error) :meth:`close`."""
+
+    def __init__(self, it: Iterator[EpisodeResult], pool: ProcessPoolExecutor | None) -> None:
+        self._it = it
+        self._pool = pool
+
+    def __iter__(self) -> Iterator[EpisodeResult]:
+        return self._it
+
+    def close(self) -> None:
+        """Stop the workers (queued batches are dropped, running ones finish)."""
+        close = getattr(self._it, "close", None)
+        if close is not None:
+            close()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> Results:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def run(
     job: Job,
     tasks: Sequence[Task],
     *,
     workers: int,
     source: Source | None = None,
-) -> Iterator[EpisodeResult]:
-    """Label ``tasks`` and yield the results in the order given.
+) -> Results:
+    """Label ``tasks``; the returned :class:`Results` yields them in the order given.
 
     With one worker (or one task) the work runs in this process on ``source`` (opened here
-    when not given). Otherwise ``workers`` spawned processes each open the source; at most
-    two batches per worker are in flight, so results never pile up ahead of the writer.
+    when not given). Otherwise ``workers`` spawned processes each open the source; they
+    start at once (so they boot while the caller prepares its writer), and at most two
+    batches per worker are in flight, so results never pile up ahead of the writer.
     """
     if workers < 1:
         raise ParameterError(f"workers must be at least 1, got {workers}")
     if workers == 1 or len(tasks) <= 1:
-        yield from _run_here(job, tasks, source)
-        return
+        return Results(_run_here(job, tasks, source), None)
     import multiprocessing
 
     size = batch_size(len(tasks), workers)
@@ -303,14 +397,27 @@ def run(
         initargs=(job,),
     )
     pending: deque[Future[list[EpisodeResult]]] = deque()
+    queue = iter(batches)
+    for batch in queue:
+        pending.append(pool.submit(annotate_batch, batch))
+        if len(pending) >= 2 * workers:
+            break
+    return Results(_drain(pool, pending, queue), pool)
+
+
+def _drain(
+    pool: ProcessPoolExecutor,
+    pending: deque[Future[list[EpisodeResult]]],
+    queue: Iterator[Sequence[Task]],
+) -> Iterator[EpisodeResult]:
     try:
-        queue = iter(batches)
-        for batch in queue:
-            pending.append(pool.submit(annotate_batch, batch))
-            if len(pending) >= 2 * workers:
-                break
         while pending:
-            results = pending.popleft().result()
+            try:
+                results = pending.popleft().result()
+            except BrokenProcessPool:
+                raise WorkerError(
+                    "a worker process died unexpectedly (killed, or out of memory?)"
+                ) from None
             nxt = next(queue, None)
             if nxt is not None:
                 pending.append(pool.submit(annotate_batch, nxt))
@@ -321,15 +428,31 @@ def run(
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+HERE_BATCH = 32
+"""Episodes per call of the core when labeling in this process."""
+
+
 def _run_here(job: Job, tasks: Sequence[Task], source: Source | None) -> Iterator[EpisodeResult]:
+    """Read on this thread while a second thread runs the core (which drops the GIL and uses
+    every core through Rayon) on the previous batch."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from skip_cli.sources import open_source
 
     own = source is None
     src = open_source(job.source, format=job.format) if source is None else source
     opened = None if job.external is None else job.external.open()
+    pending: deque[Future[list[EpisodeResult]]] = deque()
+    core = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msk-core")
     try:
-        for t in tasks:
-            yield annotate_episode(src, t, job, opened)
+        for i in range(0, len(tasks), HERE_BATCH):
+            preps = [prepare(src, t, job, opened) for t in tasks[i : i + HERE_BATCH]]
+            pending.append(core.submit(label_many, src, preps, job))
+            while len(pending) > 1:
+                yield from pending.popleft().result()
+        while pending:
+            yield from pending.popleft().result()
     finally:
+        core.shutdown(wait=True, cancel_futures=True)
         if own:
             src.close()

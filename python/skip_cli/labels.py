@@ -28,7 +28,9 @@ import math
 import os
 import shutil
 import uuid
+from collections import deque
 from collections.abc import Iterator, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -149,36 +151,62 @@ def _remove(path: Path) -> None:
 
 
 class _Column:
-    """One growing 1-D or (n, 2) zarr array, written in whole chunks."""
+    """One growing zarr array, filled through a chunk-sized buffer and written in whole
+    chunks, in order, by the writer's background thread (so labeling never waits on
+    compression); at most :data:`_IN_FLIGHT` chunks per array are queued."""
 
-    def __init__(self, array: Any, chunk: int) -> None:
+    def __init__(self, array: Any, chunk: int, dtype: Any, executor: ThreadPoolExecutor) -> None:
         self.array = array
         self.chunk = chunk
-        self.pending: list[np.ndarray[Any, Any]] = []
-        self.pending_rows = 0
-        self.written = 0
+        self.dtype = dtype
+        self.tail = tuple(array.shape[1:])
+        self.executor = executor
+        self.buffer = np.empty((chunk, *self.tail), dtype=dtype)
+        self.fill = 0
+        self.rows = 0
+        """Rows handed to the writer thread so far."""
+        self.queued: deque[Future[None]] = deque()
 
     def add(self, values: np.ndarray[Any, Any]) -> None:
-        if len(values):
-            self.pending.append(values)
-            self.pending_rows += len(values)
-        if self.pending_rows >= self.chunk:
-            self.flush(final=False)
+        n = len(values)
+        done = 0
+        while done < n:
+            take = min(n - done, self.chunk - self.fill)
+            self.buffer[self.fill : self.fill + take] = values[done : done + take]
+            self.fill += take
+            done += take
+            if self.fill == self.chunk:
+                self._hand_over()
 
-    def flush(self, *, final: bool) -> None:
-        if not self.pending_rows:
-            return
-        block = np.concatenate(self.pending) if len(self.pending) > 1 else self.pending[0]
-        rows = len(block) if final else len(block) // self.chunk * self.chunk
-        if rows == 0:
-            return
-        start = self.written
-        self.array.resize((start + rows, *block.shape[1:]))
-        self.array[start : start + rows] = block[:rows]
-        self.written += rows
-        rest = block[rows:]
-        self.pending = [rest] if len(rest) else []
-        self.pending_rows = len(rest)
+    def add_one(self, value: Any) -> None:
+        self.buffer[self.fill] = value
+        self.fill += 1
+        if self.fill == self.chunk:
+            self._hand_over()
+
+    def _hand_over(self) -> None:
+        block = self.buffer[: self.fill]
+        start = self.rows
+        self.rows += self.fill
+        self.queued.append(self.executor.submit(self._write, block, start))
+        while len(self.queued) > _IN_FLIGHT:
+            self.queued.popleft().result()
+        self.buffer = np.empty((self.chunk, *self.tail), dtype=self.dtype)
+        self.fill = 0
+
+    def _write(self, block: np.ndarray[Any, Any], start: int) -> None:
+        self.array.resize((start + len(block), *self.tail))
+        self.array[start : start + len(block)] = block
+
+    def finish(self) -> None:
+        """Write the last, partial chunk and wait for every write."""
+        if self.fill:
+            self._hand_over()
+        while self.queued:
+            self.queued.popleft().result()
+
+
+_IN_FLIGHT = 2
 
 
 class LabelsWriter:
@@ -202,37 +230,26 @@ class LabelsWriter:
         self.partial.parent.mkdir(parents=True, exist_ok=True)
         group = zarr.open_group(str(self.partial), mode="w", zarr_format=3)
         self._group = group
+        # One thread writes every chunk, in order; no zarr array is written concurrently.
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="labels-writer")
+
+        def column(parent: Any, name: str, dtype: Any, chunk: int, width: int = 0) -> _Column:
+            shape = (0, width) if width else (0,)
+            chunks = (chunk, width) if width else (chunk,)
+            kwargs = {"fill_value": np.nan} if dtype == "float64" else {}
+            array = parent.create_array(name, shape=shape, dtype=dtype, chunks=chunks, **kwargs)
+            return _Column(array, chunk, object if dtype is str else dtype, self._executor)
+
         self._frames = {
-            name: _Column(
-                group.create_array(name, shape=(0,), dtype=dtype, chunks=(FRAME_CHUNK,)),
-                FRAME_CHUNK,
-            )
-            for name, dtype in FRAME_ARRAYS.items()
+            name: column(group, name, dtype, FRAME_CHUNK) for name, dtype in FRAME_ARRAYS.items()
         }
         episodes = group.create_group("episodes")
-        self._names = _Column(
-            episodes.create_array("name", shape=(0,), dtype=str, chunks=(EPISODE_CHUNK,)),
-            EPISODE_CHUNK,
-        )
-        self._ends = _Column(
-            episodes.create_array("ends", shape=(0,), dtype="int64", chunks=(EPISODE_CHUNK,)),
-            EPISODE_CHUNK,
-        )
-        self._thresholds = _Column(
-            episodes.create_array(
-                "threshold", shape=(0,), dtype="float64", chunks=(EPISODE_CHUNK,), fill_value=np.nan
-            ),
-            EPISODE_CHUNK,
-        )
+        self._names = column(episodes, "name", str, EPISODE_CHUNK)
+        self._ends = column(episodes, "ends", "int64", EPISODE_CHUNK)
+        self._thresholds = column(episodes, "threshold", "float64", EPISODE_CHUNK)
         segments = group.create_group("segments")
-        self._bounds = _Column(
-            segments.create_array("bounds", shape=(0, 2), dtype="int64", chunks=(SEGMENT_CHUNK, 2)),
-            SEGMENT_CHUNK,
-        )
-        self._segment_ends = _Column(
-            segments.create_array("ends", shape=(0,), dtype="int64", chunks=(EPISODE_CHUNK,)),
-            EPISODE_CHUNK,
-        )
+        self._bounds = column(segments, "bounds", "int64", SEGMENT_CHUNK, width=2)
+        self._segment_ends = column(segments, "ends", "int64", EPISODE_CHUNK)
         self.episodes = 0
         self.frames = 0
         self.segments = 0
@@ -267,11 +284,11 @@ class LabelsWriter:
         self.episodes += 1
         self.frames += frames
         self.segments += len(bounds)
-        self._names.add(np.array([name], dtype=object))
-        self._ends.add(np.array([self.frames], dtype=np.int64))
-        self._thresholds.add(np.array([labels.threshold], dtype=np.float64))
+        self._names.add_one(name)
+        self._ends.add_one(self.frames)
+        self._thresholds.add_one(labels.threshold)
         self._bounds.add(bounds)
-        self._segment_ends.add(np.array([self.segments], dtype=np.int64))
+        self._segment_ends.add_one(self.segments)
         self._key_frames += int(key.sum())
         if len(bounds):
             lengths = bounds[:, 1] - bounds[:, 0] + 1
@@ -324,15 +341,11 @@ class LabelsWriter:
         """Write the remaining chunks and the attributes, then rename to ``out``."""
         if self.episodes == 0:
             raise OutputError("no episodes to write")
-        for column in (
-            *self._frames.values(),
-            self._names,
-            self._ends,
-            self._thresholds,
-            self._bounds,
-            self._segment_ends,
-        ):
-            column.flush(final=True)
+        try:
+            for column in self._columns():
+                column.finish()
+        finally:
+            self._executor.shutdown(wait=True)
         if tool_version is None:
             from skip_cli import __version__ as tool_version
         attrs = {
@@ -358,8 +371,19 @@ class LabelsWriter:
             _remove(aside)
         return self.out
 
+    def _columns(self) -> list[_Column]:
+        return [
+            *self._frames.values(),
+            self._names,
+            self._ends,
+            self._thresholds,
+            self._bounds,
+            self._segment_ends,
+        ]
+
     def abort(self) -> None:
         """Remove ``<out>.partial`` (nothing is left behind on bad input)."""
+        self._executor.shutdown(wait=True, cancel_futures=True)
         if self.partial.exists() or self.partial.is_symlink():
             _remove(self.partial)
 

@@ -27,7 +27,9 @@ from skip_cli.options import (
 )
 
 if TYPE_CHECKING:
-    from skip_cli.annotate_job import Job, Task
+    from collections.abc import Iterable
+
+    from skip_cli.annotate_job import EpisodeResult, Job, Task
     from skip_cli.labels import LabelsWriter
     from skip_cli.sources.base import Source
 
@@ -135,10 +137,13 @@ def annotate(
         json=json_,
         quiet=quiet,
     )
+    from skip_cli.annotate_job import WorkerError
     from skip_cli.exceptions import SkipError
 
     try:
         summary = run_annotate(opts)
+    except WorkerError as e:
+        fail(COMMAND, str(e), code=1)
     except SkipError as e:
         fail(COMMAND, str(e))
     except OSError as e:
@@ -157,10 +162,12 @@ def annotate(
 
 def run_annotate(opts: Options) -> dict[str, Any]:
     """The whole command: check, read, label, write; returns the summary."""
-    from skip_cli.annotate_job import Job, check_params, default_workers
+    from concurrent.futures import ThreadPoolExecutor
+
+    from skip_cli.annotate_job import External, Job, auto_workers, check_params, run
     from skip_cli.exceptions import ParameterError
     from skip_cli.labels import LabelsWriter, check_output
-    from skip_cli.sources import KeySelection, open_source
+    from skip_cli.sources import KeySelection, open_source, source_sha256, source_size
 
     started = time.perf_counter()
     check_params(opts.params)
@@ -169,17 +176,18 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         raise ParameterError("--labeler external needs --external FILE")
     if opts.external is not None and labeler != "external":
         raise ParameterError("--external is only read by --labeler external")
-    workers = default_workers() if opts.workers is None else opts.workers
-    if workers < 1:
-        raise ParameterError(f"--workers must be at least 1, got {workers}")
+    if opts.workers is not None and opts.workers < 1:
+        raise ParameterError(f"--workers must be at least 1, got {opts.workers}")
     selection = KeySelection.parse(opts.actions, opts.eef, opts.gripper, opts.dims)
+    dims = None if selection.dims is None else str(selection.dims)
     _check_out_of_source(opts.source, opts.out)
     check_output(opts.out, overwrite=opts.overwrite)
-
-    from skip_cli.annotate_job import External
-
     ext = None if opts.external is None else External.from_path(opts.external)
+
     src = open_source(opts.source)
+    # Hash the source on a thread while the episodes are labeled (hashlib drops the GIL).
+    hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sha256")
+    writer: LabelsWriter | None = None
     try:
         positions = _positions(src, opts)
         job = Job(
@@ -190,28 +198,39 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             external=ext,
         )
         tasks = _tasks(src, job, positions)
-        writer = LabelsWriter(opts.out, overwrite=opts.overwrite)
-        try:
-            source_attr = _label_all(
-                job, tasks, src, writer, workers=workers, progress=_show_progress(opts)
-            )
-            writer.finish(
-                labeler=labeler,
-                params={
-                    **opts.params,
-                    "external": opts.external,
-                    "filter_key": opts.filter_key,
-                    "episodes": opts.episodes,
-                },
-                source=source_attr,
-                dims=None if selection.dims is None else str(selection.dims),
-            )
-        except KeyboardInterrupt:
-            raise
-        except BaseException:
+        digest = hasher.submit(source_sha256, opts.source)
+        workers = (
+            auto_workers(len(tasks)) if opts.workers is None else min(opts.workers, len(tasks))
+        )
+        # Worker processes boot while this one sets up the writer.
+        with run(job, tasks, workers=workers, source=src) as results:
+            writer = LabelsWriter(opts.out, overwrite=opts.overwrite)
+            _consume(results, writer, total=len(tasks), progress=_show_progress(opts))
+        source_attr = {
+            "path": opts.source,
+            "format": src.format,
+            "size": source_size(opts.source),
+            "sha256": digest.result(),
+        }
+        writer.finish(
+            labeler=labeler,
+            params={
+                **opts.params,
+                "external": opts.external,
+                "filter_key": opts.filter_key,
+                "episodes": opts.episodes,
+            },
+            source=source_attr,
+            dims=dims,
+        )
+    except KeyboardInterrupt:
+        raise
+    except BaseException:
+        if writer is not None:
             writer.abort()
-            raise
+        raise
     finally:
+        hasher.shutdown(wait=True, cancel_futures=True)
         src.close()
     seconds = time.perf_counter() - started
     stats = writer.stats()
@@ -223,7 +242,8 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         "horizon": writer.horizon,
         "seconds": seconds,
         "frames_per_second": stats["frames"] / seconds if seconds > 0 else 0.0,
-        "keys": writer.keys(None if selection.dims is None else str(selection.dims)),
+        "workers": workers,
+        "keys": writer.keys(dims),
     }
 
 
@@ -284,49 +304,34 @@ def _show_progress(opts: Options) -> bool:
     return not opts.quiet and sys.stderr.isatty()
 
 
-def _label_all(
-    job: Job, tasks: list[Task], src: Source, writer: LabelsWriter, *, workers: int, progress: bool
-) -> dict[str, Any]:
-    """Label every task into ``writer``; returns the ``source`` attribute."""
-    from concurrent.futures import ThreadPoolExecutor
+def _consume(
+    results: Iterable[EpisodeResult], writer: LabelsWriter, *, total: int, progress: bool
+) -> None:
+    """Write every result in order, with a progress bar over episodes on a terminal."""
+    if not progress:
+        for r in results:
+            writer.append(r.name, r, r.keys)
+        return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
 
-    from skip_cli.annotate_job import run
-    from skip_cli.sources import source_sha256, source_size
-
-    # Hash the source on a thread while the episodes are labeled (hashlib drops the GIL).
-    with ThreadPoolExecutor(max_workers=1) as hasher:
-        digest = hasher.submit(source_sha256, job.source)
-        results = run(job, tasks, workers=workers, source=src)
-        if progress:
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TextColumn,
-                TimeRemainingColumn,
-            )
-
-            with Progress(
-                TextColumn("labeling"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn("episodes"),
-                TimeRemainingColumn(),
-                transient=True,
-            ) as bar:
-                tid = bar.add_task("labeling", total=len(tasks))
-                for r in results:
-                    writer.append(r.name, r, r.keys)
-                    bar.advance(tid)
-        else:
-            for r in results:
-                writer.append(r.name, r, r.keys)
-        return {
-            "path": job.source,
-            "format": job.format,
-            "size": source_size(job.source),
-            "sha256": digest.result(),
-        }
+    with Progress(
+        TextColumn("labeling"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("episodes"),
+        TimeRemainingColumn(),
+        transient=True,
+    ) as bar:
+        tid = bar.add_task("labeling", total=total)
+        for r in results:
+            writer.append(r.name, r, r.keys)
+            bar.advance(tid)
 
 
 def print_summary(summary: dict[str, Any]) -> None:

@@ -11,8 +11,15 @@ import os
 from pathlib import Path
 from typing import Any
 
-from skip_cli.sources.base import Array, Source, SourceError, natural_sorted
-from skip_cli.sources.hdf5 import is_hdf5_file, list_arrays, load, open_hdf5, read_dataset
+from skip_cli.sources.base import Array, KeySelection, Source, SourceError, natural_sorted
+from skip_cli.sources.hdf5 import (
+    frames_from_shape,
+    is_hdf5_file,
+    list_arrays,
+    load,
+    open_hdf5,
+    read_dataset,
+)
 
 EPISODE_GLOB = "episode_*.hdf5"
 
@@ -49,6 +56,7 @@ class ActSource(Source):
         self._names = [p.stem for p in self._files]
         self._open_index = -1
         self._open: Any = None
+        self._fd: int | None = None
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
@@ -58,6 +66,9 @@ class ActSource(Source):
 
     def episodes(self) -> list[str]:
         return list(self._names)
+
+    def episode_name(self, episode: int) -> str:
+        return self._names[episode]
 
     def episode_file(self, episode: int) -> str:
         """The path of the episode's file, as errors name it."""
@@ -74,6 +85,7 @@ class ActSource(Source):
         if self._open_index != episode:
             self.close()
             self._open = open_hdf5(self.episode_file(episode))
+            self._fd = os.open(self.episode_file(episode), os.O_RDONLY)
             self._open_index = episode
         return self._open
 
@@ -95,12 +107,18 @@ class ActSource(Source):
 
     def read_array(self, episode: int, key: str) -> Array | None:
         dsid = self._dataset(episode, key)
-        return None if dsid is None else load(dsid)
+        return None if dsid is None else load(dsid, self._fd)
 
     def keys(self, episode: int) -> list[str]:
         return list_arrays(self._handle(episode))
 
+    def frames(self, episode: int, selection: KeySelection | None = None) -> int:
+        return frames_from_shape(self, episode, selection)
+
     def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
         if self._open is not None:
             self._open.close()
         self._open = None

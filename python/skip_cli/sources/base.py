@@ -15,6 +15,7 @@ messages), and registers itself with :func:`skip_cli.sources.register`.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from abc import ABC, abstractmethod
@@ -369,7 +370,9 @@ class Source(ABC):
                 episode=episode,
                 key=key,
             )
-        if arr.dtype.kind == "f":
+        # One pass: a NaN or Inf makes the sum non-finite (a finite overflow only costs the
+        # exact check below).
+        if arr.dtype.kind == "f" and not math.isfinite(float(arr.sum(dtype=np.float64))):
             bad = ~np.isfinite(arr)
             if bad.any():
                 t, c = (int(i) for i in np.argwhere(bad)[0])

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from skip_cli.sources.base import Array, Source, SourceError, natural_sorted
+from skip_cli.sources.base import Array, KeySelection, Source, SourceError, natural_sorted
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
@@ -63,20 +63,50 @@ def read_dataset(fid: Any, path: bytes) -> Any:
         return False if "not a dataset" in str(e) else None
 
 
-def load(dsid: Any) -> Array:
+def load(dsid: Any, fd: int | None = None) -> Array:
     """Read a whole dataset through its low-level id.
 
-    Arrays that cannot be signals (strings, compounds, images) are not read: an empty
-    array of the same dtype and shape lets the caller report them.
+    With ``fd`` (the file opened by ``os.open``), an uncompressed contiguous dataset is read
+    with one ``preadv`` at its file offset, bypassing HDF5's selection machinery (a third
+    of the per-episode cost). Arrays that cannot be signals (strings, compounds, images)
+    are not read: an empty array of the same dtype and shape lets the caller report them.
     """
     import h5py
 
-    if dsid.dtype.kind not in "fiub" or len(dsid.shape) not in (1, 2):
-        return np.empty(dsid.shape, dtype=dsid.dtype if dsid.dtype.kind != "O" else object)
-    out = np.empty(dsid.shape, dtype=dsid.dtype)
-    if out.size:
-        dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+    # Each property access on a low-level id makes new HDF5 objects: read them once.
+    dtype = dsid.dtype
+    shape = dsid.shape
+    if dtype.kind not in "fiub" or len(shape) not in (1, 2):
+        return np.empty(shape, dtype=dtype if dtype.kind != "O" else object)
+    out = np.empty(shape, dtype=dtype)
+    if not out.size:
+        return out
+    if fd is not None and dtype.fields is None and dtype.subdtype is None:
+        offset = dsid.get_offset()
+        # Contiguous storage of exactly the array's bytes: no chunks, filters or external files.
+        if (
+            offset is not None
+            and dsid.get_storage_size() == out.nbytes
+            and os.preadv(fd, [out.data], offset) == out.nbytes
+        ):
+            return out
+    dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
     return out
+
+
+def frames_from_shape(source: Any, episode: int, selection: KeySelection | None) -> int:
+    """An episode's frame count from its actions dataset's shape, without reading it; the
+    full read (and its precise error) where the actions are missing or unusual."""
+    sel = selection.actions if selection is not None else None
+    candidates = (sel.path,) if sel is not None else source.default_actions
+    for key in candidates:
+        dsid = source._dataset(episode, key)
+        if dsid is not None:
+            shape = dsid.shape
+            if len(shape) in (1, 2) and shape[0] > 0:
+                return int(shape[0])
+            break
+    return int(source.read(episode, selection).frames)
 
 
 def list_arrays(group: Any) -> list[str]:
@@ -119,6 +149,7 @@ class Hdf5Source(Source):
             self._file.close()
             raise SourceError("the 'data' group holds no episodes", file=self.path)
         self._fid = self._file.id
+        self._fd: int | None = os.open(self.path, os.O_RDONLY)
         self._cache: dict[tuple[int, str], Any] = {}
 
     @classmethod
@@ -127,6 +158,9 @@ class Hdf5Source(Source):
 
     def episodes(self) -> list[str]:
         return list(self._names)
+
+    def episode_name(self, episode: int) -> str:
+        return self._names[episode]
 
     def _dataset(self, episode: int, key: str) -> Any:
         hit = self._cache.get((episode, key))
@@ -153,10 +187,13 @@ class Hdf5Source(Source):
         if dsid is None:
             return None
         self._cache.pop((episode, key), None)
-        return load(dsid)
+        return load(dsid, self._fd)
 
     def keys(self, episode: int) -> list[str]:
         return list_arrays(self._file["data"][self._names[episode]])
+
+    def frames(self, episode: int, selection: KeySelection | None = None) -> int:
+        return frames_from_shape(self, episode, selection)
 
     def filter(self, filter_key: str) -> list[int]:
         import h5py
@@ -189,5 +226,9 @@ class Hdf5Source(Source):
 
     def close(self) -> None:
         self._cache.clear()
+        fd = getattr(self, "_fd", None)
+        if fd is not None:
+            os.close(fd)
+            self._fd = None
         if getattr(self, "_file", None) is not None:
             self._file.close()

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from skip_cli.sources.base import Array, Source, SourceError
+from skip_cli.sources.base import Array, KeySelection, Source, SourceError
 
 ENDS_KEY = "meta/episode_ends"
 BLOCK_BYTES = 8 << 20
@@ -100,11 +100,14 @@ class ZarrSource(Source):
     def episodes(self) -> list[str]:
         return list(self._names)
 
+    def episode_name(self, episode: int) -> str:
+        return self._names[episode]
+
     def span(self, episode: int) -> tuple[int, int]:
         """The episode's rows ``[start, stop)`` in the concatenated arrays."""
         return int(self._starts[episode]), int(self._ends[episode])
 
-    def frames(self, episode: int, selection: Any = None) -> int:
+    def frames(self, episode: int, selection: KeySelection | None = None) -> int:
         start, stop = self.span(episode)
         return stop - start
 
