@@ -217,6 +217,15 @@ def test_batches_and_dataloader_agree_with_indexing(fx: dict[str, Path]) -> None
     ) == len(ds)
 
 
+def test_torch_gather_used_on_a_gpu_equals_the_numpy_one(fx: dict[str, Path]) -> None:
+    ds = SkipChunkDataset(fx["rm_labels"], horizon=6)
+    idx = torch.randperm(len(ds), generator=torch.Generator().manual_seed(0))[:100]
+    on_cpu = ds.gather(idx)
+    ds._tensors = ds._make_tensors(torch.device("cpu"))  # the path .to("cuda") takes
+    for a, b in zip(ds.gather(idx), on_cpu, strict=True):
+        assert a.dtype == b.dtype and torch.equal(a, b)
+
+
 def test_masked_loss_is_the_per_sample_masked_mean() -> None:
     pred = torch.zeros(2, 3, 2)
     target = torch.tensor(
@@ -284,6 +293,13 @@ def test_loss_falls_and_the_policy_predicts_chunks_in_action_units(
     assert batch.shape == (4, lab.horizon, 2)
     np.testing.assert_allclose(batch[2], policy.predict(state[2]), rtol=1e-6, atol=1e-5)
     np.testing.assert_array_equal(policy.predict({"data/state": state[10]}), chunk)
+    # On CPU predict runs in NumPy; it agrees with the torch forward pass.
+    np.testing.assert_allclose(
+        policy.predict(torch.from_numpy(state[:4])),
+        policy.predict_tensor(torch.from_numpy(state[:4])).numpy(),
+        rtol=1e-5,
+        atol=1e-4,
+    )
     with pytest.raises(ValueError, match="5 values"):
         policy.predict(state[10, :3])
 

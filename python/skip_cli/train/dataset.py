@@ -589,20 +589,13 @@ class SkipChunkDataset(Dataset[Sample]):
     def to(self, device: str | torch.device) -> SkipChunkDataset:
         """Move the stored tensors (to gather batches on a GPU); returns self."""
         self._device = torch.device(device)
-        if self._device.type == "cpu":
-            self._tensors = ()
-        else:
-            self._tensors = tuple(
-                torch.from_numpy(x).to(self._device)
-                for x in (
-                    self._obs_np,
-                    self._actions_np,
-                    self._start_np,
-                    self._count_np,
-                    self._steps_np,
-                )
-            )
+        self._tensors = () if self._device.type == "cpu" else self._make_tensors(self._device)
         return self
+
+    def _make_tensors(self, device: torch.device) -> tuple[torch.Tensor, ...]:
+        """The store as tensors on ``device``, for the torch gather (used off the CPU)."""
+        arrays = (self._obs_np, self._actions_np, self._start_np, self._count_np, self._steps_np)
+        return tuple(torch.from_numpy(x).to(device) for x in arrays)
 
     # -- torch Dataset ---------------------------------------------------------------------
 

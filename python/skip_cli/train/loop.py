@@ -257,7 +257,6 @@ def train(
         epochs = opts.epochs if opts.epochs is not None else DEFAULT_EPOCHS
         total_steps = epochs * per_epoch
 
-    started = time.perf_counter()
     history: list[dict[str, Any]] = []
     with _seeded(opts.seed, device):
         model = MLPPolicy(
@@ -272,6 +271,8 @@ def train(
         )
         schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=total_steps)
         generator = torch.Generator().manual_seed(opts.seed)
+        # The clock starts after the optimiser's first use of torch._dynamo (imported lazily).
+        started = time.perf_counter()
         bar = _Bar(progress, total_steps, epochs)
         step = 0
         try:

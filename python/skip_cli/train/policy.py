@@ -170,6 +170,14 @@ class Policy:
         self._act_mean = torch.as_tensor(norm["action_mean"], dtype=torch.float32, device=device)
         self._act_std = torch.as_tensor(norm["action_std"], dtype=torch.float32, device=device)
         self._selectors = [Selector.parse(k) for k in self.obs_keys]
+        # (W^T, b) of each Linear, for the NumPy forward pass of predict on CPU.
+        self._layers: list[tuple[Array, Array]] | None = None
+        if device.type == "cpu":
+            self._layers = [
+                (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+                for m in self.model.net
+                if isinstance(m, nn.Linear)
+            ]
 
     @property
     def obs_dim(self) -> int:
@@ -202,20 +210,34 @@ class Policy:
 
     def predict(self, obs: Any) -> Array:
         """One observation (o,) -> an (H, d) float32 chunk in action units; a batch (B, o)
-        -> (B, H, d). ``obs`` may be an array, a tensor, or a mapping of the obs keys."""
+        -> (B, H, d). ``obs`` may be an array, a tensor, or a mapping of the obs keys.
+
+        On CPU the forward pass runs in NumPy on a copy of the weights: a call costs tens of
+        microseconds and never contends with torch's thread pool inside a rollout loop."""
         if isinstance(obs, Mapping):
             obs = self.observation(obs)
-        x = torch.as_tensor(obs, dtype=torch.float32)
-        shape = tuple(x.shape)
+        tensor = isinstance(obs, torch.Tensor)
+        x = obs.detach().to("cpu", torch.float32).numpy() if tensor else np.asarray(obs)
+        x = x.astype(np.float32, copy=False)
         single = x.ndim == 1
-        if single:
-            x = x.unsqueeze(0)
-        if x.ndim != 2 or x.shape[1] != self.obs_dim:
+        batch = x.reshape(1, -1) if single else x
+        if batch.ndim != 2 or batch.shape[1] != self.obs_dim:
             raise DataError(
                 f"the policy takes observations of {self.obs_dim} values "
-                f"({', '.join(self.obs_keys) or 'obs'}), got shape {shape}"
+                f"({', '.join(self.obs_keys) or 'obs'}), got shape {tuple(x.shape)}"
             )
-        out = self.predict_tensor(x).cpu().numpy()
+        if self._layers is None:
+            out = self.predict_tensor(torch.from_numpy(batch)).cpu().numpy()
+        else:
+            norm = self.normalizer
+            h = (batch - norm.obs_mean) / norm.obs_std
+            last = len(self._layers) - 1
+            for i, (weight, bias) in enumerate(self._layers):
+                h = h @ weight + bias
+                if i < last:
+                    np.maximum(h, 0.0, out=h)
+            out = h.reshape(-1, self.horizon, self.action_dim) * norm.action_std + norm.action_mean
+        out = out.astype(np.float32, copy=False)
         return out[0] if single else out
 
     __call__ = predict
