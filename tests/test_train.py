@@ -493,3 +493,14 @@ def test_json_summary(fx: dict[str, Path], tmp_path: Path) -> None:
     summary = json.loads(result.stdout)
     assert summary["mode"] == "subsample" and summary["stride"] == 2 and summary["horizon"] == 3
     assert summary["steps"] == 2 and summary["out"] == str(tmp_path / "p")
+
+
+def test_validation_split_is_by_episodes() -> None:
+    from skip_cli.train import split_episodes
+
+    train_eps, val_eps = split_episodes(50, 0.1, seed=0)
+    assert len(val_eps) == 5 and sorted(train_eps + val_eps) == list(range(50))
+    assert split_episodes(50, 0.1, seed=0) == (train_eps, val_eps)
+    assert split_episodes(50, 0.1, seed=1) != (train_eps, val_eps)
+    assert split_episodes(4, 0.1, seed=0)[1] != [] and split_episodes(1, 0.5, seed=0) == ([0], [])
+    assert split_episodes(4, 0.0, seed=0) == ([0, 1, 2, 3], [])

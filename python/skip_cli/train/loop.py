@@ -123,7 +123,8 @@ def split_episodes(count: int, val_fraction: float, seed: int) -> tuple[list[int
     n_val = min(count - 1, max(1, round(val_fraction * count)))
     order = np.random.default_rng(seed).permutation(count)
     val = sorted(int(i) for i in order[:n_val])
-    return [i for i in range(count) if i not in set(val)], val
+    held_out = set(val)
+    return [i for i in range(count) if i not in held_out], val
 
 
 @contextmanager
