@@ -486,3 +486,102 @@ def test_help_lists_every_option_and_imports_no_reader() -> None:
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert proc.stdout.strip() == "[]"
+
+
+def test_the_per_episode_function_is_what_the_store_holds(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """annotate_episode (what the pool and a cluster run) gives exactly the stored arrays."""
+    from skip_cli.annotate_job import Job, annotate_episode
+    from skip_cli.sources import KeySelection, open_source
+
+    out = tmp_path / "labels.zarr"
+    ok(fx["act"], "--out", out, "--workers", 1, "--quiet", "--gripper", "action[6,13]", "--q", 0.6)
+    lab = labels.open(out)
+    job = Job(
+        source=str(fx["act"]),
+        format="act",
+        selection=KeySelection.parse(gripper="action[6,13]"),
+        params={k: lab.params[k] for k in CORE_KEYS},
+    )
+    assert job.params["q"] == 0.6
+    with open_source(fx["act"]) as src:
+        for i, ep in enumerate(lab):
+            r = annotate_episode(src, i, job)
+            assert r.name == ep.name
+            for field in (
+                "ratio",
+                "bend",
+                "key",
+                "keyframe",
+                "next_key_start",
+                "t_star",
+                "segments",
+            ):
+                assert_exact(getattr(r, field), getattr(ep, field), f"{ep.name} {field}")
+            assert r.keys == {"actions": "action", "eef": None, "gripper": "action[6,13]"}
+
+
+CORE_KEYS = (
+    "window",
+    "q",
+    "min_len",
+    "bend_cutoff",
+    "bend_q",
+    "bend_expand",
+    "keyframe_radius",
+    "exclude_head",
+    "stop_frac",
+    "use_bend",
+    "use_keyframes",
+    "labeler",
+)
+
+
+def test_default_workers_choose_processes_only_for_large_datasets() -> None:
+    from skip_cli.annotate_job import FRAMES_PER_PROCESS, auto_workers
+
+    assert auto_workers(350, 4, cores=16) == 1
+    assert auto_workers(FRAMES_PER_PROCESS - 1, 4000, cores=16) == 1
+    assert auto_workers(4 * FRAMES_PER_PROCESS, 8000, cores=16) == 4
+    assert auto_workers(100 * FRAMES_PER_PROCESS, 8000, cores=16) == 16
+    assert auto_workers(100 * FRAMES_PER_PROCESS, 3, cores=16) == 3
+
+
+def test_progress_bar_on_a_terminal_only(fx: dict[str, Path], tmp_path: Path) -> None:
+    """With stderr on a pseudo-terminal the bar is drawn there; stdout keeps the table."""
+    import pty
+
+    master, slave = pty.openpty()
+    env = {**os.environ, "PYTHONPATH": str(REPO / "python"), "COLUMNS": "100"}
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "skip_cli.commands.annotate",
+            str(fx["robomimic"]),
+            "--out",
+            str(tmp_path / "l.zarr"),
+            "--workers",
+            "1",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=slave,
+        env=env,
+        text=True,
+        check=False,
+    )
+    os.close(slave)
+    drawn = b""
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:
+            break
+        if not chunk:
+            break
+        drawn += chunk
+    os.close(master)
+    assert proc.returncode == 0
+    assert b"labeling" in drawn and b"episodes" in drawn
+    assert "key ratio" in proc.stdout and "labeling" not in proc.stdout

@@ -189,3 +189,14 @@ def test_reading_leaves_files_untouched(fx: dict[str, Path]) -> None:
             src.read(i)
     assert fx["robomimic"].read_bytes() == before
     assert fx["robomimic"].stat().st_mtime_ns == mtime
+
+
+@pytest.mark.parametrize("name", ["robomimic", "act", "robosuite_v0"])
+def test_frames_from_metadata_equal_a_full_read(name: str, fx: dict[str, Path]) -> None:
+    sel = KeySelection.parse(actions="joint_velocities") if name == "robosuite_v0" else None
+    with open_source(fx[name]) as src:
+        for i in range(len(src.episodes())):
+            assert src.frames(i, sel) == src.read(i, sel).frames
+        if name == "robosuite_v0":
+            with pytest.raises(SourceError, match="no actions"):
+                src.frames(0)

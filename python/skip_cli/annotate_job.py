@@ -331,15 +331,17 @@ def batch_size(episodes: int, workers: int) -> int:
     return max(1, min(256, episodes // (workers * 8) or 1))
 
 
-MIN_EPISODES_PER_WORKER = 16
-"""Below this many episodes per process, starting processes costs more than it saves."""
+FRAMES_PER_PROCESS = 2_000_000
+"""Below this many frames per process, a process costs more to start (about 0.3 s of
+imports) than it saves: one process labels every core's share with the core's threads."""
 
 
-def auto_workers(episodes: int, cores: int | None = None) -> int:
-    """The default ``--workers``: every core, but no process with fewer than
-    :data:`MIN_EPISODES_PER_WORKER` episodes (small datasets run in this process)."""
+def auto_workers(frames: int, episodes: int, cores: int | None = None) -> int:
+    """The default ``--workers``: all cores, as processes once there are at least
+    :data:`FRAMES_PER_PROCESS` frames for each; below that this process reads and the core
+    labels on every core through its threads."""
     cores = default_workers() if cores is None else cores
-    return max(1, min(cores, episodes // MIN_EPISODES_PER_WORKER))
+    return max(1, min(cores, episodes, frames // FRAMES_PER_PROCESS))
 
 
 class Results:

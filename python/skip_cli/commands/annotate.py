@@ -199,9 +199,12 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         )
         tasks = _tasks(src, job, positions)
         digest = hasher.submit(source_sha256, opts.source)
-        workers = (
-            auto_workers(len(tasks)) if opts.workers is None else min(opts.workers, len(tasks))
-        )
+        if opts.workers is None:
+            # The first episode's length times the count: enough to choose processes or not.
+            estimate = src.frames(tasks[0].position, selection) * len(tasks)
+            workers = auto_workers(estimate, len(tasks))
+        else:
+            workers = min(opts.workers, len(tasks))
         # Worker processes boot while this one sets up the writer.
         with run(job, tasks, workers=workers, source=src) as results:
             writer = LabelsWriter(opts.out, overwrite=opts.overwrite)
@@ -312,6 +315,7 @@ def _consume(
         for r in results:
             writer.append(r.name, r, r.keys)
         return
+    from rich.console import Console
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -326,9 +330,11 @@ def _consume(
         MofNCompleteColumn(),
         TextColumn("episodes"),
         TimeRemainingColumn(),
+        console=Console(stderr=True),
         transient=True,
     ) as bar:
         tid = bar.add_task("labeling", total=total)
+        bar.refresh()
         for r in results:
             writer.append(r.name, r, r.keys)
             bar.advance(tid)
