@@ -140,7 +140,7 @@ def view(
         raise typer.Exit(130) from None
 
 
-class ViewerError(RuntimeError):
+class ViewerError(Exception):
     """Rerun could not start a viewer, a server or a connection (not an input error)."""
 
 
@@ -300,6 +300,7 @@ def stream(episodes: list[EpisodeData], blueprint: rrb.Blueprint, opts: Options)
     recs = [new_recording() for _ in episodes]
     try:
         if opts.mode == "web":
+            # The server keeps the blueprint and the data for viewers that connect later.
             url = recs[0].serve_grpc(grpc_port=GRPC_PORT, default_blueprint=blueprint)
             for rec in recs[1:]:
                 rec.connect_grpc(url)
@@ -308,18 +309,24 @@ def stream(episodes: list[EpisodeData], blueprint: rrb.Blueprint, opts: Options)
             if opts.mode == "connect":
                 assert opts.connect is not None
                 url = grpc_url(opts.connect)
+                check_reachable(url)
             else:
                 rr.spawn(port=GRPC_PORT, connect=False)
                 url = f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy"
             for rec in recs:
-                rec.connect_grpc(url, default_blueprint=blueprint)
-        recs[0].send_blueprint(blueprint, make_active=True, make_default=True)
+                rec.connect_grpc(url)
+            # Active at once, even where the viewer kept another layout for skip-view.
+            recs[0].send_blueprint(blueprint, make_active=True, make_default=True)
     except (RuntimeError, ValueError, OSError) as e:
-        raise ViewerError(f"cannot start the Rerun {opts.mode}: {e}") from None
+        what = {"web": "web viewer", "connect": "connection", "spawn": "viewer"}[opts.mode]
+        raise ViewerError(f"cannot start the Rerun {what}: {e}") from None
     for rec, ep in zip(recs, episodes, strict=True):
         log_episode(rec, ep)
-    for rec in recs:
-        rec.flush()
+    try:
+        for rec in recs:
+            rec.flush()
+    except RuntimeError as e:
+        raise ViewerError(f"cannot reach the Rerun viewer at {url}: {e}") from None
     if opts.mode == "web":
         from urllib.parse import quote
 
@@ -334,6 +341,22 @@ def stream(episodes: list[EpisodeData], blueprint: rrb.Blueprint, opts: Options)
     for rec in recs:
         rec.disconnect()
     return False
+
+
+def check_reachable(url: str) -> None:
+    """Fail in one line, before any data is sent, where nothing listens at ``url`` (Rerun
+    itself would retry, then log several lines while dropping the data)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(url.replace("rerun+", "", 1))
+    host = parts.hostname or "127.0.0.1"
+    try:
+        port = parts.port or (443 if parts.scheme in ("https", "rerun") else 80)
+        with socket.create_connection((host, port), timeout=3):
+            pass
+    except (OSError, ValueError) as e:
+        raise ViewerError(f"no Rerun viewer or server answers at {url} ({e})") from None
 
 
 _keep: list[rr.RecordingStream] = []
