@@ -112,11 +112,12 @@ class Run:
     output: str
 
 
-def _rss_kb(pid: int) -> int:
+def _status_kb(pid: int, field: str) -> int:
+    """A ``/proc/<pid>/status`` size field (``VmRSS``, ``VmHWM``) in KB, 0 when gone."""
     try:
         with open(f"/proc/{pid}/status") as f:
             for line in f:
-                if line.startswith("VmRSS:"):
+                if line.startswith(field + ":"):
                     return int(line.split()[1])
     except OSError:
         pass
@@ -139,33 +140,34 @@ def _descendants(pid: int) -> list[int]:
 
 
 def measure(cmd: list[str]) -> Run:
-    """Wall time of ``cmd``, the peak RSS of its process tree (sampled) and of its largest
-    process (exact, from ``wait4``)."""
+    """Wall time of ``cmd``, the peak of the summed RSS of its process tree, and the peak
+    RSS (``VmHWM``) of its largest process, sampled from /proc every 10 ms."""
     with tempfile.TemporaryFile(mode="w+") as log:
         start = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True)
         peak_tree = 0
+        peak_process = 0
         done = threading.Event()
 
         def sample() -> None:
-            nonlocal peak_tree
+            nonlocal peak_tree, peak_process
             while not done.is_set():
-                peak_tree = max(peak_tree, sum(_rss_kb(p) for p in _descendants(proc.pid)))
+                pids = _descendants(proc.pid)
+                peak_tree = max(peak_tree, sum(_status_kb(p, "VmRSS") for p in pids))
+                peak_process = max(peak_process, *(_status_kb(p, "VmHWM") for p in pids))
                 done.wait(0.01)
 
         sampler = threading.Thread(target=sample, daemon=True)
         sampler.start()
-        _, status, usage = os.wait4(proc.pid, 0)
+        proc.wait()
         seconds = time.perf_counter() - start
         done.set()
         sampler.join()
-        proc.returncode = os.waitstatus_to_exitcode(status)
         log.seek(0)
         output = log.read().strip()
     if proc.returncode != 0:
         raise SystemExit(f"failed ({proc.returncode}): {' '.join(cmd)}\n{output}")
-    largest = usage.ru_maxrss / 1024  # KB on Linux; the largest process of the tree
-    return Run(seconds, max(peak_tree / 1024, largest), largest, output)
+    return Run(seconds, peak_tree / 1024, peak_process / 1024, output)
 
 
 def best(cmd: list[str], repeat: int) -> Run:
@@ -192,7 +194,14 @@ def main() -> None:
     parser.add_argument(
         "--dir", type=Path, default=None, help="where to write the data (default: a temp dir)"
     )
+    parser.add_argument("--generate", nargs=2, metavar=("FRAMES", "DIR"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.generate:
+        frames, folder = int(args.generate[0]), Path(args.generate[1])
+        actions, eef = make_data(frames)
+        write_hdf5(folder / f"bench_{frames}.hdf5", actions, eef)
+        write_zarr(folder / f"bench_{frames}.zarr", actions, eef)
+        return
 
     root = args.dir or Path(tempfile.mkdtemp(prefix="skip-bench-"))
     root.mkdir(parents=True, exist_ok=True)
@@ -204,12 +213,10 @@ def main() -> None:
     try:
         for frames in (args.frames, args.big_frames):
             t = time.perf_counter()
-            actions, eef = make_data(frames)
             h5 = root / f"bench_{frames}.hdf5"
             zs = root / f"bench_{frames}.zarr"
-            write_hdf5(h5, actions, eef)
-            write_zarr(zs, actions, eef)
-            del actions, eef
+            # In a child, so this process stays small while it measures the others.
+            subprocess.run([env_python, __file__, "--generate", str(frames), str(root)], check=True)
             print(f"generated {frames:,} frames in {time.perf_counter() - t:.1f} s")
             for fmt, src, bare_code in (("hdf5", h5, BARE_HDF5), ("zarr", zs, BARE_ZARR)):
                 out = root / f"labels_{fmt}_{frames}.zarr"

@@ -546,6 +546,7 @@ def test_default_workers_choose_processes_only_for_large_datasets() -> None:
     assert auto_workers(4 * FRAMES_PER_PROCESS, 8000, cores=16) == 4
     assert auto_workers(100 * FRAMES_PER_PROCESS, 8000, cores=16) == 16
     assert auto_workers(100 * FRAMES_PER_PROCESS, 3, cores=16) == 3
+    assert auto_workers(100 * FRAMES_PER_PROCESS, 8000, cores=2) == 1
 
 
 def test_progress_bar_on_a_terminal_only(fx: dict[str, Path], tmp_path: Path) -> None:

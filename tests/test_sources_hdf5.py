@@ -200,3 +200,17 @@ def test_frames_from_metadata_equal_a_full_read(name: str, fx: dict[str, Path]) 
         if name == "robosuite_v0":
             with pytest.raises(SourceError, match="no actions"):
                 src.frames(0)
+
+
+def test_reopening_the_file_keeps_reads_identical(
+    fx: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The file is reopened every REOPEN_EVERY episodes (bounding HDF5's caches)."""
+    from skip_cli.sources import hdf5
+
+    with open_source(fx["robomimic"]) as src:
+        want = [src.read(i).actions for i in range(4)]
+    monkeypatch.setattr(hdf5, "REOPEN_EVERY", 1)
+    with open_source(fx["robomimic"]) as src:
+        for i in (0, 1, 3, 2, 0, 3):
+            assert np.array_equal(src.read(i).actions, want[i])

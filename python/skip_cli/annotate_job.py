@@ -333,14 +333,20 @@ def batch_size(episodes: int, workers: int) -> int:
 
 FRAMES_PER_PROCESS = 2_000_000
 """Below this many frames per process, a process costs more to start (about 0.3 s of
-imports) than it saves: one process labels every core's share with the core's threads."""
+imports) than it saves."""
+MIN_CORES_FOR_PROCESSES = 4
+"""On fewer cores, this process (one reading thread, the core's threads on every core and
+a writer thread) already keeps the cores busy: on 2 cores a 2-process pool was 1.5x slower
+at 4,000,000 frames, the results' round trip through pipes costing more than it saves."""
 
 
 def auto_workers(frames: int, episodes: int, cores: int | None = None) -> int:
-    """The default ``--workers``: all cores, as processes once there are at least
-    :data:`FRAMES_PER_PROCESS` frames for each; below that this process reads and the core
-    labels on every core through its threads."""
+    """The default ``--workers``: every core, through the core's threads in this process, or
+    as one process per core once there are :data:`MIN_CORES_FOR_PROCESSES` cores and
+    :data:`FRAMES_PER_PROCESS` frames for each process."""
     cores = default_workers() if cores is None else cores
+    if cores < MIN_CORES_FOR_PROCESSES:
+        return 1
     return max(1, min(cores, episodes, frames // FRAMES_PER_PROCESS))
 
 

@@ -18,6 +18,8 @@ import numpy as np
 from skip_cli.sources.base import Array, KeySelection, Source, SourceError, natural_sorted
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+REOPEN_EVERY = 256
+"""Episodes read between reopenings of the file (which bound HDF5's metadata caches)."""
 
 
 def is_hdf5_file(path: Path) -> bool:
@@ -144,13 +146,26 @@ class Hdf5Source(Source):
                 f"no 'data' group of episodes (robomimic layout); the file holds: {top}",
                 file=self.path,
             )
-        self._names = natural_sorted([k for k, v in data.items() if isinstance(v, h5py.Group)])
+        # h5o.get_info tells groups from datasets without opening each object.
+        group = h5py.h5o.TYPE_GROUP
+        self._names = natural_sorted(
+            [k for k in data if h5py.h5o.get_info(data.id, k.encode()).type == group]
+        )
         if not self._names:
             self._file.close()
             raise SourceError("the 'data' group holds no episodes", file=self.path)
-        self._fid = self._file.id
         self._fd: int | None = os.open(self.path, os.O_RDONLY)
         self._cache: dict[tuple[int, str], Any] = {}
+        self._reopen()
+
+    def _reopen(self) -> None:
+        """Close and reopen the file: HDF5 keeps the metadata of every group it has opened
+        until the file is closed (about 14 KB per episode), so a long read would grow."""
+        self._cache.clear()
+        self._file.close()
+        self._file = open_hdf5(self.path)
+        self._fid = self._file.id
+        self._opened: set[int] = set()
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
@@ -166,6 +181,10 @@ class Hdf5Source(Source):
         hit = self._cache.get((episode, key))
         if hit is not None:
             return hit
+        if episode not in self._opened:
+            if len(self._opened) >= REOPEN_EVERY:
+                self._reopen()
+            self._opened.add(episode)
         if len(self._cache) > 16:
             self._cache.clear()
         path = f"data/{self._names[episode]}/{key.lstrip('/')}".encode()
