@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -187,6 +188,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
     src = open_source(opts.source)
     # Hash the source on a thread while the episodes are labeled (hashlib drops the GIL).
     hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sha256")
+    stop_hashing = threading.Event()
     writer: LabelsWriter | None = None
     try:
         positions = _positions(src, opts)
@@ -198,7 +200,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             external=ext,
         )
         tasks = _tasks(src, job, positions)
-        digest = hasher.submit(source_sha256, opts.source)
+        digest = hasher.submit(source_sha256, opts.source, stop_hashing)
         if opts.workers is None:
             # The first episode's length times the count: enough to choose processes or not.
             estimate = src.frames(tasks[0].position, selection) * len(tasks)
@@ -233,6 +235,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             writer.abort()
         raise
     finally:
+        stop_hashing.set()  # a finished hash is unaffected; an abandoned one stops at once
         hasher.shutdown(wait=True, cancel_futures=True)
         src.close()
     seconds = time.perf_counter() - started

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -136,9 +137,10 @@ def source_size(path: str | os.PathLike[str]) -> int:
     return p.stat().st_size
 
 
-def source_sha256(path: str | os.PathLike[str]) -> str:
+def source_sha256(path: str | os.PathLike[str], stop: threading.Event | None = None) -> str:
     """SHA-256 of the file's bytes; for a folder, of its sorted ``relative/path<TAB>size``
-    lines, each ended by a newline (SPEC section 5)."""
+    lines, each ended by a newline (SPEC section 5). Setting ``stop`` abandons a long hash
+    (the result is then meaningless)."""
     p = Path(path)
     digest = hashlib.sha256()
     if p.is_dir():
@@ -147,5 +149,7 @@ def source_sha256(path: str | os.PathLike[str]) -> str:
         return digest.hexdigest()
     with p.open("rb") as f:
         while block := f.read(1 << 22):
+            if stop is not None and stop.is_set():
+                break
             digest.update(block)
     return digest.hexdigest()
