@@ -681,55 +681,76 @@ def test_web_serves_the_viewer_until_interrupted(robomimic_labels: Path) -> None
 # -- as a person sees it --------------------------------------------------------------------
 
 
-def test_screenshot_of_the_native_viewer(demo_10: Path, tmp_path: Path) -> None:
-    """The native viewer under Xvfb renders the saved recording with its blueprint: the key
-    (orange) and skip (blue) colours of the path and the key series are on screen."""
-    xvfb = shutil.which("Xvfb")
-    if xvfb is None:
+@pytest.fixture()
+def xvfb(tmp_path: Path) -> Any:
+    """An X display of its own (Xvfb), for the native viewer."""
+    exe = shutil.which("Xvfb")
+    if exe is None:
         pytest.skip("Xvfb is not installed (apt-get install xvfb mesa-vulkan-drivers)")
-    image_mod = pytest.importorskip("PIL.Image")
     display = f":{100 + os.getpid() % 400}"
     server = subprocess.Popen(
-        [xvfb, display, "-screen", "0", "1280x800x24"],
+        [exe, display, "-screen", "0", "1280x800x24"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    shot = tmp_path / "viewer.png"
+    time.sleep(1.0)
     try:
-        time.sleep(1.0)
-        env = {
-            **os.environ,
-            "DISPLAY": display,
-            "XDG_RUNTIME_DIR": str(tmp_path),
-            "RERUN_APP_ONLY": "true",
-        }
-        done = subprocess.run(
-            [
-                *rerun_cli(),
-                str(demo_10),
-                "--port",
-                str(free_port()),
-                "--window-size",
-                "1200x760",
-                "--screenshot-to",
-                str(shot),
-            ],
-            capture_output=True,
-            text=True,
-            env=env,
-            timeout=120,
-            check=False,
-        )
+        yield {"DISPLAY": display, "XDG_RUNTIME_DIR": str(tmp_path)}
     finally:
         server.terminate()
         server.wait(timeout=10)
-    if done.returncode != 0 or not shot.exists():
-        pytest.skip(f"no viewer could render here: {done.stderr.strip().splitlines()[-1:]}")
-    pixels = np.asarray(image_mod.open(shot).convert("RGB")).reshape(-1, 3).astype(np.int64)
 
-    def share(colour: tuple[int, int, int]) -> float:
-        return float((np.abs(pixels - np.array(colour)).sum(axis=1) < 40).mean())
 
-    assert share(view.KEY_COLOUR) > 1e-3, "the key colour is on screen"
-    assert share(view.SKIP_COLOUR) > 1e-4, "the skip colour is on screen"
-    assert pixels.std() > 10, "not a blank window"
+def colour_share(png: Path, colour: tuple[int, int, int]) -> float:
+    image_mod = pytest.importorskip("PIL.Image")
+    pixels = np.asarray(image_mod.open(png).convert("RGB")).reshape(-1, 3).astype(np.int64)
+    return float((np.abs(pixels - np.array(colour)).sum(axis=1) < 40).mean())
+
+
+def listening_pid(port: int) -> int | None:
+    psutil = pytest.importorskip("psutil")
+    for conn in psutil.net_connections(kind="tcp"):
+        if conn.laddr and conn.laddr.port == port and conn.status == "LISTEN" and conn.pid:
+            return int(conn.pid)
+    return None
+
+
+def test_default_spawns_the_native_viewer(
+    robomimic_labels: Path, xvfb: dict[str, str], tmp_path: Path
+) -> None:
+    """``skip-view demo_10 demo_2`` on a display spawns the native viewer and fills it: its
+    own screenshot shows the key (orange) and skip (blue) colours of the path and series."""
+    from skip_cli.commands.view import GRPC_PORT
+
+    if port_busy(GRPC_PORT):
+        pytest.skip(f"port {GRPC_PORT} is in use here")
+    env = {**os.environ, **xvfb}
+    args = ["demo_10", "demo_2", "--labels", str(robomimic_labels)]
+    log = tmp_path / "stderr.txt"
+    # Files, not pipes: the detached viewer inherits them and would hold a pipe open.
+    with log.open("w") as err:
+        rc = subprocess.call(
+            [sys.executable, "-m", "skip_cli.commands.view", *args],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            env=env,
+            cwd=REPO,
+            timeout=60,
+        )
+    viewer = listening_pid(GRPC_PORT)
+    shot = tmp_path / "viewer.png"
+    try:
+        failed = [line for line in log.read_text().splitlines() if "skip-view: error" in line]
+        if rc != 0 and failed and ("did not start" in failed[0] or "cannot start" in failed[0]):
+            pytest.skip(f"no native viewer can start here: {failed[0]}")
+        assert rc == 0, log.read_text()
+        assert viewer is not None, "a viewer listens on the gRPC port"
+        from rerun.experimental import ViewerClient
+
+        time.sleep(1.0)
+        ViewerClient(f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy").save_screenshot(str(shot))
+    finally:
+        if viewer is not None:
+            os.kill(viewer, signal.SIGTERM)
+    assert colour_share(shot, view.KEY_COLOUR) > 1e-3, "the key colour is on screen"
+    assert colour_share(shot, view.SKIP_COLOUR) > 1e-4, "the skip colour is on screen"

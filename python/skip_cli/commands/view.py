@@ -309,10 +309,16 @@ def stream(episodes: list[EpisodeData], blueprint: rrb.Blueprint, opts: Options)
             if opts.mode == "connect":
                 assert opts.connect is not None
                 url = grpc_url(opts.connect)
+            else:
+                recs[0].spawn(port=GRPC_PORT, connect=False)
+                url = f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy"
+            if opts.mode == "connect":
                 check_reachable(url)
             else:
-                rr.spawn(port=GRPC_PORT, connect=False)
-                url = f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy"
+                try:
+                    check_reachable(url, wait_s=15.0)
+                except ViewerError as e:
+                    raise ViewerError(f"the native Rerun viewer did not start: {e}") from None
             for rec in recs:
                 rec.connect_grpc(url)
             # Active at once, even where the viewer kept another layout for skip-view.
@@ -343,20 +349,28 @@ def stream(episodes: list[EpisodeData], blueprint: rrb.Blueprint, opts: Options)
     return False
 
 
-def check_reachable(url: str) -> None:
+def check_reachable(url: str, *, wait_s: float = 0.0) -> None:
     """Fail in one line, before any data is sent, where nothing listens at ``url`` (Rerun
-    itself would retry, then log several lines while dropping the data)."""
+    itself would retry, then log several lines while dropping the data). ``wait_s`` gives
+    a viewer that is starting up time to open its port."""
     import socket
+    import time
     from urllib.parse import urlsplit
 
     parts = urlsplit(url.replace("rerun+", "", 1))
     host = parts.hostname or "127.0.0.1"
-    try:
-        port = parts.port or (443 if parts.scheme in ("https", "rerun") else 80)
-        with socket.create_connection((host, port), timeout=3):
-            pass
-    except (OSError, ValueError) as e:
-        raise ViewerError(f"no Rerun viewer or server answers at {url} ({e})") from None
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            port = parts.port or (443 if parts.scheme in ("https", "rerun") else 80)
+            with socket.create_connection((host, port), timeout=3):
+                return
+        except ValueError as e:
+            raise ViewerError(f"{url}: not a viewer address ({e})") from None
+        except OSError as e:
+            if time.monotonic() >= deadline:
+                raise ViewerError(f"no Rerun viewer or server answers at {url} ({e})") from None
+            time.sleep(0.2)
 
 
 _keep: list[rr.RecordingStream] = []
