@@ -373,6 +373,40 @@ def test_zarr_images_depth_and_time_from_timestamps(
     assert not [v for v in views if v[0] == "3D"]
 
 
+def test_act_cameras_and_no_world(fx: dict[str, Path], tmp_path: Path) -> None:
+    act = tmp_path / "act"
+    shutil.copytree(fx["act"], act)
+    rng = np.random.default_rng(3)
+    with h5py.File(act / "episode_1.hdf5", "a") as f:
+        frames = len(f["action"])
+        top = rng.integers(0, 255, (frames, 10, 12, 3), dtype=np.uint8)
+        f.create_dataset("observations/images/top", data=top)
+        f.create_dataset("observations/images/wrist", data=top[:, :, :, ::-1])
+    lab = annotate(act, tmp_path / "labels.zarr")
+    out = tmp_path / "act.rrd"
+    ok("episode_1", "--labels", lab, "--save", out)
+    (rec,) = recordings(out).values()
+    assert {"/cameras/top", "/cameras/wrist"} <= set(rec.entities)
+    assert not [e for e in rec.entities if e.startswith("/world")]
+    assert {f"/actions/{i}" for i in range(14)} <= set(rec.entities)
+    _, buffers = rec.temporal("/cameras/top", "Image:buffer")
+    np.testing.assert_array_equal(np.array(buffers[4][0], dtype=np.uint8), top[4].reshape(-1))
+    views = blueprint_views(out)
+    assert ("2D", "/cameras/top") in views and ("2D", "/cameras/wrist") in views
+    assert not [v for v in views if v[0] == "3D"]
+
+
+def test_threshold_only_where_the_labeler_has_one(fx: dict[str, Path], tmp_path: Path) -> None:
+    lab = annotate(fx["robomimic"], tmp_path / "labels.zarr", "--labeler", "velocity")
+    out = tmp_path / "velocity.rrd"
+    ok("demo_0", "--labels", lab, "--save", out)
+    (rec,) = recordings(out).values()
+    assert "/signals/threshold" not in rec.entities, "tau is NaN for every labeler but msk"
+    assert {"/signals/ratio", "/signals/key", "/world/eef/path"} <= set(rec.entities)
+    _, key = rec.scalars("/signals/key")
+    np.testing.assert_array_equal(key, labels_mod.open(lab).episode("demo_0").key)
+
+
 def test_time_from_a_recorded_fps(fx: dict[str, Path], tmp_path: Path) -> None:
     src = tmp_path / "robomimic.hdf5"
     shutil.copy(fx["robomimic"], src)

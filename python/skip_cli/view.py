@@ -322,6 +322,7 @@ class CameraFinder:
     def __init__(self, source: Source) -> None:
         self.source = source
         self._handles: list[Any] = []
+        self._hdf5_files: dict[Path, Any] = {}
         self._zarr_root: Any = None
 
     def find(self, position: int, name: str, frames: int) -> list[Camera]:
@@ -341,8 +342,11 @@ class CameraFinder:
     ) -> list[tuple[str, tuple[int, ...], np.dtype[Any], Callable[[int, int], Array]]]:
         import h5py
 
-        f = h5py.File(file, "r")
-        self._handles.append(f)
+        f = self._hdf5_files.get(file)
+        if f is None:
+            # One handle per file, kept until close(): the streams read from it lazily.
+            f = self._hdf5_files[file] = h5py.File(file, "r")
+            self._handles.append(f)
         group = f[group_path] if group_path else f
         found: list[tuple[str, tuple[int, ...], np.dtype[Any], Callable[[int, int], Array]]] = []
 
@@ -392,6 +396,7 @@ class CameraFinder:
         for handle in self._handles:
             handle.close()
         self._handles = []
+        self._hdf5_files = {}
         self._zarr_root = None
 
     def __enter__(self) -> CameraFinder:
