@@ -58,8 +58,6 @@ class TaskSpec:
     name: str
     objects: tuple[str, ...]
     """Names of the objects in the observation, in Meta-World's order (``<name>_pos``/``_quat``)."""
-    max_demo_steps: int = 500
-    """Executed steps a demonstration may take at expert speed 1 (scaled by 1/speed)."""
 
 
 TASKS: dict[str, TaskSpec] = {
@@ -68,9 +66,25 @@ TASKS: dict[str, TaskSpec] = {
         TaskSpec("pick-place-v3", ("puck",)),
         TaskSpec("drawer-open-v3", ("drawer_handle",)),
         TaskSpec("button-press-v3", ("button",)),
+        TaskSpec("bin-picking-v3", ("cube",)),
+        TaskSpec("button-press-topdown-v3", ("button",)),
+        TaskSpec("dial-turn-v3", ("dial",)),
+        TaskSpec("door-close-v3", ("door_handle",)),
+        TaskSpec("drawer-close-v3", ("drawer_handle",)),
+        TaskSpec("faucet-open-v3", ("faucet_handle",)),
+        TaskSpec("pick-out-of-hole-v3", ("puck",)),
+        TaskSpec("push-back-v3", ("puck",)),
+        TaskSpec("reach-v3", ("puck",)),
+        TaskSpec("window-close-v3", ("window_handle",)),
+        TaskSpec("window-open-v3", ("window_handle",)),
     )
 }
-"""The tasks whose scripted expert succeeds through this wrapper and replays open loop."""
+"""The tasks whose scripted expert, slowed to speed 0.5 and 0.25, succeeded on 20 of 20 seeds
+through this wrapper (and replays open loop). Left out: tasks whose expert fails through it at
+speed 1 (assembly, basketball, hammer, peg-insert-side, shelf-place, stick-*, sweep*, ...),
+fails when slowed (push, push-wall, handle-pull at 0.25), or presses against a stop for most
+of its steps (lever-pull, plate-slide: about 80 inner steps per action); and the very short
+ones (handle-press, door-unlock: about 20 steps)."""
 
 
 def task_spec(task: str) -> TaskSpec:

@@ -1,0 +1,227 @@
+"""Scripted demonstrations (skip_cli.bench.demos) and the ``skip-bench demos`` command."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED, stretch
+from skip_cli.bench.env import TASKS, AbsoluteTargetEnv
+from skip_cli.commands.bench import main
+from tests.conftest import REPO
+
+ENV = {**os.environ, "PYTHONPATH": str(REPO / "python")}
+
+# -- the time stretch (no simulator) -------------------------------------------------------
+
+
+def test_stretch_at_speed_one_is_the_path() -> None:
+    path = np.array([[0.0, 0.0, 0.1, -1.0], [0.0, 0.0, 0.2, 1.0]])
+    np.testing.assert_array_equal(stretch([0.0, 0.0, 0.0], path, 1.0), path)
+
+
+def test_stretch_interpolates_positions_and_holds_the_gripper() -> None:
+    start = [0.0, 0.0, 0.0]
+    path = np.array([[0.0, 0.0, 0.1, -1.0], [0.0, 0.2, 0.1, 1.0], [0.0, 0.2, 0.1, 1.0]])
+    slow = stretch(start, path, 0.5)
+    assert slow.shape == (6, 4)
+    np.testing.assert_allclose(slow[:, 2], [0.05, 0.1, 0.1, 0.1, 0.1, 0.1])
+    np.testing.assert_allclose(slow[:, 1], [0.0, 0.0, 0.1, 0.2, 0.2, 0.2])
+    # Each gripper command holds over its stretched span: target k covers (k-1, k].
+    np.testing.assert_array_equal(slow[:, 3], [-1, -1, 1, 1, 1, 1])
+    # The original targets are still visited, and the path ends where it ended.
+    np.testing.assert_array_equal(slow[1::2], path)
+
+
+def test_stretch_rounds_the_length_up() -> None:
+    path = np.zeros((10, 4))
+    assert stretch([0.0, 0.0, 0.0], path, 0.3).shape == (34, 4)
+
+
+@pytest.mark.parametrize("speed", [0.0, -0.5, 1.5])
+def test_stretch_rejects_speeds_outside_zero_one(speed: float) -> None:
+    with pytest.raises(ValueError, match="expert speed"):
+        stretch([0.0, 0.0, 0.0], np.zeros((3, 4)), speed)
+
+
+# -- the command's input errors (checked before Meta-World is imported) ---------------------
+
+
+def _run_cli(*args: str) -> tuple[int, str]:
+    result = CliRunner().invoke(main, list(args))
+    return result.exit_code, result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--task", "pick-place-v2"], "unknown task 'pick-place-v2'; supported:"),
+        (["--demos", "0"], "--demos must be positive"),
+        (["--demos", "-3"], "--demos must be positive"),
+        (["--expert-speed", "0"], "--expert-speed must be in (0, 1]"),
+        (["--seed", "-1"], "--seed must be >= 0"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], message: str) -> None:
+    code, output = _run_cli("demos", *args, "--out", str(tmp_path / "d.hdf5"))
+    assert code == 2
+    lines = output.strip().splitlines()
+    assert len(lines) == 1, output
+    assert lines[0].startswith("skip-bench demos: error: ")
+    assert message in lines[0]
+    assert not (tmp_path / "d.hdf5").exists()
+
+
+def test_existing_output_needs_overwrite(tmp_path: Path) -> None:
+    out = tmp_path / "d.hdf5"
+    out.write_bytes(b"keep me")
+    code, output = _run_cli("demos", "--out", str(out))
+    assert code == 2
+    want = f"skip-bench demos: error: {out} exists; pass --overwrite to replace it"
+    assert output.strip() == want
+    assert out.read_bytes() == b"keep me"
+
+
+def test_help_shows_the_default_expert_speed() -> None:
+    code, output = _run_cli("demos", "--help")
+    assert code == 0
+    assert "--expert-speed" in output
+    assert f"[default: {DEFAULT_EXPERT_SPEED}]" in output
+
+
+def test_bench_without_a_subcommand_lists_demos() -> None:
+    code, output = _run_cli()
+    assert "demos" in output
+    assert code in (0, 2)
+
+
+# -- demonstrations on the simulator ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_replaying_a_demo_open_loop_reproduces_its_success(task: str) -> None:
+    pytest.importorskip("metaworld")
+    from skip_cli.bench.demos import make_expert, record_demo, replay
+
+    with AbsoluteTargetEnv(task) as env:
+        demo = record_demo(env, make_expert(task), 21, speed=DEFAULT_EXPERT_SPEED)
+        assert demo is not None, f"{task}: the scripted expert failed seed 21"
+        assert demo.success
+        # Slowed by 1/speed: about twice the expert's steps at the default 0.5.
+        assert demo.steps >= 1.5 * demo.expert_steps
+        first = replay(env, demo, stop_on_success=False)
+    assert first.success
+    # The demo ends at its first success, so the replay succeeds at its last action only.
+    assert first.actions.shape == demo.actions.shape
+    np.testing.assert_array_equal(first.actions, demo.actions)
+    np.testing.assert_array_equal(first.obs["robot0_eef_pos"], demo.obs["robot0_eef_pos"])
+    np.testing.assert_array_equal(first.inner_steps, demo.inner_steps)
+
+
+def test_a_demo_is_absolute_targets_along_the_hand_path() -> None:
+    pytest.importorskip("metaworld")
+    from skip_cli.bench.demos import make_expert, record_demo
+
+    with AbsoluteTargetEnv("pick-place-v3") as env:
+        demo = record_demo(env, make_expert("pick-place-v3"), 2)
+    assert demo is not None
+    eef = demo.obs["robot0_eef_pos"]
+    targets = demo.actions[:, :3]
+    # Absolute: each target lies near the hand it was issued from, not near the origin.
+    assert np.linalg.norm(targets - eef, axis=1).max() < 0.05
+    assert np.abs(targets).max() > 0.1
+    # The expert moves at most 1 cm per axis per step at speed 1; slowed, by speed times that.
+    step = np.abs(np.diff(targets, axis=0))
+    assert step.max() <= 0.01 * DEFAULT_EXPERT_SPEED + 1e-9
+    assert step.max() > 0.5 * 0.01 * DEFAULT_EXPERT_SPEED
+    # Pick-place closes the gripper: the last action column is binary.
+    assert set(np.unique(demo.actions[:, 3])) == {0.0, 1.0}
+
+
+@pytest.fixture(scope="module")
+def demo_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three pick-place demonstrations written by the real command (``python -m``)."""
+    pytest.importorskip("metaworld")
+    pytest.importorskip("h5py")
+    out = tmp_path_factory.mktemp("bench") / "demos.hdf5"
+    done = subprocess.run(
+        [sys.executable, "-m", "skip_cli.commands.bench", "demos", "--task", "pick-place-v3",
+         "--demos", "3", "--seed", "40", "--out", str(out), "--json"],
+        capture_output=True, text=True, env=ENV, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["demos"] == 3
+    assert summary["seeds"][0] == 40
+    return out
+
+
+def test_demo_file_has_the_robomimic_layout(demo_file: Path) -> None:
+    import h5py
+
+    with h5py.File(demo_file, "r") as f:
+        data = f["data"]
+        assert sorted(data) == ["demo_0", "demo_1", "demo_2"]
+        env_args = json.loads(data.attrs["env_args"])
+        assert env_args["task"] == env_args["env_name"] == "pick-place-v3"
+        assert env_args["expert_speed"] == DEFAULT_EXPERT_SPEED
+        assert env_args["seed"] == 40
+        assert env_args["wrapper"]["max_inner_steps"] == 100
+        total = 0
+        for i, name in enumerate(["demo_0", "demo_1", "demo_2"]):
+            g = data[name]
+            actions = g["actions"][...]
+            t = actions.shape[0]
+            assert actions.shape == (t, 4) and actions.dtype == np.float64
+            assert g["obs/robot0_eef_pos"].shape == (t, 3)
+            for key in ("robot0_gripper_opening", "puck_pos", "puck_quat", "goal_pos"):
+                assert g["obs"][key].shape[0] == t
+                assert g["obs"][key].ndim == 2
+            assert g.attrs["num_samples"] == t
+            assert g.attrs["seed"] == env_args["seeds"][i]
+            assert bool(g.attrs["success"])
+            assert g.attrs["rand_vec"].shape == (6,)
+            assert g["dones"][-1] == 1 and g["dones"][:-1].sum() == 0
+            assert g.attrs["sim_steps"] == g["inner_steps"][...].sum() >= t
+            total += t
+        assert data.attrs["total"] == total
+
+
+def test_demo_file_replays_from_its_recorded_initial_states(demo_file: Path) -> None:
+    from skip_cli.bench.demos import read_demos, replay
+
+    env_args, demos = read_demos(demo_file)
+    assert [d.name for d in demos] == ["demo_0", "demo_1", "demo_2"]
+    with AbsoluteTargetEnv(env_args["task"], **env_args["env_kwargs"]) as env:
+        for demo in demos:
+            assert replay(env, demo).success, demo.name
+
+
+def test_demo_file_is_annotated_by_skip_annotate(demo_file: Path, tmp_path: Path) -> None:
+    if not (REPO / "python" / "skip_cli" / "commands" / "annotate.py").exists():
+        pytest.fail("skip-annotate (python/skip_cli/commands/annotate.py) does not exist yet")
+    labels_out = tmp_path / "labels.zarr"
+    done = subprocess.run(
+        [sys.executable, "-m", "skip_cli.commands.annotate", str(demo_file), "--out",
+         str(labels_out)],
+        capture_output=True, text=True, env=ENV, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert labels_out.is_dir()
+
+    from skip_cli import labels
+
+    with labels.open(labels_out) as store:
+        assert store.names == ["demo_0", "demo_1", "demo_2"]
+        import h5py
+
+        with h5py.File(demo_file, "r") as f:
+            lengths = [f[f"data/{n}/actions"].shape[0] for n in store.names]
+        np.testing.assert_array_equal(store.ends, np.cumsum(lengths))
