@@ -667,9 +667,9 @@ def test_connect_sends_to_a_running_server(robomimic_labels: Path, tmp_path: Pat
             assert time.monotonic() < deadline, "the rerun server did not start"
             time.sleep(0.1)
         ok("demo_1", "demo_10", "--labels", robomimic_labels, "--connect", f"127.0.0.1:{port}")
-        time.sleep(0.5)
+        wait_until_stable(got)
     finally:
-        server.send_signal(signal.SIGINT)
+        server.terminate()
         server.wait(timeout=20)
     recs = recordings(got, footer=False)
     assert set(recs) == {"demo_1", "demo_10"}
@@ -678,38 +678,67 @@ def test_connect_sends_to_a_running_server(robomimic_labels: Path, tmp_path: Pat
     assert len(frames) == dict(ROBOMIMIC_DEMOS)["demo_1"]
 
 
-def test_web_serves_the_viewer_until_interrupted(robomimic_labels: Path) -> None:
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_web_serves_the_viewer_and_the_recordings(robomimic_labels: Path, tmp_path: Path) -> None:
     from skip_cli.commands.view import GRPC_PORT, WEB_PORT
 
     if port_busy(GRPC_PORT) or port_busy(WEB_PORT):
         pytest.skip(f"ports {GRPC_PORT}/{WEB_PORT} are in use here")
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    args = ["demo_1", "demo_10", "--labels", str(robomimic_labels), "--web"]
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "skip_cli.commands.view",
-            "demo_10",
-            "--labels",
-            str(robomimic_labels),
-            "--web",
-        ],
+        [sys.executable, "-m", "skip_cli.commands.view", *args],
         stderr=subprocess.PIPE,
         text=True,
         env=env,
         cwd=REPO,
     )
+    got = tmp_path / "served.rrd"
     try:
         assert proc.stderr is not None
         line = proc.stderr.readline()
-        assert "serving 1 episode" in line and f"localhost:{WEB_PORT}" in line, line
+        assert "serving 2 episode" in line and f"localhost:{WEB_PORT}" in line, line
         page = urllib.request.urlopen(f"http://127.0.0.1:{WEB_PORT}/", timeout=10).read()
         assert b"Rerun" in page and b"re_viewer" in page
-        assert port_busy(GRPC_PORT)
+        # A client of the gRPC server (as the web viewer is) receives both recordings.
+        client = subprocess.Popen(
+            [
+                *rerun_cli(),
+                f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy",
+                "--port",
+                str(free_port()),
+                "--save",
+                str(got),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env={**env, "RERUN_APP_ONLY": "true"},
+        )
+        try:
+            wait_until_stable(got)
+        finally:
+            client.terminate()
+            client.wait(timeout=20)
     finally:
-        proc.send_signal(signal.SIGINT)
+        proc.terminate()  # SIGTERM ends it like Ctrl-C (SIGINT may be ignored in CI shells)
         rc = proc.wait(timeout=20)
     assert rc == 0
+    recs = recordings(got, footer=False)
+    assert set(recs) == {"demo_1", "demo_10"}
+    assert "/world/eef/skip_target" in recs["demo_10"].entities
+
+
+def wait_until_stable(path: Path, *, limit_s: float = 20.0) -> None:
+    """Until ``path`` exists and has not grown for a second."""
+    deadline = time.monotonic() + limit_s
+    last = -1
+    while time.monotonic() < deadline:
+        size = path.stat().st_size if path.exists() else -1
+        if size > 0 and size == last:
+            return
+        last = size
+        time.sleep(1.0)
+    raise AssertionError(f"{path} did not settle within {limit_s} s")
 
 
 # -- as a person sees it --------------------------------------------------------------------

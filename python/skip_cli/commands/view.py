@@ -72,6 +72,7 @@ def view(
         typer.Argument(
             help="Episodes: a name in the labels (demo_12), episode_N (the N-th) or a bare "
             "index N.",
+            metavar="EPISODE",
             show_default=False,
         ),
     ] = None,
@@ -83,7 +84,7 @@ def view(
         str | None,
         typer.Option(
             "--source",
-            help="The dataset. [default: the one recorded in the labels]",
+            help="The dataset, where it is not the one recorded in the labels.",
             show_default=False,
         ),
     ] = None,
