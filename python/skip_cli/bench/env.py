@@ -310,6 +310,8 @@ class AbsoluteTargetEnv:
         """
         if self._rand_vec is None:
             raise RuntimeError("call reset() first")
+        import mujoco
+
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (self.action_dim,) or not np.isfinite(a).all():
             raise ValueError(f"an action is 4 finite numbers [x, y, z, gripper], got {action!r}")
@@ -320,6 +322,7 @@ class AbsoluteTargetEnv:
         ctrl = np.array([grip, -grip])
         s = self.settings
         mocap_id = self._mocap_id
+        hand = env.data.body("hand")
         inner = 0
         reached = False
         while inner < s.max_inner_steps:
@@ -332,7 +335,9 @@ class AbsoluteTargetEnv:
             env.data.mocap_quat[mocap_id] = np.array([1.0, 0.0, 1.0, 0.0])
             env.do_simulation(ctrl, env.frame_skip)
             inner += 1
-            if float(np.linalg.norm(env.get_endeff_pos() - target)) <= s.tolerance:
+            # mj_step leaves body positions one substep old; compare the hand where it is now.
+            mujoco.mj_kinematics(env.model, env.data)
+            if float(np.linalg.norm(hand.xpos - target)) <= s.tolerance:
                 reached = True
                 break
         return self._finish_step(grip, inner, reached)
