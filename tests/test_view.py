@@ -546,6 +546,15 @@ def test_usage_errors(robomimic_labels: Path, tmp_path: Path) -> None:
     refused("demo_0", "--labels", robomimic_labels, "--connect", "9", "--web", says="--connect")
 
 
+def test_without_rerun_installed(
+    robomimic_labels: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "rerun", None)  # import rerun now raises ImportError
+    out = tmp_path / "x.rrd"
+    refused("demo_0", "--labels", robomimic_labels, "--save", out, says="skip-cli[view]")
+    assert not out.exists()
+
+
 def test_existing_output_needs_overwrite(robomimic_labels: Path, tmp_path: Path) -> None:
     out = tmp_path / "x.rrd"
     out.write_text("keep me")

@@ -179,6 +179,18 @@ def check_usage(opts: Options) -> None:
         check_output(opts.save, overwrite=opts.overwrite)
 
 
+def require_rerun() -> None:
+    """One clear line where the ``view`` extra is not installed."""
+    from skip_cli.exceptions import ParameterError
+
+    try:
+        import rerun  # noqa: F401
+    except ImportError:
+        raise ParameterError(
+            "skip-view needs rerun-sdk: pip install 'skip-cli[view]' (rerun-sdk 0.41)"
+        ) from None
+
+
 def chosen_episodes(labels: Labels, opts: Options) -> list[int]:
     """Positions in the labels of the episodes named (in the order given, without repeats)."""
     if opts.all:
@@ -204,6 +216,7 @@ def run_view(opts: Options) -> None:
     )
 
     check_usage(opts)
+    require_rerun()
     labels = open_labels(opts.labels)
     positions = chosen_episodes(labels, opts)
     source_path = Path(opts.source) if opts.source is not None else labels.source_path()
