@@ -268,6 +268,15 @@ def test_writer_round_trip_across_chunks(
     assert lab.names == [f"ep_{i}" for i in range(len(eps))]
     assert_exact(lab.ends, np.cumsum(frames), "ends")
     assert lab.keys == {"actions": "a", "eef": "p", "gripper": None, "dims": None}
+    # The stats the writer derives from the segments equal the arrays' own.
+    key = np.concatenate([e.key for e in eps])
+    jumps = np.concatenate(
+        [(e.t_star - np.arange(len(e)))[~e.key & (e.next_key_start >= 0)] for e in eps]
+    )
+    lengths = np.concatenate([e.segments[:, 1] - e.segments[:, 0] + 1 for e in eps])
+    assert lab.stats["key_ratio"] == pytest.approx(key.mean())
+    assert lab.stats["mean_skip_distance"] == pytest.approx(jumps.mean() if len(jumps) else 0.0)
+    assert lab.horizon == (int(lengths.max()) if len(lengths) else 0)
     for ep, want in zip(lab, eps, strict=True):
         assert_exact(ep.ratio, want.ratio.astype(np.float32), "ratio")
         assert_exact(ep.t_star, want.t_star, "t_star")

@@ -266,19 +266,20 @@ class LabelsWriter:
         """Add the next episode (in source order) and the selectors that gave its signals."""
         key = np.asarray(labels.key, dtype=bool)
         frames = len(key)
-        columns = {
-            "key": key,
-            "ratio": np.asarray(labels.ratio, dtype=np.float32),
-            "bend": np.asarray(labels.bend, dtype=np.float32),
-            "keyframe": np.asarray(labels.keyframe, dtype=bool),
-            "next_key_start": np.asarray(labels.next_key_start, dtype=np.int64),
-            "t_star": np.asarray(labels.t_star, dtype=np.int64),
-        }
-        for col_name, values in columns.items():
+        columns = (
+            ("key", key),
+            ("ratio", np.asarray(labels.ratio, dtype=np.float32)),
+            ("bend", np.asarray(labels.bend, dtype=np.float32)),
+            ("keyframe", np.asarray(labels.keyframe, dtype=bool)),
+            ("next_key_start", np.asarray(labels.next_key_start, dtype=np.int64)),
+            ("t_star", np.asarray(labels.t_star, dtype=np.int64)),
+        )
+        for col_name, values in columns:
             if values.shape != (frames,):
                 raise OutputError(
                     f"episode {name}: {col_name} has shape {values.shape}, expected ({frames},)"
                 )
+        for col_name, values in columns:
             self._frames[col_name].add(values)
         bounds = np.asarray(labels.segments, dtype=np.int64).reshape(-1, 2)
         self.episodes += 1
@@ -287,17 +288,20 @@ class LabelsWriter:
         self._names.add_one(name)
         self._ends.add_one(self.frames)
         self._thresholds.add_one(labels.threshold)
-        self._bounds.add(bounds)
         self._segment_ends.add_one(self.segments)
-        self._key_frames += int(key.sum())
         if len(bounds):
-            lengths = bounds[:, 1] - bounds[:, 0] + 1
+            self._bounds.add(bounds)
+            # From the segments alone (SPEC section 4): the key frames are the segments'
+            # frames, and the frames that skip are those of each gap before a segment, each
+            # jumping to that segment's start, so a gap of n frames skips 1 + 2 + ... + n.
+            starts = bounds[:, 0]
+            lengths = bounds[:, 1] - starts + 1
+            gaps = starts - np.concatenate(([0], bounds[:-1, 1] + 1))
+            self._key_frames += int(lengths.sum())
             self._segment_frames += int(lengths.sum())
             self._horizon = max(self._horizon, int(lengths.max()))
-        t_star = columns["t_star"]
-        skipping = ~key & (columns["next_key_start"] >= 0)
-        self._skip_frames += int(skipping.sum())
-        self._skip_sum += int((t_star[skipping] - np.flatnonzero(skipping)).sum())
+            self._skip_frames += int(gaps.sum())
+            self._skip_sum += int((gaps * (gaps + 1) // 2).sum())
         for what, selector in (keys or {}).items():
             used = self._keys.setdefault(what, [])
             if selector is not None and selector not in used:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -132,8 +133,13 @@ class Selector:
             return arr[:, cols[0] : cols[-1] + 1]
         return arr[:, cols]
 
-    def __str__(self) -> str:
+    @cached_property
+    def text(self) -> str:
+        """The canonical spelling (``path`` or ``path[columns]``), computed once."""
         return self.path if self.columns is None else f"{self.path}[{self.columns}]"
+
+    def __str__(self) -> str:
+        return self.text
 
 
 def parse_dims(text: str | None) -> Columns | None:

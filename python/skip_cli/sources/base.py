@@ -157,16 +157,17 @@ class EpisodeSignals:
 def binary_like(column: Array) -> bool:
     """SPEC section 1: range above 1e-6 and >= 95% of values within 5% of it from an end."""
     col = np.asarray(column, dtype=np.float64).reshape(-1)
-    if col.size == 0 or not np.isfinite(col).all():
+    if col.size == 0:
         return False
     lo = float(col.min())
     hi = float(col.max())
     span = hi - lo
-    if not span > BINARY_RANGE_MIN:
+    # NaN or Inf make the span non-finite: such a column is no gripper.
+    if not (span > BINARY_RANGE_MIN and math.isfinite(span)):
         return False
     band = BINARY_BAND * span
-    near = (col - lo <= band) | (hi - col <= band)
-    return bool(near.mean() >= BINARY_SHARE)
+    near = np.count_nonzero((col - lo <= band) | (hi - col <= band))
+    return near / col.size >= BINARY_SHARE
 
 
 def natural_key(name: str) -> tuple[Any, ...]:
@@ -340,46 +341,49 @@ class Source(ABC):
         frames: int | None = None,
     ) -> tuple[Array, int]:
         """The selected (T, k) array and the column count of the stored array."""
-        key = str(sel)
         raw = self.read_array(episode, sel.path)
         if raw is None:
             held = self.keys(episode)
             hint = f" (it holds: {', '.join(held)})" if held else ""
             raise self.error(f"no such array for --{what}{hint}", episode=episode, key=sel.path)
-        arr = np.asarray(raw)
-        if arr.dtype.kind not in "fiub":
+        arr = raw if isinstance(raw, np.ndarray) else np.asarray(raw)
+        kind = arr.dtype.kind
+        if kind not in "fiub":
             raise self.error(
-                f"{what} must hold numbers, got dtype {arr.dtype}", episode=episode, key=key
+                f"{what} must hold numbers, got dtype {arr.dtype}", episode=episode, key=str(sel)
             )
-        if arr.ndim not in (1, 2):
+        if arr.ndim == 1:
+            arr = arr.reshape(-1, 1)
+        elif arr.ndim != 2:
             raise self.error(
                 f"{what} must have shape (T,) or (T, d), got rank {arr.ndim} {tuple(arr.shape)}",
                 episode=episode,
-                key=key,
+                key=str(sel),
             )
-        width = 1 if arr.ndim == 1 else int(arr.shape[1])
-        try:
-            arr = sel.take(arr)
-        except ValueError as e:
-            raise self.error(f"{what} {e}", episode=episode, key=key) from None
+        rows, width = arr.shape
+        if sel.columns is not None:
+            try:
+                arr = sel.take(arr)
+            except ValueError as e:
+                raise self.error(f"{what} {e}", episode=episode, key=str(sel)) from None
         if arr.shape[1] == 0:
-            raise self.error(f"{what} has no columns", episode=episode, key=key)
-        if frames is not None and arr.shape[0] != frames:
+            raise self.error(f"{what} has no columns", episode=episode, key=str(sel))
+        if frames is not None and rows != frames:
             raise self.error(
-                f"{what} has {arr.shape[0]} frames but the actions have {frames}",
+                f"{what} has {rows} frames but the actions have {frames}",
                 episode=episode,
-                key=key,
+                key=str(sel),
             )
         # One pass: a NaN or Inf makes the sum non-finite (a finite overflow only costs the
         # exact check below).
-        if arr.dtype.kind == "f" and not math.isfinite(float(arr.sum(dtype=np.float64))):
+        if kind == "f" and not math.isfinite(arr.sum(dtype=np.float64)):
             bad = ~np.isfinite(arr)
             if bad.any():
                 t, c = (int(i) for i in np.argwhere(bad)[0])
                 raise self.error(
                     f"{what} holds a non-finite value (NaN or Inf) at frame {t}, column {c}",
                     episode=episode,
-                    key=key,
+                    key=str(sel),
                 )
         return arr, width
 
