@@ -167,7 +167,7 @@ def binary_like(column: Array) -> bool:
         return False
     band = BINARY_BAND * span
     near = np.count_nonzero((col - lo <= band) | (hi - col <= band))
-    return near / col.size >= BINARY_SHARE
+    return bool(near / col.size >= BINARY_SHARE)
 
 
 def natural_key(name: str) -> tuple[Any, ...]:
