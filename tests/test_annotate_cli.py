@@ -295,7 +295,8 @@ def test_external_masks_npz_and_npy(fx: dict[str, Path], tmp_path: Path) -> None
     masks = {n: (rng.random(len(arr["a"])) < 0.3).astype(np.uint8) for n, arr in episodes}
     np.savez(tmp_path / "masks.npz", **masks)
     np.save(tmp_path / "masks.npy", np.concatenate(list(masks.values())))
-    for kind in ("npz", "npy"):
+    zarr.create_array(str(tmp_path / "masks.zarr"), data=np.concatenate(list(masks.values())))
+    for kind in ("npz", "npy", "zarr"):
         out = tmp_path / f"{kind}.zarr"
         ok(
             fx["robomimic"],

@@ -1,12 +1,15 @@
-"""The annotation job: one pure function per episode, a process pool, results in order.
+"""The annotation job: one pure function per episode, and the runs that map it in order.
 
 :func:`annotate_episode` is the whole per-episode work, a pure function of (source,
-episode, :class:`Job`) returning an :class:`EpisodeResult` of arrays; :func:`run` maps it over
-episodes on ``workers`` processes (``spawn`` start method, each worker opening the source
-itself with one Rayon thread) and yields the results in source order, with a bounded number
-of batches in flight so memory stays flat however long the dataset is. The writer
-(:class:`skip_cli.labels.LabelsWriter`) consumes them in that order. A cluster backend
-reuses :func:`annotate_episode` and :func:`annotate_batch` unchanged.
+episode, :class:`Job`) returning an :class:`EpisodeResult` of arrays (it is
+:func:`prepare`, which reads, then :func:`label`, which runs the core). :func:`run` maps it
+over the episodes and yields the results in source order: in this process (a reading thread,
+the core's Rayon threads on every core, batches of :data:`HERE_BATCH` episodes) or on
+``workers`` processes (``spawn`` start method, each worker opening the source itself and
+running one Rayon thread), with a bounded number of batches in flight so memory stays flat
+however long the dataset is. The single writer (:class:`skip_cli.labels.LabelsWriter`)
+consumes them in that order. A cluster backend reuses :class:`Job`, :class:`Task`,
+:func:`annotate_episode` and :func:`label_many` unchanged.
 """
 
 from __future__ import annotations

@@ -56,7 +56,11 @@ FilterKeyOption = Annotated[
 ]
 WorkersOption = Annotated[
     int | None,
-    typer.Option("--workers", help="Worker processes. [default: all cores]", show_default=False),
+    typer.Option(
+        "--workers",
+        help="Worker processes; 1 labels in this process (still on every core).",
+        show_default="all cores, as processes for large datasets on 4 or more cores",
+    ),
 ]
 OverwriteOption = Annotated[bool, typer.Option("--overwrite", help="Replace an existing output.")]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print the summary as JSON on stdout.")]

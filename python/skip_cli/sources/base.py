@@ -226,6 +226,16 @@ class Source(ABC):
         """The array keys this episode holds, for error messages (may be empty)."""
         return []
 
+    def default_keys(self, episode: int, what: str) -> tuple[str, ...]:
+        """The keys tried in turn for ``what`` (``actions``, ``eef`` or ``gripper``) when no
+        selector is given: the class defaults; a format whose defaults depend on the
+        episode's content (an MCAP topic ending in ``action``) overrides this."""
+        return {
+            "actions": self.default_actions,
+            "eef": self.default_eef,
+            "gripper": self.default_gripper,
+        }[what]
+
     def filter(self, filter_key: str) -> list[int]:
         """Positions of the episodes a filter key lists (robomimic ``mask/K``)."""
         raise SourceError(
@@ -262,7 +272,9 @@ class Source(ABC):
     def read(self, episode: int, selection: KeySelection | None = None) -> EpisodeSignals:
         """The signals of the episode at position ``episode`` (SPEC sections 1 and 7)."""
         sel = selection or KeySelection()
-        actions_sel = sel.actions or self._default(episode, self.default_actions, "actions")
+        actions_sel = sel.actions or self._default(
+            episode, self.default_keys(episode, "actions"), "actions"
+        )
         actions, raw_width = self._take(episode, actions_sel, "actions")
         frames = actions.shape[0]
         if frames == 0:
@@ -277,12 +289,14 @@ class Source(ABC):
                     f"--dims {sel.dims}: {e}", episode=episode, key=str(actions_sel)
                 ) from None
 
-        eef_sel = sel.eef or self._first_present(episode, self.default_eef)
+        eef_sel = sel.eef or self._first_present(episode, self.default_keys(episode, "eef"))
         positions = None
         if eef_sel is not None:
             positions, _ = self._take(episode, eef_sel, "eef", frames=frames)
 
-        gripper_sel = sel.gripper or self._first_present(episode, self.default_gripper)
+        gripper_sel = sel.gripper or self._first_present(
+            episode, self.default_keys(episode, "gripper")
+        )
         gripper = None
         if gripper_sel is not None:
             gripper, _ = self._take(episode, gripper_sel, "gripper", frames=frames)

@@ -100,7 +100,7 @@ def frames_from_shape(source: Any, episode: int, selection: KeySelection | None)
     """An episode's frame count from its actions dataset's shape, without reading it; the
     full read (and its precise error) where the actions are missing or unusual."""
     sel = selection.actions if selection is not None else None
-    candidates = (sel.path,) if sel is not None else source.default_actions
+    candidates = (sel.path,) if sel is not None else source.default_keys(episode, "actions")
     for key in candidates:
         dsid = source._dataset(episode, key)
         if dsid is not None:
