@@ -587,3 +587,29 @@ def test_progress_bar_on_a_terminal_only(fx: dict[str, Path], tmp_path: Path) ->
     assert proc.returncode == 0
     assert b"labeling" in drawn and b"episodes" in drawn
     assert "key ratio" in proc.stdout and "labeling" not in proc.stdout
+
+
+def test_worker_processes_slice_concatenated_external_masks(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """Each worker opens the .npy itself and slices it at the episode's frame offset."""
+    episodes = hdf5_episodes(fx["robomimic"], "actions", "obs/robot0_eef_pos")
+    rng = np.random.default_rng(5)
+    masks = np.concatenate([(rng.random(len(arr["a"])) < 0.4) for _, arr in episodes])
+    np.save(tmp_path / "m.npy", masks.astype(np.uint8))
+    one, two = tmp_path / "one.zarr", tmp_path / "two.zarr"
+    common = ["--labeler", "external", "--external", str(tmp_path / "m.npy"), "--quiet"]
+    ok(fx["robomimic"], "--out", one, "--workers", 1, *common)
+    env = {**os.environ, "PYTHONPATH": str(REPO / "python")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "skip_cli.commands.annotate", str(fx["robomimic"]),
+         "--out", str(two), "--workers", "2", *common],
+        capture_output=True, text=True, env=env, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert_exact(labels.open(two).array("key"), labels.open(one).array("key"), "key")
+    start = 0
+    for ep in labels.open(two):
+        head = int(0.2 * ep.frames)
+        assert_exact(ep.key[head:], masks[start + head : start + ep.frames], ep.name)
+        start += ep.frames
