@@ -13,13 +13,16 @@ A demonstration is made in two passes from one seeded initial state:
    one is its ``obs``.
 
 **Default expert speed 0.5, fixed before any policy was trained.** The scripted experts move at
-the controller's top speed in free space (saturated P-control, 1 cm per step), which human
-teleoperation, the data SkiP is meant for, does not: human demonstrations dwell and creep
-through transit. Half speed doubles the transit steps while leaving contacts untouched (the
-path is the expert's own), and gives demonstrations of 60-180 steps, long enough for MSK's
-16-step windows once the first 20% of each episode is excluded. Slowing the *closed-loop*
-expert instead was tried and rejected: at speed 0.5 and 0.25 the pick-place expert grasps
-higher on the puck and drops it (19/20 and 11/20 successes over 20 seeds, against 20/20 at 1).
+the controller's top speed in free space (saturated P-control, 1 cm per axis per step), which
+human teleoperation, the data SkiP is meant for, does not: human demonstrations dwell and
+creep through transit. Half speed doubles the transit steps while keeping the expert's own
+path through contacts, and gives demonstrations of 70-290 steps (task means 92-190;
+pick-place 88-121, drawer-open 166-178, button-press 94-105 over seeds 0-19): long enough for
+MSK's 16-step windows once the first 20% of each episode is excluded, short enough for
+closed-loop evaluation on a CPU. Slowing the *closed-loop* expert instead
+was tried and rejected: the pick-place expert's grasp relies on the mocap leading the hand,
+and slowed it grasps the puck too high and drags or drops it (19/20 successes over 20 seeds
+at speed 0.5, 11/20 at 0.25, against 20/20 at 1).
 
 Only successful demonstrations are kept: a seed whose expert path or slowed replay fails is
 recorded in ``env_args["failed_seeds"]`` and the next seed is tried. Each kept demonstration
