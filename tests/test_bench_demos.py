@@ -166,6 +166,7 @@ def demo_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_demo_file_has_the_robomimic_layout(demo_file: Path) -> None:
     import h5py
 
+    assert [p.name for p in demo_file.parent.iterdir()] == ["demos.hdf5"]
     with h5py.File(demo_file, "r") as f:
         data = f["data"]
         assert sorted(data) == ["demo_0", "demo_1", "demo_2"]
@@ -192,6 +193,43 @@ def test_demo_file_has_the_robomimic_layout(demo_file: Path) -> None:
             assert g.attrs["sim_steps"] == g["inner_steps"][...].sum() >= t
             total += t
         assert data.attrs["total"] == total
+
+
+def test_write_refuses_an_existing_file_and_leaves_no_temporaries(tmp_path: Path) -> None:
+    pytest.importorskip("metaworld")
+    h5py = pytest.importorskip("h5py")
+    from skip_cli.bench.demos import Demo, DemoSet, write_hdf5
+    from skip_cli.bench.env import WrapperSettings
+
+    demo = Demo(
+        seed=9,
+        rand_vec=np.zeros(6),
+        actions=np.ones((2, 4)),
+        obs={"robot0_eef_pos": np.zeros((2, 3))},
+        rewards=np.zeros(2),
+        inner_steps=np.array([3, 4]),
+        success=True,
+        expert_steps=1,
+    )
+    demo_set = DemoSet(
+        task="pick-place-v3",
+        expert_speed=0.5,
+        base_seed=9,
+        settings=WrapperSettings(),
+        demos=[demo],
+        failed_seeds=[7, 8],
+        obs_keys=("robot0_eef_pos",),
+    )
+    out = tmp_path / "d.hdf5"
+    out.write_bytes(b"keep me")
+    with pytest.raises(FileExistsError):
+        write_hdf5(demo_set, out)
+    assert out.read_bytes() == b"keep me"
+    write_hdf5(demo_set, out, overwrite=True)
+    assert [p.name for p in tmp_path.iterdir()] == ["d.hdf5"]
+    with h5py.File(out, "r") as f:
+        assert f["data/demo_0"].attrs["sim_steps"] == 7
+        assert json.loads(f["data"].attrs["env_args"])["failed_seeds"] == [7, 8]
 
 
 def test_demo_file_replays_from_its_recorded_initial_states(demo_file: Path) -> None:

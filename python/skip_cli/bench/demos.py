@@ -40,7 +40,7 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
+import uuid
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -360,8 +360,8 @@ def write_hdf5(demo_set: DemoSet, path: str | os.PathLike[str], *, overwrite: bo
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists (pass overwrite to replace it)")
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
+    # Not mkstemp: its 0600 mode would survive the rename; h5py creates with the umask's mode.
+    tmp_name = str(out.with_name(f".{out.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"))
     try:
         with h5py.File(tmp_name, "w") as f:
             data = f.create_group("data")
