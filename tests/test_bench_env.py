@@ -120,7 +120,7 @@ def test_inner_step_cap_ends_an_action_short_of_a_far_target() -> None:
 
 def test_targets_are_clipped_into_the_workspace(env: AbsoluteTargetEnv) -> None:
     env.reset(seed=5)
-    low, high = env.workspace
+    low, _ = env.workspace
     here = env.eef_pos
     result = env.step([here[0], here[1], -1.0, -1.0])
     assert env.mocap_pos[2] == pytest.approx(low[2])
@@ -155,7 +155,8 @@ def test_seeds_give_distinct_initial_states(env: AbsoluteTargetEnv) -> None:
 def test_execute_counts_a_chunk_step_by_step(env: AbsoluteTargetEnv) -> None:
     env.reset(seed=6)
     here = env.eef_pos
-    chunk = np.array([[*(here + [0.0, 0.0, d]), -1.0] for d in (0.02, 0.05, 0.1, 0.12)])
+    lifts = (0.02, 0.05, 0.1, 0.12)
+    chunk = np.array([[*(here + np.array([0.0, 0.0, d])), -1.0] for d in lifts])
     result = env.execute(chunk[:3])
     assert result.steps == 3
     assert result.last is not None
