@@ -564,30 +564,36 @@ class Labels:
         """The recorded source path (as given at annotation time, so relative to the cwd)."""
         return Path(str(self.source["path"]))
 
-    def check_source(self, *, strict: bool = False) -> list[str]:
-        """SPEC section 6: the source must exist (else :class:`SourceError`); a size change
+    def check_source(
+        self, path: str | os.PathLike[str] | None = None, *, strict: bool = False
+    ) -> list[str]:
+        """SPEC section 6 for the labels' source, or for ``path`` given in its place (a moved
+        copy): it must exist (else :class:`SourceError`); a size other than the recorded one
         is returned as a warning; with ``strict`` the SHA-256 is recomputed and any mismatch
-        is a :class:`SourceError`."""
+        with the recorded one is a :class:`SourceError`."""
         from skip_cli.sources import source_sha256, source_size
 
         src = self.source
-        path = self.source_path()
-        if not path.exists():
-            raise SourceError("the labels' source is gone", file=str(path))
+        where = self.source_path() if path is None else Path(path)
+        if not where.exists():
+            raise SourceError(
+                f"the source of the labels {self.path} is gone; pass --source PATH if it moved",
+                file=str(where),
+            )
         warnings = []
-        size = source_size(path)
+        size = source_size(where)
         if size != src.get("size"):
             warnings.append(
-                f"{path}: the source has changed size since labeling "
-                f"({src.get('size')} -> {size} bytes)"
+                f"{where}: the source has changed size since labeling "
+                f"({src.get('size')} -> {size} bytes); pass --strict to check its SHA-256"
             )
         if strict:
-            digest = source_sha256(path)
+            digest = source_sha256(where)
             if digest != src.get("sha256"):
                 raise SourceError(
-                    f"the source's SHA-256 differs from the labels' ({digest[:12]}... != "
-                    f"{str(src.get('sha256'))[:12]}...)",
-                    file=str(path),
+                    f"the source's SHA-256 differs from the one the labels {self.path} recorded "
+                    f"({digest[:12]}... != {str(src.get('sha256'))[:12]}...)",
+                    file=str(where),
                 )
         return warnings
 

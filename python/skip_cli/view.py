@@ -703,35 +703,6 @@ def new_recording() -> rr.RecordingStream:
 # -- the labels' source -----------------------------------------------------------------
 
 
-def check_source(labels: Labels, path: Path, *, strict: bool) -> list[str]:
-    """SPEC section 6 for the source at ``path`` (the recorded one or ``--source``): it must
-    exist (else :class:`SourceError`); a size change is returned as a warning; with
-    ``strict`` the SHA-256 is recomputed and any mismatch is a :class:`SourceError`."""
-    from skip_cli.sources import source_sha256, source_size
-
-    if path == labels.source_path():
-        return labels.check_source(strict=strict)
-    recorded = labels.source
-    if not path.exists():
-        raise SourceError("no such source", file=str(path))
-    warnings = []
-    size = source_size(path)
-    if size != recorded.get("size"):
-        warnings.append(
-            f"{path}: the source's size differs from the labeled one's "
-            f"({recorded.get('size')} -> {size} bytes)"
-        )
-    if strict:
-        digest = source_sha256(path)
-        if digest != recorded.get("sha256"):
-            raise SourceError(
-                f"the source's SHA-256 differs from the labels' ({digest[:12]}... != "
-                f"{str(recorded.get('sha256'))[:12]}...)",
-                file=str(path),
-            )
-    return warnings
-
-
 def has_display() -> bool:
     """True where a native window can open: macOS and Windows, or X11 / Wayland set."""
     if sys.platform in ("win32", "darwin"):
@@ -758,7 +729,6 @@ __all__ = [
     "as_points3d",
     "blueprint_for",
     "camera_name",
-    "check_source",
     "frame_times",
     "grpc_url",
     "has_display",

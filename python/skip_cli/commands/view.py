@@ -210,7 +210,6 @@ def run_view(opts: Options) -> None:
     from skip_cli.view import (
         CameraFinder,
         blueprint_for,
-        check_source,
         load_episode,
         selection_from_keys,
     )
@@ -220,7 +219,7 @@ def run_view(opts: Options) -> None:
     labels = open_labels(opts.labels)
     positions = chosen_episodes(labels, opts)
     source_path = Path(opts.source) if opts.source is not None else labels.source_path()
-    for message in check_source(labels, source_path, strict=opts.strict):
+    for message in labels.check_source(source_path, strict=opts.strict):
         warn(message)
     selection = selection_from_keys(labels.keys)
     serve = False

@@ -119,36 +119,6 @@ class Demonstrations:
         return sorted(out)
 
 
-def check_source(labels: Labels, path: Path, *, strict: bool = False) -> list[str]:
-    """SPEC section 6 for ``path`` (the recorded source, or the one given instead): it must
-    exist (else :class:`SourceError`); a size other than the recorded one is returned as a
-    warning; with ``strict`` the SHA-256 is recomputed and a mismatch is a :class:`SourceError`."""
-    from skip_cli.sources import source_sha256, source_size
-
-    recorded = labels.source
-    if not path.exists():
-        raise SourceError(
-            f"the source of the labels {labels.path} is gone; pass --source PATH if it moved",
-            file=str(path),
-        )
-    found: list[str] = []
-    size = source_size(path)
-    if size != recorded.get("size"):
-        found.append(
-            f"{path}: the source has changed size since labeling "
-            f"({recorded.get('size')} -> {size} bytes); pass --strict to check its SHA-256"
-        )
-    if strict:
-        digest = source_sha256(path)
-        if digest != recorded.get("sha256"):
-            raise SourceError(
-                f"the source's SHA-256 differs from the one the labels {labels.path} recorded "
-                f"({digest[:12]}... != {str(recorded.get('sha256'))[:12]}...)",
-                file=str(path),
-            )
-    return found
-
-
 def _low_dim(src: Source, episode: int, key: str) -> bool:
     """True for a float array of shape (T,) or (T, k): a low-dim observation, not an image."""
     try:
@@ -245,7 +215,7 @@ def read_demonstrations(
 
     lab = labels if isinstance(labels, Labels) else labels_module.open(labels)
     path = lab.source_path() if source is None else Path(source)
-    for message in check_source(lab, path, strict=strict):
+    for message in lab.check_source(path, strict=strict):
         warnings.warn(message, SourceChangedWarning, stacklevel=2)
     obs_selectors = None if obs is None else [Selector.parse(s) for s in obs]
     if obs_selectors is not None and not obs_selectors:
@@ -668,7 +638,6 @@ __all__ = [
     "Sample",
     "SkipChunkDataset",
     "SourceChangedWarning",
-    "check_source",
     "default_obs",
     "read_demonstrations",
     "resolve_horizon",
