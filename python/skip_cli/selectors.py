@@ -13,12 +13,18 @@ kept as the user wrote it and each source reader interprets it (an HDF5 or zarr 
 LeRobot column such as ``observation.state``, an MCAP ``/topic.field``). Column ranges are
 checked against the array when it is read, so that a selector naming columns that do not
 exist is an input error and never silently clamped.
+
+An MCAP path is a topic and an optional field path: ``/robot_state.ee_pose[0:3]`` is topic
+``/robot_state``, field ``ee_pose``, columns 0 to 2; :func:`split_topic` splits it against
+the topics a file holds (the longest topic that prefixes the path at a ``.`` wins, since
+topic names may hold dots), and a field path component that is a number indexes a list
+(``/tf.transforms.0.transform.translation``).
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -140,6 +146,34 @@ class Selector:
 
     def __str__(self) -> str:
         return self.text
+
+
+def split_topic(path: str, topics: Iterable[str]) -> tuple[str, tuple[str, ...]] | None:
+    """The topic and field path an MCAP selector path names, or None when no topic matches.
+
+    ``topics`` are the topics a file holds. The longest topic equal to ``path`` or followed
+    in it by ``.`` wins; a path without its leading ``/`` also matches (``action`` for
+    ``/action``). Raises :class:`ParameterError` for an empty field path component
+    (``/a..b``, ``/a.``).
+    """
+    candidates = [path] if path.startswith("/") else [path, "/" + path]
+    best: tuple[str, str] | None = None
+    for topic in topics:
+        for text in candidates:
+            if (text == topic or text.startswith(topic + ".")) and (
+                best is None or len(topic) > len(best[0])
+            ):
+                best = (topic, text)
+    if best is None:
+        return None
+    topic, text = best
+    rest = text[len(topic) + 1 :] if len(text) > len(topic) else ""
+    if len(text) > len(topic) and not rest:
+        raise ParameterError(f"selector path {path!r} ends in '.' (expected a field name)")
+    fields = tuple(rest.split(".")) if rest else ()
+    if any(not f.strip() for f in fields):
+        raise ParameterError(f"selector path {path!r} has an empty field name")
+    return topic, tuple(f.strip() for f in fields)
 
 
 def parse_dims(text: str | None) -> Columns | None:

@@ -2,7 +2,7 @@
 
 ``open_source(path)`` detects the format (SPEC section 7) and opens it read-only;
 ``open_source(path, format="zarr")`` skips detection (the labels record the format). Readers
-import their heavy dependencies (h5py, zarr) only when used. New formats call
+import their heavy dependencies (h5py, zarr, pyarrow, mcap) only when used. New formats call
 :func:`register`.
 """
 
@@ -71,7 +71,21 @@ def _hdf5() -> type[Source]:
     return Hdf5Source
 
 
+def _lerobot() -> type[Source]:
+    from skip_cli.sources.lerobot import LeRobotSource
+
+    return LeRobotSource
+
+
+def _mcap() -> type[Source]:
+    from skip_cli.sources.mcap import McapSource
+
+    return McapSource
+
+
 register("zarr", _zarr)
+register("lerobot", _lerobot)
+register("mcap", _mcap)
 register("act", _act)
 register("hdf5", _hdf5)
 
@@ -89,19 +103,18 @@ def detect(path: str | os.PathLike[str]) -> type[Source]:
         cls = loader()
         if cls.sniff(p):
             return cls
-    if (p / "meta" / "info.json").is_file():
-        hint = "a LeRobot dataset, which this version cannot read yet"
-    elif p.is_dir() and any(p.glob("*.mcap")):
-        hint = "MCAP files, which this version cannot read yet"
-    elif p.is_dir() and ((p / ".zgroup").is_file() or (p / "zarr.json").is_file()):
+    if p.is_dir() and ((p / ".zgroup").is_file() or (p / "zarr.json").is_file()):
         hint = "a zarr store without meta/episode_ends"
     elif p.is_dir():
-        hint = "a folder with no episode_*.hdf5 files and no zarr meta/episode_ends"
+        hint = (
+            "a folder with no episode_*.hdf5 or *.mcap files, no zarr meta/episode_ends "
+            "and no LeRobot meta/info.json"
+        )
     else:
-        hint = "neither an HDF5 file nor a .zarr.zip"
+        hint = "neither an HDF5 file, an MCAP file nor a .zarr.zip"
     raise SourceError(
         f"unknown layout: {hint} (expected robomimic HDF5, an ACT folder of episode_*.hdf5, "
-        "or a Diffusion Policy zarr store)",
+        "a Diffusion Policy zarr store, a LeRobot dataset or MCAP files)",
         file=str(path),
     )
 

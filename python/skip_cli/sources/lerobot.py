@@ -1,0 +1,373 @@
+"""LeRobot datasets, v2.1 and v3.0, read with pyarrow only (SPEC section 7).
+
+A dataset is a folder with ``meta/info.json``. Episodes are listed by the metadata in
+``episode_index`` order and named ``episode_{episode_index}``:
+
+- v2.x: ``meta/episodes.jsonl`` (one JSON object per episode, with ``episode_index`` and
+  ``length``); each episode is one parquet file at ``info.json``'s ``data_path``
+  (``data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet``);
+- v3.0: ``meta/episodes/chunk-*/file-*.parquet`` (``episode_index``, ``length``,
+  ``data/chunk_index``, ``data/file_index``, ``dataset_from_index``, ``dataset_to_index``);
+  many episodes share one data file and are its rows whose global ``index`` lies in
+  ``[dataset_from_index, dataset_to_index)``.
+
+Keys are column names (``action``, ``observation.state``); vector features are fixed-size
+lists, flattened to (T, d). Actions default to ``action``; LeRobot robots are joint-space, so
+there is no default end effector, and the gripper falls back to the last action column where
+it is binary-like. Metadata that lists episodes whose files are missing is an input error.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from skip_cli.sources.base import Array, KeySelection, Source, SourceError
+
+INFO = Path("meta") / "info.json"
+V2_EPISODES = Path("meta") / "episodes.jsonl"
+V3_EPISODES = Path("meta") / "episodes"
+V2_DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+V3_DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+NOT_SIGNALS = frozenset({"video", "image", "string"})
+"""Feature dtypes that are never per-frame numeric arrays."""
+
+
+@dataclass(frozen=True)
+class Episode:
+    """Where one episode's rows are: a data file and, for v3.0, the global index range."""
+
+    index: int
+    length: int
+    file: Path
+    start: int | None = None
+    """v3.0: the episode's first global ``index`` (rows are found by it); v2.x: None."""
+
+
+def _unreadable(path: Path, e: Exception) -> SourceError:
+    return SourceError(f"cannot read as parquet (truncated or damaged?): {e}", file=str(path))
+
+
+class LeRobotSource(Source):
+    """A LeRobot v2.1 or v3.0 dataset folder."""
+
+    format = "lerobot"
+    default_actions = ("action",)
+    default_eef = ()
+    default_gripper = ()
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        super().__init__(path)
+        self._root = Path(self.path)
+        info_path = self._root / INFO
+        try:
+            self._info: dict[str, Any] = json.loads(info_path.read_text())
+        except FileNotFoundError:
+            raise SourceError("no meta/info.json: not a LeRobot dataset", file=self.path) from None
+        except (OSError, ValueError) as e:
+            raise SourceError(f"cannot read as JSON: {e}", file=str(info_path)) from None
+        if not isinstance(self._info, dict):
+            raise SourceError("must hold a JSON object", file=str(info_path))
+        self.version = str(self._info.get("codebase_version", ""))
+        if self.version.startswith("v3"):
+            episodes = self._v3_episodes()
+        elif self.version.startswith("v2"):
+            episodes = self._v2_episodes()
+        else:
+            raise SourceError(
+                f"codebase_version {self.version or 'missing'!r}: this version reads LeRobot "
+                "v2.x and v3.0 datasets",
+                file=str(info_path),
+                key="codebase_version",
+            )
+        if not episodes:
+            raise SourceError("the metadata lists no episodes", file=self.path)
+        self._check_complete(episodes)
+        self._episodes = episodes
+        self._names = [f"episode_{e.index}" for e in episodes]
+        self._features: dict[str, Any] = dict(self._info.get("features") or {})
+        self._tables: dict[Path, tuple[set[str], Any]] = {}
+        self._offsets: dict[Path, int] = {}
+
+    # -- metadata ----------------------------------------------------------------------
+
+    def _data_path(self, default: str) -> str:
+        template = self._info.get("data_path") or default
+        return str(template)
+
+    def _v2_episodes(self) -> list[Episode]:
+        listing = self._root / V2_EPISODES
+        try:
+            lines = listing.read_text().splitlines()
+        except FileNotFoundError:
+            raise SourceError("no meta/episodes.jsonl (LeRobot v2.x)", file=self.path) from None
+        except OSError as e:
+            raise SourceError(f"cannot read: {e}", file=str(listing)) from None
+        chunks = int(self._info.get("chunks_size") or 1000)
+        template = self._data_path(V2_DATA_PATH)
+        out = []
+        for number, line in enumerate(lines, 1):
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+                index = int(row["episode_index"])
+                length = int(row["length"])
+            except (ValueError, KeyError, TypeError) as e:
+                raise SourceError(
+                    f"line {number} is not an episode record with episode_index and length ({e})",
+                    file=str(listing),
+                ) from None
+            try:
+                rel = template.format(episode_chunk=index // chunks, episode_index=index)
+            except (KeyError, IndexError, ValueError) as e:
+                raise SourceError(
+                    f"data_path {template!r} cannot be filled in: {e}",
+                    file=str(self._root / INFO),
+                    key="data_path",
+                ) from None
+            out.append(Episode(index=index, length=length, file=self._root / rel))
+        return sorted(out, key=lambda e: e.index)
+
+    def _v3_episodes(self) -> list[Episode]:
+        import pyarrow.parquet as pq
+
+        folder = self._root / V3_EPISODES
+        files = sorted(folder.glob("chunk-*/file-*.parquet"))
+        if not files:
+            raise SourceError(
+                "no meta/episodes/chunk-*/file-*.parquet (LeRobot v3.0)", file=self.path
+            )
+        template = self._data_path(V3_DATA_PATH)
+        columns = [
+            "episode_index",
+            "length",
+            "data/chunk_index",
+            "data/file_index",
+            "dataset_from_index",
+        ]
+        out = []
+        for meta in files:
+            try:
+                table = pq.read_table(meta, columns=columns)
+            except (OSError, ValueError) as e:
+                if "No match for" in str(e) or "not in schema" in str(e).lower():
+                    raise SourceError(
+                        f"lacks the episode columns ({', '.join(columns)})", file=str(meta)
+                    ) from None
+                raise _unreadable(meta, e) from None
+            cols = {c: table.column(c).to_pylist() for c in columns}
+            for index, length, chunk, file, start in zip(*cols.values(), strict=True):
+                try:
+                    rel = template.format(chunk_index=chunk, file_index=file)
+                except (KeyError, IndexError, ValueError) as e:
+                    raise SourceError(
+                        f"data_path {template!r} cannot be filled in: {e}",
+                        file=str(self._root / INFO),
+                        key="data_path",
+                    ) from None
+                out.append(
+                    Episode(
+                        index=int(index),
+                        length=int(length),
+                        file=self._root / rel,
+                        start=int(start),
+                    )
+                )
+        return sorted(out, key=lambda e: e.index)
+
+    def _check_complete(self, episodes: list[Episode]) -> None:
+        """Every listed episode's data file exists, and info.json agrees on the count."""
+        missing = sorted({e.file for e in episodes if not e.file.is_file()})
+        if missing:
+            have = len({e.file for e in episodes}) - len(missing)
+            first = missing[0].relative_to(self._root).as_posix()
+            raise SourceError(
+                f"the metadata lists {len(episodes)} episodes but {len(missing)} of their data "
+                f"files are missing ({have} present; first missing: {first}): a partial download?",
+                file=self.path,
+            )
+        total = self._info.get("total_episodes")
+        if isinstance(total, int) and total != len(episodes):
+            listing = V3_EPISODES if self.version.startswith("v3") else V2_EPISODES
+            raise SourceError(
+                f"info.json says {total} episodes but {listing.as_posix()} lists "
+                f"{len(episodes)}: a partial download?",
+                file=self.path,
+                key="total_episodes",
+            )
+
+    @classmethod
+    def sniff(cls, path: Path) -> bool:
+        return path.is_dir() and (path / INFO).is_file()
+
+    # -- episodes ----------------------------------------------------------------------
+
+    def episodes(self) -> list[str]:
+        return list(self._names)
+
+    def episode_name(self, episode: int) -> str:
+        return self._names[episode]
+
+    def episode_file(self, episode: int) -> str:
+        """The parquet file that holds the episode's rows, as errors name it."""
+        return str(self._episodes[episode].file)
+
+    def error(
+        self, message: str, *, episode: int | None = None, key: str | None = None
+    ) -> SourceError:
+        file = self.path if episode is None else self.episode_file(episode)
+        name = None if episode is None else self._names[episode]
+        return SourceError(message, file=file, episode=name, key=key)
+
+    def frames(self, episode: int, selection: KeySelection | None = None) -> int:
+        return self._episodes[episode].length
+
+    def _columns(self, episode: int) -> set[str]:
+        return self._table(episode, None)[0]
+
+    def _table(self, episode: int, key: str | None) -> tuple[set[str], Any]:
+        """The column names of the episode's file and, with ``key``, the file's table holding
+        at least that column (one data file at a time is kept, its columns read on demand)."""
+        import pyarrow.parquet as pq
+
+        path = self._episodes[episode].file
+        cached = self._tables.get(path)
+        if cached is None:
+            self._tables.clear()
+            try:
+                names = set(pq.read_schema(path).names)
+            except (OSError, ValueError) as e:
+                raise self.error(
+                    f"cannot read as parquet (truncated or damaged?): {e}", episode=episode
+                ) from None
+            cached = (names, None)
+            self._tables[path] = cached
+        names, table = cached
+        if key is None or key not in names or (table is not None and key in table.column_names):
+            return names, table
+        wanted = {key} | (set() if table is None else set(table.column_names))
+        if self._episodes[episode].start is not None:
+            wanted.add("index")
+        try:
+            table = pq.read_table(path, columns=sorted(wanted & names))
+        except (OSError, ValueError) as e:
+            raise self.error(
+                f"cannot read as parquet (truncated or damaged?): {e}", episode=episode
+            ) from None
+        self._tables[path] = (names, table)
+        return names, table
+
+    def _rows(self, episode: int, table: Any) -> tuple[int, int]:
+        """The episode's rows ``[start, stop)`` in its data file's table."""
+        ep = self._episodes[episode]
+        if ep.start is None:
+            if table.num_rows != ep.length:
+                raise self.error(
+                    f"holds {table.num_rows} rows but the metadata says {ep.length}",
+                    episode=episode,
+                )
+            return 0, table.num_rows
+        if "index" not in table.column_names:
+            raise self.error(
+                "no 'index' column to find the episode's rows", episode=episode, key="index"
+            )
+        first = self._offsets.get(ep.file)
+        if first is None:
+            column = table.column("index")
+            first = int(column[0].as_py()) if len(column) else 0
+            self._offsets[ep.file] = first
+        start = ep.start - first
+        stop = start + ep.length
+        if start < 0 or stop > table.num_rows:
+            raise self.error(
+                f"the metadata places the episode at rows {start}:{stop}, the file holds "
+                f"{table.num_rows}",
+                episode=episode,
+            )
+        index = table.column("index")
+        if int(index[start].as_py()) != ep.start or int(index[stop - 1].as_py()) != ep.start + (
+            ep.length - 1
+        ):
+            raise self.error(
+                "the rows' index column does not match the metadata's dataset_from_index "
+                "(unsorted data file?)",
+                episode=episode,
+                key="index",
+            )
+        return start, stop
+
+    def has(self, episode: int, key: str) -> bool:
+        return key.lstrip("/") in self._columns(episode)
+
+    def keys(self, episode: int) -> list[str]:
+        names = self._columns(episode)
+        return sorted(
+            name
+            for name in names
+            if str((self._features.get(name) or {}).get("dtype", "")) not in NOT_SIGNALS
+        )
+
+    def read_array(self, episode: int, key: str) -> Array | None:
+        column_name = key.lstrip("/")
+        names, table = self._table(episode, column_name)
+        if column_name not in names:
+            return None
+        start, stop = self._rows(episode, table)
+        column = table.column(column_name).slice(start, stop - start)
+        return self._to_numpy(column, episode, key)
+
+    def _to_numpy(self, column: Any, episode: int, key: str) -> Array:
+        """A (T,) or (T, d) array from a scalar or (fixed-size) list column."""
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        rows = len(column)
+        kind = column.type
+        if (
+            pa.types.is_fixed_size_list(kind)
+            or pa.types.is_list(kind)
+            or pa.types.is_large_list(kind)
+        ):
+            if pa.types.is_fixed_size_list(kind):
+                width = int(kind.list_size)
+            else:
+                lengths = pc.list_value_length(column).to_numpy(zero_copy_only=False)
+                width = int(lengths[0]) if rows else 0
+                if rows and (lengths != width).any():
+                    t = int(np.argmax(lengths != width))
+                    raise self.error(
+                        f"rows hold lists of different lengths ({width} at frame 0, "
+                        f"{int(lengths[t])} at frame {t})",
+                        episode=episode,
+                        key=key,
+                    )
+            values = pc.list_flatten(column)
+            if not _numeric(values.type):
+                return np.empty((rows, width), dtype=object)
+            if values.null_count:
+                values = values.cast(pa.float64()).fill_null(float("nan"))
+            flat = values.to_numpy(zero_copy_only=False)
+            return np.ascontiguousarray(flat.reshape(rows, width))
+        if not _numeric(kind):
+            return np.empty(rows, dtype=object)
+        if column.null_count:
+            column = column.cast(pa.float64()).fill_null(float("nan"))
+        return np.asarray(column.to_numpy(zero_copy_only=False))
+
+    def close(self) -> None:
+        self._tables = {}
+        self._offsets = {}
+
+
+def _numeric(kind: Any) -> bool:
+    import pyarrow as pa
+
+    return bool(
+        pa.types.is_floating(kind) or pa.types.is_integer(kind) or pa.types.is_boolean(kind)
+    )
