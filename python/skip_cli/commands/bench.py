@@ -2,7 +2,10 @@
 
 ``skip-bench demos --task pick-place-v3 --demos 50 --out demos.hdf5`` writes scripted
 demonstrations as a robomimic-layout HDF5 that ``skip-annotate`` reads with no flags
-(``skip_cli.bench.demos`` says how they are made). ``skip-bench run`` comes next.
+(``skip_cli.bench.demos`` says how they are made). ``skip-bench run --tasks pick-place-v3
+--seeds 3 --episodes 100 --out DIR`` compares SkiP with dense behaviour cloning, keyframe-only
+labels and action subsampling closed loop and writes ``DIR/results.json``, ``DIR/results.md``
+and ``DIR/sr_steps.png`` (``skip_cli.bench.run`` says how).
 """
 
 from __future__ import annotations
@@ -17,6 +20,14 @@ import typer
 
 from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED
 from skip_cli.bench.env import MAX_INNER_STEPS, MAX_TRAVEL, TASKS, TOLERANCE, WrapperSettings
+from skip_cli.bench.run import (
+    DEFAULT_BATCH,
+    DEFAULT_HIDDEN,
+    DEFAULT_LAYERS,
+    DEFAULT_LR,
+    DEFAULT_STEPS,
+    LIMIT_FACTOR,
+)
 from skip_cli.commands import fail
 from skip_cli.options import JsonOption, OverwriteOption, QuietOption
 
@@ -30,15 +41,15 @@ main = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
     pretty_exceptions_enable=False,
     no_args_is_help=True,
-    help="Meta-World tasks driven by absolute targets: scripted demonstrations (and, next, "
-    "closed-loop comparisons of SkiP with dense behaviour cloning).",
+    help="Meta-World tasks driven by absolute targets: scripted demonstrations, and closed-loop "
+    "comparisons of SkiP with dense behaviour cloning.",
 )
 """The ``skip-bench`` console script (a Typer app with one subcommand per stage)."""
 
 
 @main.callback()
 def _group() -> None:
-    """Keep ``demos`` a named subcommand while it is the only one."""
+    """One subcommand per stage: ``demos`` and ``run``."""
 
 
 @main.command(help="Write scripted demonstrations of a task as a robomimic-layout HDF5.")
@@ -133,6 +144,164 @@ def demos(
             f"{summary['sim_steps_mean']:.0f} inner simulator steps, "
             f"{len(demo_set.failed_seeds)} failed seeds skipped, {seconds:.1f} s"
         )
+
+
+@main.command(
+    help="Compare SkiP with dense BC, keyframe-only labels and action subsampling, closed loop: "
+    "per task and seed, demonstrations, skip-annotate, skip-train for each method, rollouts. "
+    "Writes DIR/results.json (resumable), DIR/results.md and DIR/sr_steps.png. The default run "
+    "(one task, 3 seeds, 100 episodes) takes about 10 minutes on a 2-core CPU."
+)
+def run(
+    tasks: Annotated[
+        str,
+        typer.Option("--tasks", help=f"Comma-separated tasks: {', '.join(sorted(TASKS))}."),
+    ] = "pick-place-v3",
+    count: Annotated[int, typer.Option("--demos", help="Demonstrations per task and seed.")] = 50,
+    expert_speed: Annotated[
+        float, typer.Option("--expert-speed", help="Speed of the demonstrations, in (0, 1].")
+    ] = DEFAULT_EXPERT_SPEED,
+    seeds: Annotated[
+        int, typer.Option("--seeds", help="Seeds (demonstrations, training, evaluation).")
+    ] = 3,
+    episodes: Annotated[
+        int, typer.Option("--episodes", help="Evaluation episodes per task, seed and method.")
+    ] = 100,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path(
+        "skip-bench-results"
+    ),
+    steps: Annotated[
+        int, typer.Option("--steps", help="Optimiser steps per policy (every method).")
+    ] = DEFAULT_STEPS,
+    batch_size: Annotated[int, typer.Option(help="Training batch size.")] = DEFAULT_BATCH,
+    hidden: Annotated[int, typer.Option(help="MLP hidden width.")] = DEFAULT_HIDDEN,
+    layers: Annotated[int, typer.Option(help="MLP hidden layers.")] = DEFAULT_LAYERS,
+    lr: Annotated[float, typer.Option(help="AdamW learning rate.")] = DEFAULT_LR,
+    stride: Annotated[
+        int | None,
+        typer.Option(
+            "--stride",
+            help="K of the subsample baseline; default: the msk labels' frames per decision, "
+            "rounded (at least 2).",
+            show_default=False,
+        ),
+    ] = None,
+    limit_factor: Annotated[
+        float, typer.Option(help="Step limit: this times the longest demonstration.")
+    ] = LIMIT_FACTOR,
+    device: Annotated[str, typer.Option(help="Training device: auto, cpu or cuda.")] = "auto",
+    overwrite: Annotated[
+        bool,
+        typer.Option("--overwrite", help="Discard the results already in DIR and start over."),
+    ] = False,
+    as_json: JsonOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    name = f"{COMMAND} run"
+    from skip_cli.bench.run import BenchConfig
+
+    config = BenchConfig(
+        tasks=tuple(t.strip() for t in tasks.split(",") if t.strip()),
+        demos=count,
+        expert_speed=expert_speed,
+        seeds=seeds,
+        episodes=episodes,
+        steps=steps,
+        batch_size=batch_size,
+        hidden=hidden,
+        layers=layers,
+        lr=lr,
+        stride=stride,
+        limit_factor=limit_factor,
+        device=device,
+    )
+    try:
+        config.check()
+    except ValueError as e:
+        fail(name, str(e))
+    if out.exists() and not out.is_dir():
+        fail(name, f"{out} exists and is not a folder")
+    try:
+        import h5py  # noqa: F401
+        import metaworld  # noqa: F401
+        import mujoco  # noqa: F401
+        import torch  # noqa: F401
+    except ImportError as e:
+        fail(
+            name,
+            f"{e.name or e} is not installed; install the extras: "
+            "pip install 'skip-cli[bench,train]'",
+        )
+    from skip_cli.bench.run import ConfigMismatchError, run_bench
+    from skip_cli.exceptions import SkipError
+
+    if overwrite and out.is_dir():
+        import shutil
+
+        shutil.rmtree(out)
+    started = time.perf_counter()
+    show = not quiet and not as_json and sys.stderr.isatty()
+    try:
+        rows = _run_with_display(config, out) if show else run_bench(config, out)
+    except ConfigMismatchError as e:
+        fail(name, str(e))
+    except (SkipError, ValueError) as e:
+        fail(name, str(e))
+    except RuntimeError as e:
+        fail(name, str(e), code=1)
+    except KeyboardInterrupt:
+        print(
+            f"{name}: interrupted; finished rows are in {out}/results.json, run again to resume",
+            file=sys.stderr,
+        )
+        raise typer.Exit(130) from None
+    seconds = time.perf_counter() - started
+    summary = {
+        "out": str(out),
+        "rows": len(rows),
+        "results": str(out / "results.json"),
+        "table": str(out / "results.md"),
+        "plot": str(out / "sr_steps.png"),
+        "seconds": round(seconds, 1),
+    }
+    if as_json:
+        print(json.dumps(summary))
+    elif not quiet:
+        print((out / "results.md").read_text(encoding="utf-8"))
+        print(f"{len(rows)} rows in {out}/results.json; {seconds:.0f} s")
+
+
+def _run_with_display(config: Any, out: Path) -> list[dict[str, Any]]:
+    """``run_bench`` with a live display of stage, task, seed and method on stderr."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from skip_cli.bench.run import METHODS, RESULTS_FILE, read_rows, row_key, run_bench
+
+    keys = {(t, s, m) for t in config.tasks for s in range(config.seeds) for m in METHODS}
+    already = len(keys & {row_key(r) for r in read_rows(out / RESULTS_FILE)})
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    ) as bar:
+        overall = bar.add_task("rows", total=len(keys), completed=already)
+        episodes = bar.add_task("  episodes", total=config.episodes, visible=False)
+
+        def progress(stage: str, task: str, seed: int, method: str) -> None:
+            where = f"{task} seed {seed}" + (f" {method}" if method else "")
+            bar.update(overall, description=f"{stage:8} {where}")
+            bar.update(episodes, completed=0, visible=stage == "rollout")
+
+        def on_episode(done: int, count: int) -> None:
+            bar.update(episodes, completed=done, total=count)
+            if done == count:
+                bar.advance(overall)
+
+        return run_bench(config, out, progress=progress, on_episode=on_episode)
 
 
 def _generate(
