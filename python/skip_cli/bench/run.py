@@ -262,16 +262,17 @@ def check_config(out: Path, config: BenchConfig) -> None:
 
 
 def compression(t_star: Iterable[np.ndarray[Any, Any]]) -> float:
-    """Mean over episodes of T / (decisions a policy following ``t_star`` from frame 0 makes
-    to reach the last frame): the frames per decision that the labels' relabeling gives."""
+    """Mean over episodes of T / (frames a policy following ``t_star`` from frame 0 visits,
+    frame 0 included): the frames per decision that the labels' relabeling gives (1 for
+    dense labels)."""
     ratios = []
     for ts in t_star:
         ts = np.asarray(ts, dtype=np.int64)
-        t, n = 0, 0
+        t, visits = 0, 1
         while t < len(ts) - 1:
             t = max(int(ts[t]), t + 1)
-            n += 1
-        ratios.append(len(ts) / max(n, 1))
+            visits += 1 if t < len(ts) else 0
+        ratios.append(len(ts) / visits)
     return float(np.mean(ratios)) if ratios else 1.0
 
 

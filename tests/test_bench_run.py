@@ -1,0 +1,227 @@
+"""``skip-bench run``: the closed-loop comparison end to end, resuming, and the report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("metaworld")
+pytest.importorskip("torch")
+
+from typer.testing import CliRunner
+
+from skip_cli.bench import run as bench_run
+from skip_cli.bench.env import WrapperSettings
+from skip_cli.bench.run import (
+    METHODS,
+    ROW_KEYS,
+    BenchConfig,
+    compression,
+    read_rows,
+    run_bench,
+    step_limit,
+)
+from skip_cli.commands.bench import main
+
+# A tiny configuration: 3 demos, 1 seed, 3 episodes, a few optimiser steps of a small MLP, a
+# short step limit and inner-step cap so that failing rollouts stay cheap.
+TINY = BenchConfig(
+    tasks=("pick-place-v3",),
+    demos=3,
+    seeds=1,
+    episodes=3,
+    steps=8,
+    batch_size=64,
+    hidden=16,
+    layers=1,
+    limit_factor=0.25,
+    device="cpu",
+    settings=WrapperSettings(max_inner_steps=15),
+)
+
+
+class Counter:
+    """Counts the calls of a module function it replaces (and passes them through)."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch, name: str, fail_at: int | None = None):
+        self.calls: list[tuple[Any, ...]] = []
+        self.fail_at = fail_at
+        self.inner = getattr(bench_run, name)
+        monkeypatch.setattr(bench_run, name, self)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        if self.fail_at is not None and len(self.calls) == self.fail_at:
+            raise KeyboardInterrupt
+        self.calls.append(args)
+        return self.inner(*args, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[str, Any]]]:
+    out = tmp_path_factory.mktemp("bench") / "out"
+    rows = run_bench(TINY, out)
+    return out, rows
+
+
+def test_tiny_run_writes_all_outputs_with_every_method(
+    tiny_run: tuple[Path, list[dict[str, Any]]],
+) -> None:
+    out, rows = tiny_run
+    stored = json.loads((out / "results.json").read_text())
+    assert stored == rows
+    assert sorted(r["method"] for r in stored) == sorted(METHODS)
+    for r in stored:
+        assert set(ROW_KEYS) <= set(r)
+        assert r["task"] == "pick-place-v3" and r["seed"] == 0 and r["episodes"] == 3
+        assert 0.0 <= r["success_rate"] <= 1.0
+        assert r["calls"] >= 1.0
+        # Every action takes at least one inner step, at most the cap.
+        assert r["steps"] <= r["sim_steps"] <= 15 * r["steps"]
+        if r["success_rate"] == 0.0:
+            assert r["steps_success"] is None
+    md = (out / "results.md").read_text()
+    for label in ("SkiP (msk)", "dense BC", "KF-only", "subsample"):
+        assert f"| pick-place-v3 | {label} |" in md
+    png = (out / "sr_steps.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 1000
+
+
+def test_tiny_run_limits_steps_and_shares_horizon(
+    tiny_run: tuple[Path, list[dict[str, Any]]],
+) -> None:
+    out, rows = tiny_run
+    meta = json.loads((out / "seeds.json").read_text())["pick-place-v3/0"]
+    # The step limit: the factor times the longest demonstration; failures count at it.
+    assert meta["step_limit"] == step_limit([meta["demo_steps_max"]], TINY.limit_factor)
+    for r in rows:
+        assert r["steps"] <= meta["step_limit"]
+        if r["success_rate"] == 0.0:
+            assert r["steps"] == meta["step_limit"]
+    # Evaluation seeds are disjoint from the demonstrations' (which start at 0).
+    assert meta["eval_seeds"][0] >= 1_000_000
+    from skip_cli.train import load_policy
+
+    horizons = {}
+    for method in METHODS:
+        policy = load_policy(out / "work" / "pick-place-v3" / "seed0" / "policies" / method)
+        horizons[method] = policy.horizon
+        assert policy.model.hidden == TINY.hidden and policy.model.layers == TINY.layers
+    assert set(horizons.values()) == {meta["horizon"]}
+    sub = load_policy(out / "work" / "pick-place-v3" / "seed0" / "policies" / "subsample")
+    assert sub.stride == meta["stride"] >= 2
+    assert load_policy(out / "work" / "pick-place-v3" / "seed0" / "policies" / "dense").mode == (
+        "dense"
+    )
+
+
+def test_resume_computes_only_the_missing_rows(
+    tiny_run: tuple[Path, list[dict[str, Any]]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    src, rows = tiny_run
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("run.json", "seeds.json"):
+        (out / name).write_text((src / name).read_text())
+    # Two rows already there, marked so that a recomputed row would show.
+    kept = [{**r, "marker": "kept"} for r in rows if r["method"] in ("skip", "keyframes")]
+    (out / "results.json").write_text(json.dumps(kept))
+    trainings = Counter(monkeypatch, "train_policy")
+    rollouts = Counter(monkeypatch, "rollout_row")
+    after = run_bench(TINY, out)
+    assert sorted(c[1] for c in trainings.calls) == ["dense", "subsample"]
+    assert sorted(c[1] for c in rollouts.calls) == ["dense", "subsample"]
+    assert [r for r in after if r.get("marker") == "kept"] == kept
+    assert sorted(r["method"] for r in read_rows(out / "results.json")) == sorted(METHODS)
+    # A complete run computes nothing, and keeps the report.
+    trainings.calls.clear()
+    rollouts.calls.clear()
+    again = run_bench(TINY, out)
+    assert trainings.calls == [] and rollouts.calls == []
+    assert again == after
+    assert (out / "results.md").exists() and (out / "sr_steps.png").exists()
+
+
+def test_an_interrupted_run_resumes(
+    tiny_run: tuple[Path, list[dict[str, Any]]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    src, rows = tiny_run
+    out = tmp_path / "out"
+    # Reuse the tiny run's demonstrations, labels and policies; only rollouts remain.
+    work = out / "work"
+    import shutil
+
+    shutil.copytree(src / "work", work)
+    (out / "run.json").write_text((src / "run.json").read_text())
+    rollouts = Counter(monkeypatch, "rollout_row", fail_at=2)
+    with pytest.raises(KeyboardInterrupt):
+        run_bench(TINY, out)
+    first = read_rows(out / "results.json")
+    assert [r["method"] for r in first] == list(METHODS[:2])
+    assert not list(out.glob(".results.json*"))  # no temporary left behind
+    monkeypatch.setattr(bench_run, "rollout_row", rollouts.inner)
+    resumed = Counter(monkeypatch, "rollout_row")
+    final = run_bench(TINY, out)
+    assert [c[1] for c in resumed.calls] == list(METHODS[2:])
+    assert final[:2] == first
+    # Rollouts are deterministic: the resumed rows equal the uninterrupted run's.
+    strip = [{k: v for k, v in r.items() if k != "seconds"} for r in final]
+    assert strip == [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+
+
+def test_a_run_with_another_configuration_is_refused(
+    tiny_run: tuple[Path, list[dict[str, Any]]], tmp_path: Path
+) -> None:
+    src, _ = tiny_run
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "run.json").write_text((src / "run.json").read_text())
+    result = CliRunner().invoke(
+        main,
+        ["run", "--demos", "4", "--seeds", "1", "--episodes", "3", "--out", str(out)],
+    )
+    assert result.exit_code == 2
+    assert "another configuration" in result.output and "demos" in result.output
+    assert not (out / "results.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--tasks", "nope-v3"], "unknown task"),
+        (["--episodes", "0"], "--episodes"),
+        (["--expert-speed", "1.5"], "--expert-speed"),
+        (["--stride", "1"], "--stride"),
+    ],
+)
+def test_bad_options_exit_2(args: list[str], message: str, tmp_path: Path) -> None:
+    result = CliRunner().invoke(main, ["run", *args, "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert message in result.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_compression_counts_frames_per_decision() -> None:
+    # t_star of 10 frames: key frames 0-1 step by one, 2 jumps to 6, 6-9 step by one.
+    ts = np.array([1, 2, 6, 6, 6, 6, 7, 8, 9, 10])
+    # The path from 0 visits 0, 1, 2, 6, 7, 8, 9: seven frames of ten.
+    assert compression([ts]) == pytest.approx(10 / 7)
+    assert compression([np.arange(1, 11)]) == 1.0
+
+
+def test_report_averages_over_seeds() -> None:
+    from skip_cli.bench.report import aggregate, markdown
+
+    rows = [
+        {"task": "t", "method": "skip", "seed": s, "success_rate": sr, "steps": st,
+         "steps_success": ss, "calls": 2.0, "sim_steps": 100.0}
+        for s, sr, st, ss in ((0, 1.0, 40.0, 40.0), (1, 0.5, 60.0, 20.0), (2, 0.0, 80.0, None))
+    ]  # fmt: skip
+    cell = aggregate(rows)[("t", "skip")]
+    assert cell["success_rate"][0] == pytest.approx(0.5)
+    assert cell["steps"][:2] == pytest.approx((60.0, np.std([40.0, 60.0, 80.0])))
+    assert cell["steps_success"] == pytest.approx((30.0, 10.0, 2))
+    assert "| t | SkiP (msk) | 0.500 ± 0.408 | 60.0 ± 16.3 | 30.0 ± 10.0 |" in markdown(rows)
