@@ -286,8 +286,9 @@ class LeRobotSource(Source):
         stop = start + ep.length
         if start < 0 or stop > table.num_rows:
             raise self.error(
-                f"the metadata places the episode at rows {start}:{stop}, the file holds "
-                f"{table.num_rows}",
+                f"dataset_from_index {ep.start} places the episode at rows {start}:{stop}, "
+                f"but the file's rows start at index {first} and number {table.num_rows}",
+                key="index",
                 episode=episode,
             )
         index = table.column("index")

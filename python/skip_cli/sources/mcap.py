@@ -408,6 +408,13 @@ class McapSource(Source):
             handle = path.open("rb")
         except OSError as e:
             raise self.error(f"cannot open: {e.strerror or e}", episode=episode) from None
+        if not _ends_with_magic(handle):
+            handle.close()
+            raise self.error(
+                "truncated MCAP: the file does not end with the MCAP magic (cut off, or a "
+                "recording that was never finished)",
+                episode=episode,
+            )
         try:
             reader = make_reader(handle)
             summary = reader.get_summary()
@@ -768,6 +775,18 @@ class McapSource(Source):
     def close(self) -> None:
         self._close_file()
         self._series = {}
+
+
+def _ends_with_magic(handle: Any) -> bool:
+    """True when the file starts and ends with the MCAP magic (a complete file)."""
+    try:
+        head = handle.read(len(MCAP_MAGIC))
+        handle.seek(-len(MCAP_MAGIC), os.SEEK_END)
+        tail = handle.read(len(MCAP_MAGIC))
+        handle.seek(0)
+    except OSError:
+        return False
+    return bool(head == MCAP_MAGIC and tail == MCAP_MAGIC)
 
 
 def _topic(channel: Any, schema: Any, messages: int | None) -> Topic:

@@ -1,0 +1,184 @@
+"""LeRobot v2.1 and v3.0 datasets (SPEC section 7): read with pyarrow, labeled like HDF5."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from fixtures.make_fixtures_lerobot_mcap import EPISODES, make_arrays, make_bad, make_fixtures
+from skip_cli import labels
+from skip_cli.commands.annotate import app
+from skip_cli.sources import KeySelection, SourceError, detect, open_source
+from skip_cli.sources.lerobot import LeRobotSource
+from tests.conftest import DATA, GOLDEN, assert_close, assert_exact, need
+
+SO101 = DATA / "lerobot-so101-record-test"
+LABEL_ARRAYS = ("key", "ratio", "bend", "keyframe", "next_key_start", "t_star", "segments")
+
+
+@pytest.fixture(scope="module")
+def fx(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return make_fixtures(tmp_path_factory.mktemp("lerobot_fixtures"))
+
+
+def annotate(source: Path, out: Path, *args: str) -> labels.Labels:
+    result = CliRunner().invoke(
+        app, [str(source), "--out", str(out), "--quiet", "--workers", "1", *args]
+    )
+    assert result.exit_code == 0, result.output
+    return labels.open(out)
+
+
+def refused(source: Path, out: Path, *names: str) -> str:
+    """The CLI refuses ``source`` with one line holding ``names``, exit 2, nothing written."""
+    result = CliRunner().invoke(app, [str(source), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 2, result.output
+    line = result.stderr.strip()
+    assert "\n" not in line and line.startswith("skip-annotate: error: "), line
+    for name in names:
+        assert name in line, (name, line)
+    assert not out.exists()
+    return line
+
+
+@pytest.mark.parametrize("name", ["lerobot_v21", "lerobot_v30"])
+def test_episodes_and_columns(name: str, fx: dict[str, Path]) -> None:
+    arrays = make_arrays()
+    assert detect(fx[name]) is LeRobotSource
+    with open_source(fx[name]) as src:
+        assert src.format == "lerobot"
+        assert src.episodes() == [f"episode_{i}" for i in range(len(EPISODES))]
+        assert "action" in src.keys(0) and "observation.state" in src.keys(0)
+        for i, ep in enumerate(arrays):
+            sig = src.read(i)
+            assert sig.actions.dtype == np.float32 and sig.actions.shape == (len(ep["actions"]), 7)
+            np.testing.assert_array_equal(sig.actions, ep["actions"])
+            # Joint space: no default eef; the binary last action column is the gripper.
+            assert sig.positions is None
+            assert sig.keys == {"actions": "action", "eef": None, "gripper": "action[-1]"}
+            state = src.read_array(i, "observation.state")
+            assert state is not None
+            np.testing.assert_array_equal(state, np.concatenate([ep["eef"], ep["joints"]], 1))
+            assert src.frames(i) == len(ep["actions"])
+            assert src.read_array(i, "no.such.column") is None
+
+
+@pytest.mark.parametrize("name", ["lerobot_v21", "lerobot_v30"])
+def test_labels_equal_the_hdf5_fixtures(name: str, fx: dict[str, Path], tmp_path: Path) -> None:
+    ref = annotate(fx["reference"], tmp_path / "ref.zarr")
+    got = annotate(fx[name], tmp_path / "got.zarr", "--eef", "observation.state[0:3]")
+    assert got.names == [f"episode_{i}" for i in range(len(EPISODES))]
+    assert got.keys["eef"] == "observation.state[0:3]" and got.keys["gripper"] == "action[-1]"
+    for a, b in zip(ref, got, strict=True):
+        assert b.frames == a.frames
+        for arr in LABEL_ARRAYS:
+            np.testing.assert_array_equal(getattr(b, arr), getattr(a, arr), err_msg=arr)
+        assert b.threshold == a.threshold
+
+
+def test_v30_episodes_share_a_data_file(fx: dict[str, Path]) -> None:
+    """Episodes 0 and 1 are rows of one file, found through dataset_from_index."""
+    files = sorted((fx["lerobot_v30"] / "data").rglob("*.parquet"))
+    assert [pq.read_metadata(f).num_rows for f in files] == [
+        EPISODES[0][2] + EPISODES[1][2],
+        EPISODES[2][2],
+    ]
+    with open_source(fx["lerobot_v30"]) as src:
+        assert src.episode_file(0) == src.episode_file(1) != src.episode_file(2)
+        index = src.read_array(1, "episode_index")
+        assert index is not None and set(index.reshape(-1).tolist()) == {1}
+
+
+def test_v30_rows_out_of_order_are_refused(fx: dict[str, Path], tmp_path: Path) -> None:
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "shuffled")
+    data = root / "data" / "chunk-000" / "file-000.parquet"
+    table = pq.read_table(data)
+    pq.write_table(table.take(np.arange(table.num_rows)[::-1].copy()), data)
+    refused(root, tmp_path / "o.zarr", "file-000.parquet", "episode_0", "index")
+
+
+# -- bad input --------------------------------------------------------------------------
+
+
+def test_metadata_listing_missing_files(tmp_path: Path) -> None:
+    src = make_bad(tmp_path / "partial", "lerobot_missing_files")
+    info = json.loads((src / "meta" / "info.json").read_text())
+    assert info["total_episodes"] == 100
+    refused(src, tmp_path / "o.zarr", str(src), "lists 100 episodes", "97 of their data files")
+
+
+def test_info_counts_more_episodes_than_listed(tmp_path: Path) -> None:
+    src = make_bad(tmp_path / "partial", "lerobot_total_mismatch")
+    refused(src, tmp_path / "o.zarr", "total_episodes", "info.json says 100", "lists 3")
+
+
+def test_parquet_without_action(tmp_path: Path) -> None:
+    src = make_bad(tmp_path / "noaction", "lerobot_no_action")
+    line = refused(src, tmp_path / "o.zarr", "episode_000001.parquet", "episode_1", "action")
+    assert "observation.state" in line  # the columns it does hold
+
+
+def test_damaged_parquet(fx: dict[str, Path], tmp_path: Path) -> None:
+    root = shutil.copytree(fx["lerobot_v21"], tmp_path / "damaged")
+    path = root / "data" / "chunk-000" / "episode_000002.parquet"
+    path.write_bytes(path.read_bytes()[:100])
+    refused(root, tmp_path / "o.zarr", "episode_000002.parquet", "episode_2", "parquet")
+
+
+def test_unknown_codebase_version(fx: dict[str, Path], tmp_path: Path) -> None:
+    root = shutil.copytree(fx["lerobot_v21"], tmp_path / "old")
+    info = json.loads((root / "meta" / "info.json").read_text())
+    info["codebase_version"] = "v1.6"
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    refused(root, tmp_path / "o.zarr", "codebase_version", "v1.6")
+
+
+def test_selected_column_missing_is_an_error(fx: dict[str, Path]) -> None:
+    with open_source(fx["lerobot_v21"]) as src, pytest.raises(SourceError, match="no such array"):
+        src.read(0, KeySelection.parse(eef="observation.eef"))
+
+
+# -- the real dataset ---------------------------------------------------------------------
+
+
+def test_so101_golden_through_the_cli(tmp_path: Path) -> None:
+    need(SO101)
+    golden = np.load(need(GOLDEN / "lerobot-so101-record-test.npz"))
+    store = annotate(SO101, tmp_path / "so101.zarr")
+    assert store.names == [str(n) for n in golden["episodes"]]
+    assert store.keys == {"actions": "action", "eef": None, "gripper": None, "dims": None}
+    for ep in store:
+        g = {k.split("/", 1)[1]: golden[k] for k in golden.files if k.startswith(f"{ep.name}/")}
+        what = f"so101/{ep.name}"
+        assert_close(ep.ratio, g["ratio"].astype(np.float32), f"{what} ratio")
+        assert_close(ep.bend, g["bend"].astype(np.float32), f"{what} bend")
+        assert_exact(ep.key, g["key"], f"{what} key")
+        assert_exact(ep.keyframe, g["keyframe"], f"{what} keyframe")
+        assert_exact(ep.next_key_start, g["next_key_start"], f"{what} next_key_start")
+        assert_exact(ep.t_star, g["t_star"], f"{what} t_star")
+        assert_exact(ep.segments, g["segments"].reshape(-1, 2), f"{what} segments")
+        if math.isnan(float(g["threshold"])):
+            assert math.isnan(ep.threshold)
+        else:
+            assert_close(np.float64(ep.threshold), g["threshold"], f"{what} threshold")
+
+
+def test_so101_defaults_find_what_the_golden_used() -> None:
+    golden = np.load(need(GOLDEN / "lerobot-so101-record-test.npz"))
+    with open_source(need(SO101)) as src:
+        assert src.format == "lerobot"
+        assert src.episodes() == [str(n) for n in golden["episodes"]]
+        for i, ep in enumerate(src.episodes()):
+            sig = src.read(i)
+            uses = golden[f"{ep}/uses"]
+            assert (sig.positions is not None) == bool(uses[0])
+            # The SO-101 gripper is continuous (0-100): no binary-like fallback.
+            assert (sig.gripper is not None) == bool(uses[1])
+            assert sig.actions.shape == (src.frames(i), 6)
