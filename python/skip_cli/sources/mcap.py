@@ -115,8 +115,9 @@ def _is_number(v: Any) -> bool:
     return t is float or t is int
 
 
-def _ros_leaves(v: Any, out: list[float]) -> None:
-    """Numeric leaves of a decoded ROS 2 value, in definition order."""
+def _ros_leaves(v: Any, out: list[float], top: bool = False) -> None:
+    """Numeric leaves of a decoded ROS 2 value, in definition order (time metadata below the
+    ``top`` value, the one a field path selected, is left out)."""
     t = type(v)
     if t is float or t is int:
         out.append(v)
@@ -128,7 +129,7 @@ def _ros_leaves(v: Any, out: list[float]) -> None:
                 _ros_leaves(x, out)
     elif hasattr(v, "__slots__") and hasattr(v, "_type"):
         name = type_name(str(v._type))
-        if name in TIME_TYPES:
+        if name in TIME_TYPES and not top:
             return
         rule = WELL_KNOWN.get(name)
         if rule:
@@ -276,7 +277,7 @@ def extractor(
 
     def ros_row(msg: Any) -> list[float]:
         out: list[float] = []
-        _ros_leaves(_ros_get(msg, where), out)
+        _ros_leaves(_ros_get(msg, where), out, top=True)
         return out
 
     return ros_row
@@ -541,6 +542,7 @@ class McapSource(Source):
                     episode=episode,
                     key=actions,
                 )
+        splits = []
         for key in [actions, *others]:
             split = self._split(episode, key)
             split0 = split_topic(key, theirs)
@@ -559,15 +561,17 @@ class McapSource(Source):
                     key=key,
                 )
             if split is not None and split0 is not None:
-                a, b = mine[split[0]], theirs[split0[0]]
-                if (a.schema_name, a.encoding) != (b.schema_name, b.encoding):
-                    raise self.error(
-                        f"topic {split[0]} holds {a.schema_name} ({a.encoding}), {first} holds "
-                        f"{b.schema_name} ({b.encoding}): the files of a folder must have the "
-                        "same topics",
-                        episode=episode,
-                        key=key,
-                    )
+                splits.append((key, split[0], split0[0]))
+        for key, topic, topic0 in splits:
+            a, b = mine[topic], theirs[topic0]
+            if (a.schema_name, a.encoding) != (b.schema_name, b.encoding):
+                raise self.error(
+                    f"topic {topic} holds {a.schema_name} ({a.encoding}), {first} holds "
+                    f"{b.schema_name} ({b.encoding}): the files of a folder must have the "
+                    "same topics",
+                    episode=episode,
+                    key=key,
+                )
 
     def _load(self, episode: int, keys: list[str]) -> None:
         """Read every key not yet read, in one pass over the file's messages."""

@@ -1,0 +1,336 @@
+"""MCAP recordings (SPEC section 7): ROS 2 CDR, JSON and protobuf messages, flattening,
+field paths, the default action topic, alignment to action times, folders and bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from fixtures.make_fixtures_lerobot_mcap import (
+    EPISODES,
+    make_arrays,
+    make_bad,
+    make_fixtures,
+    write_json,
+    write_ros2,
+)
+from skip_cli import labels
+from skip_cli.commands.annotate import app
+from skip_cli.exceptions import ParameterError
+from skip_cli.selectors import Columns, Selector, split_topic
+from skip_cli.sources import KeySelection, SourceError, detect, open_source
+from skip_cli.sources.mcap import McapSource
+from tests.conftest import DATA, need
+
+LBX = DATA / "lbx-franka-teach-mcap"
+LABEL_ARRAYS = ("key", "ratio", "bend", "keyframe", "next_key_start", "t_star", "segments")
+EEF = {"ros2": "/eef_pose[0:3]", "json": "/robot_state.ee_pose[0:3]", "protobuf": "/eef_pose[0:3]"}
+
+
+@pytest.fixture(scope="module")
+def fx(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return make_fixtures(tmp_path_factory.mktemp("mcap_fixtures"))
+
+
+@pytest.fixture(scope="module")
+def reference(fx: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> labels.Labels:
+    return annotate(fx["reference"], tmp_path_factory.mktemp("ref") / "ref.zarr")
+
+
+def annotate(source: Path, out: Path, *args: str) -> labels.Labels:
+    result = CliRunner().invoke(
+        app, [str(source), "--out", str(out), "--quiet", "--workers", "1", *args]
+    )
+    assert result.exit_code == 0, result.output
+    return labels.open(out)
+
+
+def refused(source: Path, out: Path, *args: str, names: tuple[str, ...]) -> str:
+    """The CLI refuses ``source`` with one line holding ``names``, exit 2, nothing written."""
+    result = CliRunner().invoke(app, [str(source), "--out", str(out), "--workers", "1", *args])
+    assert result.exit_code == 2, result.output
+    line = result.stderr.strip()
+    assert "\n" not in line and line.startswith("skip-annotate: error: "), line
+    assert "Traceback" not in result.stderr
+    for name in names:
+        assert name in line, (name, line)
+    assert not out.exists()
+    return line
+
+
+def same_labels(a: labels.Labels, b: labels.Labels) -> None:
+    assert len(a.names) == len(b.names)
+    for x, y in zip(a, b, strict=True):
+        for arr in LABEL_ARRAYS:
+            np.testing.assert_array_equal(getattr(y, arr), getattr(x, arr), err_msg=arr)
+        assert y.threshold == x.threshold
+
+
+# -- selectors ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "path", "columns"),
+    [
+        ("/eef_pose[0:3]", "/eef_pose", Columns(start=0, stop=3)),
+        ("/action[-1]", "/action", Columns(indices=(-1,))),
+        ("/robot_state.ee_pose[0:3]", "/robot_state.ee_pose", Columns(start=0, stop=3)),
+        ("/tf.transforms.0.transform.translation", "/tf.transforms.0.transform.translation", None),
+    ],
+)
+def test_mcap_selectors_parse(text: str, path: str, columns: Columns | None) -> None:
+    sel = Selector.parse(text)
+    assert (sel.path, sel.columns) == (path, columns)
+    assert Selector.parse(str(sel)) == sel
+
+
+def test_split_topic() -> None:
+    topics = ["/robot_state", "/robot", "/a", "/a.b", "/action"]
+    assert split_topic("/robot_state.ee_pose", topics) == ("/robot_state", ("ee_pose",))
+    assert split_topic("/robot", topics) == ("/robot", ())
+    assert split_topic("/a.b.c", topics) == ("/a.b", ("c",))  # the longest topic wins
+    assert split_topic("/a.c", topics) == ("/a", ("c",))
+    assert split_topic("action", topics) == ("/action", ())
+    assert split_topic("/tf.transforms.0.x", ["/tf"]) == ("/tf", ("transforms", "0", "x"))
+    assert split_topic("/missing", topics) is None
+    assert split_topic("/robot_states", topics) is None  # a prefix is not a topic
+    for bad in ("/a..b", "/a."):
+        with pytest.raises(ParameterError):
+            split_topic(bad, topics)
+
+
+# -- reading and flattening ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["ros2", "json", "protobuf"])
+def test_folder_is_one_episode_per_file_in_natural_order(kind: str, fx: dict[str, Path]) -> None:
+    assert detect(fx[kind]) is McapSource
+    assert detect(fx[kind] / "run_10.mcap") is McapSource
+    arrays = make_arrays()
+    with open_source(fx[kind]) as src:
+        assert src.format == "mcap"
+        assert src.episodes() == [stem for _, stem, _ in EPISODES]  # run_2 before run_10
+        for i, ep in enumerate(arrays):
+            sig = src.read(i, KeySelection.parse(eef=EEF[kind]))
+            np.testing.assert_array_equal(sig.actions, ep["actions"])
+            # Aligned by "latest at or before": the pose logged 3 ms after an action (the
+            # next frame's) is never taken.
+            np.testing.assert_array_equal(sig.positions, ep["eef"])
+            assert sig.keys == {"actions": "/action", "eef": EEF[kind], "gripper": "/action[-1]"}
+            np.testing.assert_array_equal(sig.gripper, ep["actions"][:, -1:])
+            assert src.frames(i) == len(ep["actions"])
+
+
+def test_ros2_well_known_types(fx: dict[str, Path]) -> None:
+    ep = make_arrays()[0]
+    with open_source(fx["ros2"] / "run_1.mcap") as src:
+        assert src.episodes() == ["run_1"]
+        assert src.keys(0) == ["/action", "/eef_pose", "/joint_states"]
+        pose = src.read_array(0, "/eef_pose")  # PoseStamped: xyz then xyzw, header left out
+        assert pose is not None and pose.shape == (len(ep["eef"]), 7)
+        np.testing.assert_array_equal(pose[:, :3], ep["eef"])
+        np.testing.assert_array_equal(pose[:, 3:], np.tile([0.0, 0.0, 0.0, 1.0], (len(pose), 1)))
+        joints = src.read_array(0, "/joint_states")  # JointState: position only
+        np.testing.assert_array_equal(joints, ep["actions"])
+        action = src.read_array(0, "/action")  # Float64MultiArray: data, not the layout
+        np.testing.assert_array_equal(action, ep["actions"])
+        # Field paths select inside a message, numbers index lists.
+        np.testing.assert_array_equal(src.read_array(0, "/eef_pose.pose.position"), ep["eef"])
+        z = src.read_array(0, "/eef_pose.pose.position.z")
+        np.testing.assert_array_equal(z, ep["eef"][:, 2:3])
+        size = src.read_array(0, "/action.layout.dim.0.size")
+        assert size is not None and set(size.reshape(-1).tolist()) == {7.0}
+        stamp = src.read_array(0, "/joint_states.header.stamp")  # selected: kept
+        assert stamp is not None and stamp.shape == (len(ep["actions"]), 2)
+
+
+def test_json_numeric_leaves_in_document_order(fx: dict[str, Path]) -> None:
+    ep = make_arrays()[1]
+    with open_source(fx["json"] / "run_2.mcap") as src:
+        # {"timestamp", "ee_pose": [7], "mode": "teleop", "ok": true}: time, strings and
+        # booleans are not signals.
+        state = src.read_array(0, "/robot_state")
+        assert state is not None and state.shape == (len(ep["eef"]), 7)
+        np.testing.assert_array_equal(state[:, :3], ep["eef"])
+        np.testing.assert_array_equal(src.read_array(0, "/action"), ep["actions"])
+        sec = src.read_array(0, "/action.timestamp.sec")
+        assert sec is not None and sec.shape == (len(ep["actions"]), 1)
+
+
+def test_protobuf_numeric_fields_in_field_number_order(fx: dict[str, Path]) -> None:
+    ep = make_arrays()[2]
+    with open_source(fx["protobuf"] / "run_10.mcap") as src:
+        # skip.Action declares gripper (3) before arm (2); header, a string and a bool are out.
+        np.testing.assert_array_equal(src.read_array(0, "/action"), ep["actions"])
+        np.testing.assert_array_equal(src.read_array(0, "/action.gripper"), ep["actions"][:, 6:])
+        pose = src.read_array(0, "/eef_pose")
+        assert pose is not None and pose.shape == (len(ep["eef"]), 7)
+        np.testing.assert_array_equal(src.read_array(0, "/eef_pose.position"), ep["eef"])
+
+
+@pytest.mark.parametrize("kind", ["ros2", "json", "protobuf"])
+def test_labels_equal_the_hdf5_fixtures(
+    kind: str, fx: dict[str, Path], reference: labels.Labels, tmp_path: Path
+) -> None:
+    got = annotate(fx[kind], tmp_path / "got.zarr", "--eef", EEF[kind])
+    assert got.names == [stem for _, stem, _ in EPISODES]
+    assert got.keys["actions"] == "/action" and got.keys["gripper"] == "/action[-1]"
+    same_labels(reference, got)
+
+
+def test_joint_state_actions_and_explicit_gripper(
+    fx: dict[str, Path], reference: labels.Labels, tmp_path: Path
+) -> None:
+    got = annotate(
+        fx["ros2"],
+        tmp_path / "js.zarr",
+        "--actions",
+        "/joint_states",
+        "--eef",
+        "/eef_pose.pose.position",
+        "--gripper",
+        "/action[-1]",
+    )
+    assert got.keys["gripper"] == "/action[-1]"
+    same_labels(reference, got)
+
+
+def test_missing_field_lists_the_fields(fx: dict[str, Path]) -> None:
+    with (
+        open_source(fx["ros2"]) as src,
+        pytest.raises(SourceError, match=r"no field 'nope' \(fields: header, pose\)"),
+    ):
+        src.read(0, KeySelection.parse(eef="/eef_pose.nope"))
+
+
+def test_several_action_topics_must_be_chosen(tmp_path: Path) -> None:
+    ep = make_arrays()[0]
+    write_ros2(tmp_path / "a.mcap", ep, action_topic="/teleop/action")
+    with open_source(tmp_path / "a.mcap") as src:
+        assert src.action_topic(0) == "/teleop/action"
+    write_ros2(tmp_path / "b.mcap", ep, action_topic="/left_actions")
+    with open_source(tmp_path / "b.mcap") as src:
+        assert src.action_topic(0) == "/left_actions"
+
+
+# -- bad input ----------------------------------------------------------------------------
+
+
+def test_no_action_topic_lists_the_topics(tmp_path: Path) -> None:
+    src = make_bad(tmp_path / "noaction.mcap", "mcap_no_action_topic")
+    refused(src, tmp_path / "o.zarr", names=("noaction.mcap", "no action topic", "/command, "
+                                             "/eef_pose, /joint_states", "--actions"))  # fmt: skip
+
+
+def test_topic_with_no_message_before_the_first_action(tmp_path: Path) -> None:
+    src = make_bad(tmp_path / "late.mcap", "mcap_late_topic")
+    refused(
+        src,
+        tmp_path / "o.zarr",
+        "--eef",
+        "/eef_pose[0:3]",
+        names=("late.mcap", "episode late", "/eef_pose", "at or before the first action"),
+    )
+
+
+def test_unknown_message_encoding(tmp_path: Path) -> None:
+    src = make_bad(tmp_path / "cbor.mcap", "mcap_unknown_encoding")
+    refused(src, tmp_path / "o.zarr", names=("cbor.mcap", "/action", "unknown message encoding"))
+
+
+def test_truncated_mcap(tmp_path: Path) -> None:
+    src = make_bad(tmp_path / "cut.mcap", "mcap_truncated")
+    refused(src, tmp_path / "o.zarr", names=("cut.mcap", "truncated"))
+
+
+def test_folder_with_a_different_action_topic_names_the_file(tmp_path: Path) -> None:
+    src = make_bad(tmp_path / "mixed", "mcap_folder_topics")
+    refused(src, tmp_path / "o.zarr", names=("run_2.mcap", "/actions", "/action", "same topics"))
+
+
+def test_folder_file_lacking_a_selected_topic_names_the_file(tmp_path: Path) -> None:
+    arrays = make_arrays()
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    write_ros2(folder / "run_1.mcap", arrays[0])
+    write_json(folder / "run_2.mcap", arrays[1])
+    refused(folder, tmp_path / "o.zarr", "--eef", "/eef_pose[0:3]",
+            names=("run_2.mcap", "lacks topic /eef_pose", "run_1.mcap"))  # fmt: skip
+    # The same /action topic with another schema is a difference too.
+    refused(folder, tmp_path / "o2.zarr", names=("run_2.mcap", "/action", "fixture.Action"))
+
+
+def test_messages_of_varying_width_are_refused(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    path = tmp_path / "ragged.mcap"
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start()
+        schema = writer.register_schema("fixture.Action", "jsonschema", b"{}")
+        channel = writer.register_channel("/action", "json", schema)
+        for k, data in enumerate(([0.0, 1.0], [0.5, 1.0], [0.5, 1.0, 2.0])):
+            writer.add_message(channel, k, json.dumps({"data": data}).encode(), k)
+        writer.finish()
+    refused(path, tmp_path / "o.zarr", names=("ragged.mcap", "/action", "2 at message 0",
+                                               "3 at message 2"))  # fmt: skip
+
+
+# -- the real Labelbox recordings -----------------------------------------------------------
+
+
+def test_labelbox_recordings_give_labels(tmp_path: Path) -> None:
+    """Near-empty recordings (3-5 frames of all-zero /action, JSON): read and labeled. With no
+    motion the spectrum is flat, so every frame past the first is key and nothing is skipped:
+    the conservative answer (imitate everything) rather than an error."""
+    need(LBX)
+    store = annotate(LBX, tmp_path / "lbx.zarr")
+    assert store.names == sorted(p.stem for p in LBX.glob("*.mcap"))
+    assert [ep.frames for ep in store] == [5, 4, 4, 3]
+    assert store.keys == {"actions": "/action", "eef": None, "gripper": None, "dims": None}
+    for ep in store:
+        assert ep.threshold == 0.0
+        assert ep.key[1:].all()
+        assert len(ep.segments) == 1 and ep.segments[0][1] == ep.frames - 1
+        assert (ep.t_star > np.arange(ep.frames)).all()
+
+
+def test_labelbox_topics_and_field_paths() -> None:
+    need(LBX)
+    with open_source(LBX) as src:
+        # Two of the four files also hold /tf_static: topics no selector uses may differ.
+        assert {"/action", "/joint_states", "/robot_state", "/tf"} <= set(src.keys(0))
+        assert any("/tf_static" in src.keys(i) for i in range(len(src.episodes())))
+        for i in range(len(src.episodes())):
+            sig = src.read(
+                i,
+                KeySelection.parse(
+                    eef="/robot_state.cartesian_position[0:3]", gripper="/joint_states[-1]"
+                ),
+            )
+            assert sig.actions.shape == (src.frames(i), 7) and not sig.actions.any()
+            assert sig.positions is not None
+            np.testing.assert_array_equal(sig.positions, np.tile([0.4, 0.0, 0.3], (sig.frames, 1)))
+            assert sig.gripper is not None and sig.gripper.shape == (sig.frames, 1)
+        tf = src.read_array(0, "/tf.transforms.0.transform.rotation")
+        assert tf is not None and tf.shape[1] == 4
+
+
+def test_labelbox_copy_without_action_topic_is_refused(tmp_path: Path) -> None:
+    """A recording from which /action was left out: the error lists the topics it has."""
+    need(LBX)
+    first = sorted(LBX.glob("*.mcap"))[0]
+    shutil.copy(first, tmp_path / first.name)
+    line = refused(
+        tmp_path / first.name,
+        tmp_path / "o.zarr",
+        "--actions",
+        "/commands",
+        names=(first.name, "/commands", "no such array"),
+    )
+    assert "/joint_states" in line
