@@ -90,7 +90,8 @@ def test_v30_episodes_share_a_data_file(fx: dict[str, Path]) -> None:
         EPISODES[0][2] + EPISODES[1][2],
         EPISODES[2][2],
     ]
-    with open_source(fx["lerobot_v30"]) as src:
+    with LeRobotSource(fx["lerobot_v30"]) as src:
+        assert isinstance(src, LeRobotSource)
         assert src.episode_file(0) == src.episode_file(1) != src.episode_file(2)
         index = src.read_array(1, "episode_index")
         assert index is not None and set(index.reshape(-1).tolist()) == {1}
@@ -167,7 +168,7 @@ def test_so101_golden_through_the_cli(tmp_path: Path) -> None:
         if math.isnan(float(g["threshold"])):
             assert math.isnan(ep.threshold)
         else:
-            assert_close(np.float64(ep.threshold), g["threshold"], f"{what} threshold")
+            assert_close(np.asarray(ep.threshold), g["threshold"], f"{what} threshold")
 
 
 def test_so101_defaults_find_what_the_golden_used() -> None:

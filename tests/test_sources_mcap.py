@@ -211,10 +211,12 @@ def test_missing_field_lists_the_fields(fx: dict[str, Path]) -> None:
 def test_several_action_topics_must_be_chosen(tmp_path: Path) -> None:
     ep = make_arrays()[0]
     write_ros2(tmp_path / "a.mcap", ep, action_topic="/teleop/action")
-    with open_source(tmp_path / "a.mcap") as src:
+    with McapSource(tmp_path / "a.mcap") as src:
+        assert isinstance(src, McapSource)
         assert src.action_topic(0) == "/teleop/action"
     write_ros2(tmp_path / "b.mcap", ep, action_topic="/left_actions")
-    with open_source(tmp_path / "b.mcap") as src:
+    with McapSource(tmp_path / "b.mcap") as src:
+        assert isinstance(src, McapSource)
         assert src.action_topic(0) == "/left_actions"
 
 
@@ -276,7 +278,7 @@ def test_messages_of_varying_width_are_refused(tmp_path: Path) -> None:
         channel = writer.register_channel("/action", "json", schema)
         for k, data in enumerate(([0.0, 1.0], [0.5, 1.0], [0.5, 1.0, 2.0])):
             writer.add_message(channel, k, json.dumps({"data": data}).encode(), k)
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]
     refused(path, tmp_path / "o.zarr", names=("ragged.mcap", "/action", "2 at message 0",
                                                "3 at message 2"))  # fmt: skip
 
