@@ -14,8 +14,7 @@ import h5py
 import numpy as np
 import pytest
 import zarr
-from click.testing import Result
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 import skip_cli
 from fixtures.make_fixtures import make_fixtures

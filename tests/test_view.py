@@ -21,8 +21,7 @@ import h5py
 import numpy as np
 import pytest
 import zarr
-from click.testing import Result
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 from fixtures.make_fixtures import ROBOMIMIC_DEMOS, make_fixtures
 from skip_cli import labels as labels_mod
