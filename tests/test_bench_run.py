@@ -47,7 +47,9 @@ TINY = BenchConfig(
 class Counter:
     """Counts the calls of a module function it replaces (and passes them through)."""
 
-    def __init__(self, monkeypatch: pytest.MonkeyPatch, name: str, fail_at: int | None = None):
+    def __init__(
+        self, monkeypatch: pytest.MonkeyPatch, name: str, fail_at: int | None = None
+    ) -> None:
         self.calls: list[tuple[Any, ...]] = []
         self.fail_at = fail_at
         self.inner = getattr(bench_run, name)
@@ -186,6 +188,17 @@ def test_a_run_with_another_configuration_is_refused(
     assert result.exit_code == 2
     assert "another configuration" in result.output and "demos" in result.output
     assert not (out / "results.json").exists()
+
+
+def test_a_folder_of_something_else_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "keep.txt").write_text("not a run")
+    for extra in ([], ["--overwrite"]):
+        result = CliRunner().invoke(
+            main, ["run", "--demos", "3", "--seeds", "1", "--out", str(tmp_path), *extra]
+        )
+        assert result.exit_code == 2, result.output
+        assert "not a skip-bench run folder" in result.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
 
 
 @pytest.mark.parametrize(

@@ -40,7 +40,7 @@ import os
 import time
 import uuid
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -51,7 +51,7 @@ from skip_cli.bench.env import EVAL_SEED_START, TASKS, WrapperSettings, evaluati
 
 if TYPE_CHECKING:
     from skip_cli.bench.env import AbsoluteTargetEnv
-    from skip_cli.train import Demonstrations, Policy
+    from skip_cli.train import Demonstrations, Policy, TrainOptions
 
 METHODS = ("skip", "dense", "keyframes", "subsample")
 """The compared methods, in report order."""
@@ -252,6 +252,10 @@ def check_config(out: Path, config: BenchConfig) -> None:
         tasks = list(dict.fromkeys([*stored.get("tasks", []), *config.tasks]))
         seeds = max(int(stored.get("seeds", 0)), config.seeds)
     else:
+        if any(out.iterdir()):
+            raise ValueError(
+                f"{out} is not empty and holds no {CONFIG_FILE}: not a skip-bench run folder"
+            )
         tasks, seeds = list(config.tasks), config.seeds
     write_json_atomic(
         path, {"format": CONFIG_FORMAT, "config": identity, "tasks": tasks, "seeds": seeds}
@@ -397,7 +401,9 @@ def annotate(source: Path, out: Path, labeler: str) -> None:
     )
 
 
-def method_options(config: BenchConfig, method: str, ctx: SeedContext) -> tuple[Any, Any]:
+def method_options(
+    config: BenchConfig, method: str, ctx: SeedContext
+) -> tuple[Demonstrations, TrainOptions]:
     """(data, TrainOptions) of ``method``: same architecture, budget and horizon for all."""
     from skip_cli.train import TrainOptions
 
@@ -414,18 +420,12 @@ def method_options(config: BenchConfig, method: str, ctx: SeedContext) -> tuple[
     if method == "skip":
         return ctx.skip_data, base
     if method == "dense":
-        return ctx.skip_data, _replace(base, dense=True)
+        return ctx.skip_data, replace(base, dense=True)
     if method == "keyframes":
         return ctx.keyframe_data, base
     if method == "subsample":
-        return ctx.skip_data, _replace(base, dense=True, stride=ctx.stride)
+        return ctx.skip_data, replace(base, dense=True, stride=ctx.stride)
     raise ValueError(f"unknown method {method!r}")
-
-
-def _replace(opts: Any, **changes: Any) -> Any:
-    from dataclasses import replace
-
-    return replace(opts, **changes)
 
 
 def train_policy(config: BenchConfig, method: str, ctx: SeedContext) -> Path:

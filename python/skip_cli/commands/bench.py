@@ -21,6 +21,7 @@ import typer
 from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED
 from skip_cli.bench.env import MAX_INNER_STEPS, MAX_TRAVEL, TASKS, TOLERANCE, WrapperSettings
 from skip_cli.bench.run import (
+    CONFIG_FILE,
     DEFAULT_BATCH,
     DEFAULT_HIDDEN,
     DEFAULT_LAYERS,
@@ -235,7 +236,9 @@ def run(
     from skip_cli.bench.run import ConfigMismatchError, run_bench
     from skip_cli.exceptions import SkipError
 
-    if overwrite and out.is_dir():
+    if overwrite and out.is_dir() and any(out.iterdir()):
+        if not (out / CONFIG_FILE).is_file():
+            fail(name, f"{out} holds no {CONFIG_FILE}: not a skip-bench run folder to overwrite")
         import shutil
 
         shutil.rmtree(out)
