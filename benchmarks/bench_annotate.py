@@ -2,6 +2,7 @@
 
     python benchmarks/bench_annotate.py [--frames 1000000] [--big-frames 4000000]
                                         [--workers N] [--repeat 3] [--dir DIR]
+                                        [--formats hdf5,zarr,lerobot,mcap]
 
 Generates a robomimic-layout HDF5 (``--frames`` / 500 demos of 500 frames, 7-d actions,
 ``obs/robot0_eef_pos``) and a zarr v3 ReplayBuffer of the same data, then times, each as a
@@ -10,6 +11,12 @@ fresh process and the best of ``--repeat`` runs:
 - a bare h5py loop reading every demo's ``actions`` and ``obs/robot0_eef_pos`` (the zarr
   baseline reads the same two arrays chunk by chunk);
 - ``skip-annotate SOURCE --out labels.zarr`` (default workers: all cores).
+
+At ``--frames`` it also writes the same actions as a LeRobot v3.0 dataset (``action`` and
+``observation.state``, 500 episodes per data file) and as a folder of MCAP files (one per
+episode, ROS 2 CDR ``std_msgs/Float64MultiArray`` on ``/action``), and times skip-annotate on
+them against a bare pyarrow read of every data file's ``action`` column and a bare mcap read
+that decodes every ``/action`` message with mcap-ros2-support (``--formats`` picks the rows).
 
 It prints the time ratio (the target: at most 2x), the peak resident memory of the whole
 process tree (sampled from /proc every 10 ms; the target: under 400 MB), and the growth of
@@ -66,6 +73,49 @@ for key in ("data/action", "data/robot0_eef_pos"):
 print(f"loop {time.perf_counter() - t:.4f} frames {frames} episodes {len(ends)}")
 """
 
+BARE_LEROBOT = """
+import sys, time
+from pathlib import Path
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+t = time.perf_counter()
+frames = 0
+for path in sorted(Path(sys.argv[1], "data").rglob("*.parquet")):
+    column = pq.read_table(path, columns=["action"]).column("action")
+    a = pc.list_flatten(column).to_numpy().reshape(len(column), -1)
+    frames += len(a)
+print(f"loop {time.perf_counter() - t:.4f} frames {frames}")
+"""
+
+BARE_MCAP = """
+import sys, time
+from pathlib import Path
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+t = time.perf_counter()
+frames = 0
+for path in sorted(Path(sys.argv[1]).glob("*.mcap")):
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, _, _, msg in reader.iter_decoded_messages(topics=["/action"]):
+            frames += len(msg.data) > 0
+print(f"loop {time.perf_counter() - t:.4f} frames {frames}")
+"""
+
+LEROBOT_EPISODES_PER_FILE = 500
+FLOAT64_MULTI_ARRAY_DEF = """MultiArrayLayout layout
+float64[] data
+================================================================================
+MSG: std_msgs/MultiArrayLayout
+MultiArrayDimension[] dim
+uint32 data_offset
+================================================================================
+MSG: std_msgs/MultiArrayDimension
+string label
+uint32 size
+uint32 stride
+"""
+
 
 def make_data(frames: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Teleoperation-like 7-d delta actions (binary gripper last) and eef positions."""
@@ -102,6 +152,86 @@ def write_zarr(path: Path, actions: np.ndarray, eef: np.ndarray) -> None:
     root.create_array("data/robot0_eef_pos", data=flat_p, chunks=(ZARR_CHUNK, flat_p.shape[1]))
     ends = np.arange(1, len(actions) + 1, dtype=np.int64) * actions.shape[1]
     root.create_array("meta/episode_ends", data=ends)
+
+
+def write_lerobot(path: Path, actions: np.ndarray, eef: np.ndarray) -> None:
+    """A LeRobot v3.0 dataset: ``action`` (7) and ``observation.state`` (eef xyz)."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    episodes, length, dims = actions.shape
+    (path / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
+    data_path = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+    info = {"codebase_version": "v3.0", "total_episodes": episodes,
+            "total_frames": episodes * length, "fps": 30, "data_path": data_path,
+            "features": {"action": {"dtype": "float32", "shape": [dims]},
+                         "observation.state": {"dtype": "float32", "shape": [3]}}}  # fmt: skip
+    (path / "meta" / "info.json").write_text(json.dumps(info))
+    per = LEROBOT_EPISODES_PER_FILE
+    for file_index, lo in enumerate(range(0, episodes, per)):
+        a = actions[lo : lo + per].astype(np.float32).reshape(-1)
+        p = eef[lo : lo + per].astype(np.float32).reshape(-1)
+        rows = len(a) // dims
+        table = pa.table({
+            "action": pa.FixedSizeListArray.from_arrays(pa.array(a), dims),
+            "observation.state": pa.FixedSizeListArray.from_arrays(pa.array(p), 3),
+            "episode_index": pa.array(np.repeat(np.arange(lo, lo + rows // length), length)),
+            "index": pa.array(np.arange(lo * length, lo * length + rows)),
+        })  # fmt: skip
+        out = path / data_path.format(chunk_index=0, file_index=file_index)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(table, out)
+    index = np.arange(episodes)
+    meta = pa.table({
+        "episode_index": pa.array(index),
+        "length": pa.array(np.full(episodes, length)),
+        "data/chunk_index": pa.array(np.zeros(episodes, dtype=np.int64)),
+        "data/file_index": pa.array(index // per),
+        "dataset_from_index": pa.array(index * length),
+        "dataset_to_index": pa.array((index + 1) * length),
+    })  # fmt: skip
+    pq.write_table(meta, path / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+
+
+def float64_multi_array_cdr(rows: np.ndarray) -> list[bytes]:
+    """CDR (little endian) of ``std_msgs/Float64MultiArray`` messages with an empty layout:
+    encapsulation header, dim count 0, data_offset 0, data length, 4 bytes of padding to the
+    8-byte alignment, then the float64 values."""
+    import struct
+
+    head = b"\x00\x01\x00\x00" + struct.pack("<III", 0, 0, rows.shape[1]) + b"\x00" * 4
+    data = np.ascontiguousarray(rows, dtype="<f8")
+    return [head + row.tobytes() for row in data]
+
+
+def write_mcap(folder: Path, actions: np.ndarray) -> None:
+    """One MCAP file per episode, ``/action`` as ROS 2 CDR Float64MultiArray at 30 Hz."""
+    from mcap.writer import Writer
+
+    folder.mkdir(parents=True)
+    width = len(str(len(actions)))
+    for i, episode in enumerate(actions):
+        with (folder / f"episode_{i:0{width}d}.mcap").open("wb") as f:
+            writer = Writer(f)
+            writer.start(profile="ros2", library="skip-cli benchmark")
+            schema = writer.register_schema(
+                "std_msgs/msg/Float64MultiArray", "ros2msg", FLOAT64_MULTI_ARRAY_DEF.encode()
+            )
+            channel = writer.register_channel("/action", "cdr", schema)
+            for k, data in enumerate(float64_multi_array_cdr(episode)):
+                t = 1_700_000_000_000_000_000 + k * 33_333_333
+                writer.add_message(channel, t, data, t)
+            writer.finish()  # type: ignore[no-untyped-call]
+    # The hand-made CDR must decode to the same numbers.
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with next(iter(sorted(folder.glob("*.mcap")))).open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        first = next(iter(reader.iter_decoded_messages()))
+        assert np.array_equal(first.decoded_message.data, actions[0, 0]), "CDR mismatch"
 
 
 @dataclass
@@ -194,14 +324,32 @@ def main() -> None:
     parser.add_argument(
         "--dir", type=Path, default=None, help="where to write the data (default: a temp dir)"
     )
-    parser.add_argument("--generate", nargs=2, metavar=("FRAMES", "DIR"), help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--formats",
+        default="hdf5,zarr,lerobot,mcap",
+        help="comma list of the rows to run (lerobot and mcap run at --frames only)",
+    )
+    parser.add_argument(
+        "--generate", nargs=3, metavar=("FRAMES", "DIR", "F"), help=argparse.SUPPRESS
+    )
     args = parser.parse_args()
     if args.generate:
         frames, folder = int(args.generate[0]), Path(args.generate[1])
+        wanted = args.generate[2].split(",")
         actions, eef = make_data(frames)
-        write_hdf5(folder / f"bench_{frames}.hdf5", actions, eef)
-        write_zarr(folder / f"bench_{frames}.zarr", actions, eef)
+        if "hdf5" in wanted:
+            write_hdf5(folder / f"bench_{frames}.hdf5", actions, eef)
+        if "zarr" in wanted:
+            write_zarr(folder / f"bench_{frames}.zarr", actions, eef)
+        if "lerobot" in wanted:
+            write_lerobot(folder / f"bench_{frames}_lerobot", actions, eef)
+        if "mcap" in wanted:
+            write_mcap(folder / f"bench_{frames}_mcap", actions)
         return
+    formats = [f.strip() for f in args.formats.split(",") if f.strip()]
+    known = ("hdf5", "zarr", "lerobot", "mcap")
+    if not formats or any(f not in known for f in formats):
+        parser.error(f"--formats takes a comma list of {', '.join(known)}")
 
     root = args.dir or Path(tempfile.mkdtemp(prefix="skip-bench-"))
     root.mkdir(parents=True, exist_ok=True)
@@ -215,10 +363,27 @@ def main() -> None:
             t = time.perf_counter()
             h5 = root / f"bench_{frames}.hdf5"
             zs = root / f"bench_{frames}.zarr"
+            lr = root / f"bench_{frames}_lerobot"
+            mc = root / f"bench_{frames}_mcap"
+            cases = [
+                (fmt, src, code)
+                for fmt, src, code in (
+                    ("hdf5", h5, BARE_HDF5),
+                    ("zarr", zs, BARE_ZARR),
+                    ("lerobot", lr, BARE_LEROBOT),
+                    ("mcap", mc, BARE_MCAP),
+                )
+                if fmt in formats and (frames == args.frames or fmt in ("hdf5", "zarr"))
+            ]
+            if not cases:
+                continue
             # In a child, so this process stays small while it measures the others.
-            subprocess.run([env_python, __file__, "--generate", str(frames), str(root)], check=True)
-            print(f"generated {frames:,} frames in {time.perf_counter() - t:.1f} s")
-            for fmt, src, bare_code in (("hdf5", h5, BARE_HDF5), ("zarr", zs, BARE_ZARR)):
+            which = ",".join(fmt for fmt, _, _ in cases)
+            subprocess.run(
+                [env_python, __file__, "--generate", str(frames), str(root), which], check=True
+            )
+            print(f"generated {frames:,} frames ({which}) in {time.perf_counter() - t:.1f} s")
+            for fmt, src, bare_code in cases:
                 out = root / f"labels_{fmt}_{frames}.zarr"
                 bare = best([env_python, "-c", bare_code, str(src)], args.repeat)
                 cmd = [env_python, "-m", "skip_cli.commands.annotate", str(src), "--out", str(out),
@@ -231,22 +396,32 @@ def main() -> None:
                     f"peak RSS {ours.peak_tree_mb:.0f} MB "
                     f"(largest process {ours.peak_process_mb:.0f} MB)"
                 )
-            h5.unlink()
-            shutil.rmtree(zs)
+            for path in (h5, zs, lr, mc):
+                if path.is_file():
+                    path.unlink()
+                elif path.is_dir():
+                    shutil.rmtree(path)
     finally:
         if args.dir is None:
             shutil.rmtree(root, ignore_errors=True)
 
     print()
     header = ("source", "frames", "bare s", "skip s", "ratio", "Mframes/s", "peak MB", "largest MB")
-    print("{:<6} {:>10} {:>8} {:>8} {:>6} {:>10} {:>8} {:>11}".format(*header))
+    print("{:<7} {:>10} {:>8} {:>8} {:>6} {:>10} {:>8} {:>11}".format(*header))
     for fmt, frames, bare, ours in rows:
         print(
-            f"{fmt:<6} {frames:>10,} {bare.seconds:>8.2f} {ours.seconds:>8.2f} "
+            f"{fmt:<7} {frames:>10,} {bare.seconds:>8.2f} {ours.seconds:>8.2f} "
             f"{ours.seconds / bare.seconds:>6.2f} {frames / ours.seconds / 1e6:>10.2f} "
             f"{ours.peak_tree_mb:>8.0f} {ours.peak_process_mb:>11.0f}"
         )
-    for fmt in ("hdf5", "zarr"):
+    for fmt in ("lerobot", "mcap"):
+        for _, frames, bare, ours in (r for r in rows if r[0] == fmt):
+            print(
+                f"{fmt}: time ratio {ours.seconds / bare.seconds:.2f} against a bare "
+                f"{'pyarrow' if fmt == 'lerobot' else 'mcap'} read of {frames:,} frames, "
+                f"peak RSS {ours.peak_tree_mb:.0f} MB"
+            )
+    for fmt in (f for f in ("hdf5", "zarr") if f in formats):
         small, big = (r for r in rows if r[0] == fmt)
         growth = big[3].peak_tree_mb - small[3].peak_tree_mb
         ratio = small[3].seconds / small[2].seconds

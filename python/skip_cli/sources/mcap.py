@@ -372,6 +372,7 @@ class McapSource(Source):
         self._series: dict[tuple[int, str], Series] = {}
         self._clock: dict[int, str] = {}
         self._errors = _read_errors()
+        self._decoders: dict[tuple[str, str, bytes], Callable[[bytes], Any]] = {}
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
@@ -720,6 +721,10 @@ class McapSource(Source):
                 episode=episode,
                 key=key,
             )
+        cache_key = (enc, str(schema.name), bytes(schema.data))
+        cached = self._decoders.get(cache_key)
+        if cached is not None:
+            return cached
         try:
             decoder = factory.decoder_for(enc, schema)
         except Exception as e:  # a schema the decoder rejects is bad input
@@ -734,6 +739,8 @@ class McapSource(Source):
                 episode=episode,
                 key=key,
             )
+        # The files of a folder share their schemas: parse each once.
+        self._decoders[cache_key] = decoder
         return decoder  # type: ignore[no-any-return]
 
     def read_array(self, episode: int, key: str) -> Array | None:
