@@ -220,6 +220,35 @@ def prepare(source: Source, task: Task, job: Job, external: Any = None) -> Prepa
     return Prepared(task, signals, spectrum, mask)
 
 
+def prepare_many(
+    source: Source, tasks: Sequence[Task], job: Job, external: Any = None
+) -> list[Prepared]:
+    """:func:`prepare` of consecutive tasks, reading their episodes in one
+    :meth:`~skip_cli.sources.base.Source.read_many` (a batched read where the format has
+    one); the same results and the same first error."""
+    if not tasks:
+        return []
+    if job.external is not None and job.params.get("labeler") == "external":
+        # Each episode's mask is read right after its signals, as prepare() does.
+        return [prepare(source, t, job, external) for t in tasks]
+    try:
+        signals = source.read_many([t.position for t in tasks], job.selection)
+    except Exception:
+        # Episode by episode, the first error is exactly the one prepare() raises.
+        return [prepare(source, t, job, external) for t in tasks]
+    dims = job.selection.dims
+    out = []
+    for task, sig in zip(tasks, signals, strict=True):
+        try:
+            spectrum = sig.spectrum_actions(dims)
+        except ValueError as e:
+            raise source.error(
+                f"--dims: {e}", episode=task.position, key=sig.keys["actions"]
+            ) from None
+        out.append(Prepared(task, sig, spectrum, None))
+    return out
+
+
 def _result(prep: Prepared, labels: Any) -> EpisodeResult:
     return EpisodeResult(
         position=prep.task.position,
@@ -318,7 +347,7 @@ def annotate_batch(tasks: Sequence[Task]) -> list[EpisodeResult]:
     """Label consecutive episodes in a worker set up by the pool initializer."""
     assert _worker_job is not None and _worker_source is not None
     src, job = _worker_source, _worker_job
-    return label_many(src, [prepare(src, t, job, _worker_external) for t in tasks], job)
+    return label_many(src, prepare_many(src, tasks, job, _worker_external), job)
 
 
 def default_workers() -> int:
@@ -354,13 +383,19 @@ def auto_workers(frames: int, episodes: int, cores: int | None = None) -> int:
 
 
 class Results:
-    """The ordered results of :func:`run`; iterate once, then (or on error) :meth:`close`."""
+    """The ordered results of :func:`run`; iterate once (episode by episode, or batch by
+    batch through :meth:`batches`), then (or on error) :meth:`close`."""
 
-    def __init__(self, it: Iterator[EpisodeResult], pool: ProcessPoolExecutor | None) -> None:
+    def __init__(self, it: Iterator[list[EpisodeResult]], pool: ProcessPoolExecutor | None) -> None:
         self._it = it
         self._pool = pool
 
     def __iter__(self) -> Iterator[EpisodeResult]:
+        for batch in self._it:
+            yield from batch
+
+    def batches(self) -> Iterator[list[EpisodeResult]]:
+        """The results in consecutive batches, in order (the batches the core labeled)."""
         return self._it
 
     def close(self) -> None:
@@ -420,7 +455,7 @@ def _drain(
     pool: ProcessPoolExecutor,
     pending: deque[Future[list[EpisodeResult]]],
     queue: Iterator[Sequence[Task]],
-) -> Iterator[EpisodeResult]:
+) -> Iterator[list[EpisodeResult]]:
     try:
         while pending:
             try:
@@ -432,18 +467,20 @@ def _drain(
             nxt = next(queue, None)
             if nxt is not None:
                 pending.append(pool.submit(annotate_batch, nxt))
-            yield from results
+            yield results
     finally:
         for fut in pending:
             fut.cancel()
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-HERE_BATCH = 32
-"""Episodes per call of the core when labeling in this process."""
+HERE_BATCH = 128
+"""Episodes per call of the core when labeling in this process (read as one batch)."""
 
 
-def _run_here(job: Job, tasks: Sequence[Task], source: Source | None) -> Iterator[EpisodeResult]:
+def _run_here(
+    job: Job, tasks: Sequence[Task], source: Source | None
+) -> Iterator[list[EpisodeResult]]:
     """Read on this thread while a second thread runs the core (which drops the GIL and uses
     every core through Rayon) on the previous batch."""
     from concurrent.futures import ThreadPoolExecutor
@@ -457,12 +494,18 @@ def _run_here(job: Job, tasks: Sequence[Task], source: Source | None) -> Iterato
     core = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msk-core")
     try:
         for i in range(0, len(tasks), HERE_BATCH):
-            preps = [prepare(src, t, job, opened) for t in tasks[i : i + HERE_BATCH]]
+            try:
+                preps = prepare_many(src, tasks[i : i + HERE_BATCH], job, opened)
+            except BaseException:
+                # An earlier batch's error comes first (episodes are reported in order).
+                while pending:
+                    pending.popleft().result()
+                raise
             pending.append(core.submit(label_many, src, preps, job))
             while len(pending) > 1:
-                yield from pending.popleft().result()
+                yield pending.popleft().result()
         while pending:
-            yield from pending.popleft().result()
+            yield pending.popleft().result()
     finally:
         core.shutdown(wait=True, cancel_futures=True)
         if own:

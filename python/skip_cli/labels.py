@@ -29,7 +29,7 @@ import os
 import shutil
 import uuid
 from collections import deque
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -178,6 +178,19 @@ class _Column:
             if self.fill == self.chunk:
                 self._hand_over()
 
+    def add_many(self, parts: Sequence[np.ndarray[Any, Any]], total: int) -> None:
+        """:meth:`add` of ``parts`` one after the other (``total`` rows in all), copied
+        straight into the chunk buffer by one ``np.concatenate`` where they fit."""
+        if not parts:
+            return
+        if self.fill + total > self.chunk or len(parts) == 1:
+            self.add(parts[0] if len(parts) == 1 else np.concatenate(parts))
+            return
+        np.concatenate(parts, out=self.buffer[self.fill : self.fill + total], casting="same_kind")
+        self.fill += total
+        if self.fill == self.chunk:
+            self._hand_over()
+
     def add_one(self, value: Any) -> None:
         self.buffer[self.fill] = value
         self.fill += 1
@@ -306,6 +319,86 @@ class LabelsWriter:
             used = self._keys.setdefault(what, [])
             if selector is not None and selector not in used:
                 used.append(selector)
+
+    def append_many(
+        self,
+        episodes: Sequence[tuple[str, EpisodeArrays, Mapping[str, str | None] | None]],
+    ) -> None:
+        """:meth:`append` of consecutive ``(name, labels, keys)`` episodes, with one copy per
+        array for the whole batch and the statistics computed over the batch at once."""
+        frame_parts: dict[str, list[np.ndarray[Any, Any]]] = {n: [] for n in FRAME_ARRAYS}
+        bound_parts: list[np.ndarray[Any, Any]] = []
+        lengths: list[int] = []
+        counts: list[int] = []
+        for _name, labels, _keys in episodes:
+            key = np.asarray(labels.key, dtype=bool)
+            frames = len(key)
+            columns = (
+                ("key", key),
+                ("ratio", np.asarray(labels.ratio, dtype=np.float32)),
+                ("bend", np.asarray(labels.bend, dtype=np.float32)),
+                ("keyframe", np.asarray(labels.keyframe, dtype=bool)),
+                ("next_key_start", np.asarray(labels.next_key_start, dtype=np.int64)),
+                ("t_star", np.asarray(labels.t_star, dtype=np.int64)),
+            )
+            for col_name, values in columns:
+                if values.shape != (frames,):
+                    # The episode-by-episode path appends the good episodes before this one
+                    # and raises the same error.
+                    for args in episodes:
+                        self.append(*args)
+                    raise AssertionError("unreachable: append raised")  # pragma: no cover
+                frame_parts[col_name].append(values)
+            bounds = np.asarray(labels.segments, dtype=np.int64).reshape(-1, 2)
+            bound_parts.append(bounds)
+            lengths.append(frames)
+            counts.append(len(bounds))
+        if not episodes:
+            return
+        total = sum(lengths)
+        for col_name, parts in frame_parts.items():
+            self._frames[col_name].add_many(parts, total)
+        n = len(episodes)
+        ends = self.frames + np.cumsum(np.asarray(lengths, dtype=np.int64))
+        segment_ends = self.segments + np.cumsum(np.asarray(counts, dtype=np.int64))
+        self.episodes += n
+        self.frames = int(ends[-1])
+        self.segments = int(segment_ends[-1])
+        names = np.empty(n, dtype=object)
+        names[:] = [name for name, _, _ in episodes]
+        self._names.add(names)
+        self._ends.add(ends)
+        self._thresholds.add(np.asarray([labels.threshold for _, labels, _ in episodes]))
+        self._segment_ends.add(segment_ends)
+        segments = sum(counts)
+        if segments:
+            bounds = np.concatenate(bound_parts) if len(bound_parts) > 1 else bound_parts[0]
+            self._bounds.add(bounds)
+            # As in append: each episode's first gap starts at frame 0, the others after the
+            # previous segment of the same episode.
+            starts = bounds[:, 0]
+            seg_lengths = bounds[:, 1] - starts + 1
+            previous = np.empty_like(starts)
+            previous[0] = 0
+            previous[1:] = bounds[:-1, 1] + 1
+            firsts = np.cumsum(np.asarray(counts, dtype=np.int64)) - np.asarray(counts)
+            previous[firsts[np.asarray(counts) > 0]] = 0
+            gaps = starts - previous
+            key_frames = int(seg_lengths.sum())
+            self._key_frames += key_frames
+            self._segment_frames += key_frames
+            self._horizon = max(self._horizon, int(seg_lengths.max()))
+            self._skip_frames += int(gaps.sum())
+            self._skip_sum += int((gaps * (gaps + 1) // 2).sum())
+        last: Mapping[str, str | None] | None = None
+        for _, _, keys in episodes:
+            if keys is None or keys is last or keys == last:
+                continue
+            last = keys
+            for what, selector in keys.items():
+                used = self._keys.setdefault(what, [])
+                if selector is not None and selector not in used:
+                    used.append(selector)
 
     @property
     def horizon(self) -> int:

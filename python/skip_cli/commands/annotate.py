@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import threading
@@ -28,7 +29,7 @@ from skip_cli.options import (
 )
 
 if TYPE_CHECKING:
-    from collections.abc import Iterable
+    from collections.abc import Callable, Iterable
 
     from skip_cli.annotate_job import EpisodeResult, Job, Task
     from skip_cli.labels import LabelsWriter
@@ -171,6 +172,9 @@ def run_annotate(opts: Options) -> dict[str, Any]:
     from skip_cli.sources import KeySelection, open_source, source_sha256, source_size
 
     started = time.perf_counter()
+    # The writer needs zarr (about 0.15 s of imports): import it on a thread, beside the
+    # reading and labeling of the first episodes.
+    threading.Thread(target=_import_zarr, name="import-zarr").start()
     check_params(opts.params)
     labeler = opts.params["labeler"]
     if labeler == "external" and opts.external is None:
@@ -207,10 +211,18 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             workers = auto_workers(estimate, len(tasks))
         else:
             workers = min(opts.workers, len(tasks))
-        # Worker processes boot while this one sets up the writer.
-        with run(job, tasks, workers=workers, source=src) as results:
+
+        def open_writer() -> LabelsWriter:
+            nonlocal writer
             writer = LabelsWriter(opts.out, overwrite=opts.overwrite)
-            _consume(results, writer, total=len(tasks), progress=_show_progress(opts))
+            return writer
+
+        # The writer is opened when the first results arrive (zarr imports meanwhile).
+        with run(job, tasks, workers=workers, source=src) as results:
+            _consume(
+                results.batches(), open_writer, total=len(tasks), progress=_show_progress(opts)
+            )
+        assert writer is not None
         source_attr = {
             "path": opts.source,
             "format": src.format,
@@ -310,13 +322,27 @@ def _show_progress(opts: Options) -> bool:
     return not opts.quiet and sys.stderr.isatty()
 
 
+def _import_zarr() -> None:
+    # An ImportError is reported where the writer imports zarr.
+    with contextlib.suppress(ImportError):
+        import zarr  # noqa: F401
+
+
 def _consume(
-    results: Iterable[EpisodeResult], writer: LabelsWriter, *, total: int, progress: bool
+    batches: Iterable[list[EpisodeResult]],
+    open_writer: Callable[[], LabelsWriter],
+    *,
+    total: int,
+    progress: bool,
 ) -> None:
-    """Write every result in order, with a progress bar over episodes on a terminal."""
+    """Write every batch of results in order (opening the writer on the first), with a
+    progress bar over episodes on a terminal."""
+    writer: LabelsWriter | None = None
     if not progress:
-        for r in results:
-            writer.append(r.name, r, r.keys)
+        for batch in batches:
+            if writer is None:
+                writer = open_writer()
+            writer.append_many([(r.name, r, r.keys) for r in batch])
         return
     from rich.console import Console
     from rich.progress import (
@@ -338,9 +364,11 @@ def _consume(
     ) as bar:
         tid = bar.add_task("labeling", total=total)
         bar.refresh()
-        for r in results:
-            writer.append(r.name, r, r.keys)
-            bar.advance(tid)
+        for batch in batches:
+            if writer is None:
+                writer = open_writer()
+            writer.append_many([(r.name, r, r.keys) for r in batch])
+            bar.advance(tid, len(batch))
 
 
 def print_summary(summary: dict[str, Any]) -> None:

@@ -170,6 +170,26 @@ def binary_like(column: Array) -> bool:
     return bool(near / col.size >= BINARY_SHARE)
 
 
+def binary_like_many(column: Array, starts: Array) -> Array:
+    """:func:`binary_like` of each part ``column[starts[i] : starts[i + 1]]`` (the last part
+    runs to the end) of a finite 1-D column, as a boolean array; every part is non-empty.
+    The same float operations as :func:`binary_like`, element by element, so the same
+    answers."""
+    col = np.asarray(column, dtype=np.float64).reshape(-1)
+    idx = np.asarray(starts, dtype=np.intp)
+    sizes = np.diff(np.append(idx, col.size))
+    lo = np.minimum.reduceat(col, idx)
+    hi = np.maximum.reduceat(col, idx)
+    span = hi - lo
+    band = BINARY_BAND * span
+    lo_f = np.repeat(lo, sizes)
+    hi_f = np.repeat(hi, sizes)
+    band_f = np.repeat(band, sizes)
+    near = np.add.reduceat(((col - lo_f <= band_f) | (hi_f - col <= band_f)).astype(np.intp), idx)
+    ok: Array = (span > BINARY_RANGE_MIN) & np.isfinite(span) & (near / sizes >= BINARY_SHARE)
+    return ok
+
+
 def natural_key(name: str) -> tuple[Any, ...]:
     """Sort key that puts ``demo_2`` before ``demo_10``."""
     return tuple(
@@ -319,6 +339,14 @@ class Source(ABC):
                 "gripper": None if gripper_sel is None else str(gripper_sel),
             },
         )
+
+    def read_many(
+        self, episodes: Sequence[int], selection: KeySelection | None = None
+    ) -> list[EpisodeSignals]:
+        """:meth:`read` of each of ``episodes``, in order (the first error raised is the one
+        :meth:`read` raises). A format may override it with a faster batched read that gives
+        the same signals and errors."""
+        return [self.read(episode, selection) for episode in episodes]
 
     def frames(self, episode: int, selection: KeySelection | None = None) -> int:
         """The episode's frame count (a format may answer from metadata alone)."""

@@ -9,18 +9,32 @@ is kept, so consecutive episodes decode each chunk once and memory stays bounded
 
 from __future__ import annotations
 
+import math
 import os
 import zipfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from skip_cli.sources.base import Array, KeySelection, Source, SourceError
+from skip_cli.selectors import Selector
+from skip_cli.sources.base import (
+    FINGER_JOINT_KEYS,
+    Array,
+    EpisodeSignals,
+    KeySelection,
+    Source,
+    SourceError,
+    _last_column,
+    binary_like_many,
+)
 
 ENDS_KEY = "meta/episode_ends"
 BLOCK_BYTES = 8 << 20
 """Rows are read in blocks of about this many bytes (whole chunks)."""
+GROUP_ROWS = 1 << 16
+"""Consecutive episodes are read and checked together up to this many rows."""
 MAX_CACHED_CHUNK_BYTES = 256 << 20
 """Arrays whose chunks are larger than this are read episode by episode, uncached."""
 
@@ -149,6 +163,141 @@ class ZarrSource(Source):
             )
         return self._rows(key, arr, start, stop)
 
+    def read_many(
+        self, episodes: Sequence[int], selection: KeySelection | None = None
+    ) -> list[EpisodeSignals]:
+        """Consecutive episodes are read as one block of rows per array, checked at once
+        (dtype, shape, columns, NaN / Inf, the binary-like gripper column) and cut into
+        per-episode views; anything unusual is read episode by episode, which gives the
+        same signals and the exact error."""
+        sel = selection or KeySelection()
+        out: list[EpisodeSignals] = []
+        i = 0
+        while i < len(episodes):
+            # A run of consecutive episodes of at most GROUP_ROWS rows (one episode at least).
+            j = i + 1
+            first = int(episodes[i])
+            while (
+                j < len(episodes)
+                and int(episodes[j]) == first + (j - i)
+                and first >= 0
+                and first + (j - i) < len(self._ends)
+                and self._ends[first + (j - i)] - self._starts[first] <= GROUP_ROWS
+            ):
+                j += 1
+            group = episodes[i:j]
+            fast = self._read_consecutive(group, sel) if len(group) > 1 else None
+            out.extend(fast if fast is not None else super().read_many(group, sel))
+            i = j
+        return out
+
+    def _read_consecutive(
+        self, episodes: Sequence[int], sel: KeySelection
+    ) -> list[EpisodeSignals] | None:
+        first = int(episodes[0])
+        n = len(episodes)
+        if (
+            first < 0
+            or first + n > len(self._ends)
+            or list(episodes) != list(range(first, first + n))
+        ):
+            return None
+        starts = self._starts[first : first + n]
+        ends = self._ends[first : first + n]
+        if not (ends > starts).all():
+            return None  # an empty episode: the exact error comes from read()
+        lo, hi = int(starts[0]), int(ends[-1])
+        if not (starts[1:] == ends[:-1]).all():
+            return None
+        actions_sel = sel.actions or self._first_present(first, self.default_keys(first, "actions"))
+        if actions_sel is None:
+            return None
+        taken = self._block(actions_sel, lo, hi)
+        if taken is None:
+            return None
+        actions, raw_width = taken
+        if sel.dims is not None:
+            try:
+                sel.dims.resolve(actions.shape[1])
+            except ValueError:
+                return None
+        eef_sel = sel.eef or self._first_present(first, self.default_keys(first, "eef"))
+        positions = None
+        if eef_sel is not None:
+            taken = self._block(eef_sel, lo, hi)
+            if taken is None:
+                return None
+            positions = taken[0]
+        gripper_sel = sel.gripper or self._first_present(first, self.default_keys(first, "gripper"))
+        gripper = None
+        binary = None
+        if gripper_sel is not None:
+            taken = self._block(gripper_sel, lo, hi)
+            if taken is None:
+                return None
+            gripper = taken[0]
+            if gripper.shape[1] == 2 and FINGER_JOINT_KEYS.match(
+                gripper_sel.path.rsplit("/", 1)[-1]
+            ):
+                gripper = np.abs(gripper.astype(np.float64)).mean(axis=1, keepdims=True)
+        else:
+            binary = binary_like_many(actions[:, -1], starts - lo)
+        keys = {
+            "actions": str(actions_sel),
+            "eef": None if eef_sel is None else str(eef_sel),
+            "gripper": None if gripper_sel is None else str(gripper_sel),
+        }
+        last_keys = dict(keys)
+        last_keys["gripper"] = str(_last_column(actions_sel, raw_width))
+        out = []
+        bounds = np.append(starts - lo, hi - lo).tolist()
+        for i in range(n):
+            a, b = bounds[i], bounds[i + 1]
+            acts = actions[a:b]
+            if binary is not None and binary[i]:
+                g: Array | None = acts[:, -1:]
+                ks = last_keys
+            else:
+                g = None if gripper is None else gripper[a:b]
+                ks = keys
+            out.append(
+                EpisodeSignals(
+                    name=self._names[first + i],
+                    actions=acts,
+                    positions=None if positions is None else positions[a:b],
+                    gripper=g,
+                    keys=dict(ks),
+                )
+            )
+        return out
+
+    def _block(self, sel: Selector, lo: int, hi: int) -> tuple[Array, int] | None:
+        """Rows ``[lo, hi)`` of the selected columns as (rows, k) and the stored column
+        count, or None where :meth:`Source.read` would raise (or needs its exact check)."""
+        try:
+            arr = self._array(sel.path)
+        except SourceError:
+            return None
+        if arr is None or not isinstance(arr.dtype, np.dtype):
+            return None
+        kind = arr.dtype.kind
+        if kind not in "fiub" or arr.ndim not in (1, 2) or arr.shape[0] < hi:
+            return None
+        block = self._rows(sel.path, arr, lo, hi)
+        if block.ndim == 1:
+            block = block.reshape(-1, 1)
+        width = int(block.shape[1])
+        if sel.columns is not None:
+            try:
+                block = sel.take(block)
+            except ValueError:
+                return None
+        if block.shape[1] == 0:
+            return None
+        if kind == "f" and not math.isfinite(block.sum(dtype=np.float64)):
+            return None
+        return block, width
+
     def _rows(self, key: str, arr: Any, start: int, stop: int) -> Array:
         block = self._blocks.get(key)
         if block is not None and block[0] <= start and stop <= block[1]:
@@ -160,7 +309,14 @@ class ZarrSource(Source):
         per_block = max(chunk, (BLOCK_BYTES // max(row_bytes, 1)) // chunk * chunk)
         lo = start // chunk * chunk
         hi = min(int(arr.shape[0]), max(-(-stop // chunk) * chunk, lo + per_block))
-        data = np.asarray(arr[lo:hi])
+        if block is not None and block[0] <= lo < block[1] < hi:
+            # Reading on: the rows already decoded are copied, not decoded again.
+            data = np.empty((hi - lo, *block[2].shape[1:]), dtype=block[2].dtype)
+            kept = block[1] - lo
+            data[:kept] = block[2][lo - block[0] :]
+            data[kept:] = np.asarray(arr[block[1] : hi])
+        else:
+            data = np.asarray(arr[lo:hi])
         self._blocks[key] = (lo, hi, data)
         return data[start - lo : stop - lo]
 
