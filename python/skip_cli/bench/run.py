@@ -113,6 +113,9 @@ class BenchConfig:
     limit_factor: float = LIMIT_FACTOR
     device: str = "auto"
     """Training device (rollouts predict on CPU)."""
+    threads: int = 1
+    """torch CPU threads while training. One: the MLP is small, and on a shared 2-core machine
+    two threads were 4-9 times slower than one (200 steps: 46 s against 5-12 s)."""
     settings: WrapperSettings = field(default_factory=WrapperSettings)
 
     def check(self) -> None:
@@ -131,6 +134,7 @@ class BenchConfig:
             ("steps", self.steps),
             ("batch-size", self.batch_size),
             ("hidden", self.hidden),
+            ("threads", self.threads),
         ):
             if value < 1:
                 raise ValueError(f"--{name} must be at least 1, got {value}")
@@ -433,10 +437,17 @@ def train_policy(config: BenchConfig, method: str, ctx: SeedContext) -> Path:
     out = ctx.work / "policies" / method
     if (out / "policy.pt").exists():
         return out
+    import torch
+
     from skip_cli.train import train
 
     data, options = method_options(config, method, ctx)
-    train(data, out=out, options=options, overwrite=out.exists())
+    before = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        train(data, out=out, options=options, overwrite=out.exists())
+    finally:
+        torch.set_num_threads(before)
     return out
 
 

@@ -191,6 +191,7 @@ def run(
         float, typer.Option(help="Step limit: this times the longest demonstration.")
     ] = LIMIT_FACTOR,
     device: Annotated[str, typer.Option(help="Training device: auto, cpu or cuda.")] = "auto",
+    threads: Annotated[int, typer.Option(help="torch CPU threads while training.")] = 1,
     overwrite: Annotated[
         bool,
         typer.Option("--overwrite", help="Discard the results already in DIR and start over."),
@@ -215,6 +216,7 @@ def run(
         stride=stride,
         limit_factor=limit_factor,
         device=device,
+        threads=threads,
     )
     try:
         config.check()
