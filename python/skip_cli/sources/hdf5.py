@@ -9,17 +9,32 @@ no ``actions``) is read through selectors: ``--actions joint_velocities
 
 from __future__ import annotations
 
+import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from skip_cli.sources.base import Array, KeySelection, Source, SourceError, natural_sorted
+from skip_cli.selectors import Selector
+from skip_cli.sources.base import (
+    FINGER_JOINT_KEYS,
+    Array,
+    EpisodeSignals,
+    KeySelection,
+    Source,
+    SourceError,
+    _last_column,
+    binary_like_many,
+    natural_sorted,
+)
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 REOPEN_EVERY = 256
 """Episodes read between reopenings of the file (which bound HDF5's metadata caches)."""
+READ_GROUP = 64
+"""Episodes read into one block per signal by :meth:`Hdf5Source.read_many`."""
 
 
 def is_hdf5_file(path: Path) -> bool:
@@ -94,6 +109,40 @@ def load(dsid: Any, fd: int | None = None) -> Array:
             return out
     dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
     return out
+
+
+def _read_into(dsid: Any, out: Array, fd: int | None) -> bool:
+    """Read a whole numeric dataset into the C-contiguous ``out`` (of its dtype and shape),
+    as :func:`load` does: one ``preadv`` where the storage is contiguous, else HDF5."""
+    import h5py
+
+    if not out.size:
+        return True
+    if fd is not None:
+        offset = dsid.get_offset()
+        if (
+            offset is not None
+            and dsid.get_storage_size() == out.nbytes
+            and os.preadv(fd, [out.data], offset) == out.nbytes
+        ):
+            return True
+    dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+    return True
+
+
+def _checked(block: Array, sel: Selector) -> Array | None:
+    """The selected columns of a (rows, width) block, or None where :meth:`Source.read` would
+    raise (columns out of range or none, a NaN or Inf): the exact error comes from there."""
+    if sel.columns is not None:
+        try:
+            block = sel.take(block)
+        except ValueError:
+            return None
+    if block.shape[1] == 0:
+        return None
+    if block.dtype.kind == "f" and not math.isfinite(block.sum(dtype=np.float64)):
+        return None
+    return block
 
 
 def frames_from_shape(source: Any, episode: int, selection: KeySelection | None) -> int:
@@ -210,6 +259,177 @@ class Hdf5Source(Source):
 
     def keys(self, episode: int) -> list[str]:
         return list_arrays(self._file["data"][self._names[episode]])
+
+    def read_many(
+        self, episodes: Sequence[int], selection: KeySelection | None = None
+    ) -> list[EpisodeSignals]:
+        """Episodes whose arrays resolve alike (same keys, dtypes and widths; contiguous
+        numbers) are read straight into one block per signal, checked at once (NaN / Inf,
+        columns, the binary-like gripper column) and cut into per-episode views; anything
+        unusual is read episode by episode, which gives the same signals and the exact
+        error."""
+        sel = selection or KeySelection()
+        out: list[EpisodeSignals] = []
+        for i in range(0, len(episodes), READ_GROUP):
+            group = episodes[i : i + READ_GROUP]
+            fast = self._read_group(group, sel) if len(group) > 1 else None
+            out.extend(fast if fast is not None else super().read_many(group, sel))
+        return out
+
+    def _read_group(
+        self, episodes: Sequence[int], sel: KeySelection
+    ) -> list[EpisodeSignals] | None:
+        eps = [int(e) for e in episodes]
+        if any(not 0 <= e < len(self._names) for e in eps):
+            return None
+        if len(self._opened) + len(eps) > REOPEN_EVERY:
+            self._reopen()  # once, before the group: its dataset ids stay valid while it is read
+        self._opened.update(eps)
+        opened: dict[tuple[int, str], Any] = {}
+
+        def dataset(e: int, key: str) -> Any:
+            hit = opened.get((e, key))
+            if hit is None:
+                path = f"data/{self._names[e]}/{key.lstrip('/')}".encode()
+                hit = opened[(e, key)] = read_dataset(self._fid, path)
+            return hit
+
+        def resolve(e: int, given: Selector | None, what: str) -> Selector | None:
+            if given is not None:
+                return given
+            for key in self.default_keys(e, what):
+                found = dataset(e, key)
+                if found is not None and found is not False:
+                    return Selector(key)
+            return None
+
+        # Every episode of the group must resolve to the same selectors.
+        chosen: list[Selector | None] = []
+        for what, given in (("actions", sel.actions), ("eef", sel.eef), ("gripper", sel.gripper)):
+            picks = [resolve(e, given, what) for e in eps]
+            if any(pick != picks[0] for pick in picks[1:]):
+                return None
+            chosen.append(picks[0])
+        actions_sel, eef_sel, gripper_sel = chosen
+        if actions_sel is None:
+            return None
+
+        # Pass 1: the datasets' dtypes and shapes, alike across the group.
+        rows: list[int] | None = None
+        plans: list[tuple[list[Any], np.dtype[Any], tuple[int, ...]] | None] = []
+        for what_sel in chosen:
+            if what_sel is None:
+                plans.append(None)
+                continue
+            found = [dataset(e, what_sel.path) for e in eps]
+            if any(d is None or d is False for d in found):
+                return None
+            plan = self._plan(found, rows)
+            if plan is None:
+                return None
+            rows = plan[2]
+            plans.append((found, plan[0], plan[1]))
+        assert rows is not None
+        if min(rows) == 0:
+            return None
+        bounds = [0]
+        for r in rows:
+            bounds.append(bounds[-1] + r)
+
+        # Pass 2: each signal read into one block, at the datasets' file offsets.
+        blocks: list[tuple[Array, int] | None] = []
+        for what_sel, planned in zip(chosen, plans, strict=True):
+            if what_sel is None or planned is None:
+                blocks.append(None)
+                continue
+            found, dtype, shape_tail = planned
+            width = shape_tail[0] if shape_tail else 1
+            block = np.empty((bounds[-1], width), dtype=dtype)
+            for j, dsid in enumerate(found):
+                part = block[bounds[j] : bounds[j + 1]]
+                if not _read_into(dsid, part.reshape(rows[j], *shape_tail), self._fd):
+                    return None
+            taken = _checked(block, what_sel)
+            if taken is None:
+                return None
+            blocks.append((taken, width))
+        actions_block = blocks[0]
+        assert actions_block is not None
+        actions, raw_width = actions_block
+        if sel.dims is not None:
+            try:
+                sel.dims.resolve(actions.shape[1])
+            except ValueError:
+                return None
+        positions = None if blocks[1] is None else blocks[1][0]
+        gripper = None if blocks[2] is None else blocks[2][0]
+        binary = None
+        starts = np.asarray(bounds[:-1], dtype=np.int64)
+        if gripper_sel is not None:
+            assert gripper is not None
+            if gripper.shape[1] == 2 and FINGER_JOINT_KEYS.match(
+                gripper_sel.path.rsplit("/", 1)[-1]
+            ):
+                gripper = np.abs(gripper.astype(np.float64)).mean(axis=1, keepdims=True)
+        else:
+            binary = binary_like_many(actions[:, -1], starts)
+        keys = {
+            "actions": str(actions_sel),
+            "eef": None if eef_sel is None else str(eef_sel),
+            "gripper": None if gripper_sel is None else str(gripper_sel),
+        }
+        last_keys = {**keys, "gripper": str(_last_column(actions_sel, raw_width))}
+        out = []
+        for j, e in enumerate(eps):
+            a, b = bounds[j], bounds[j + 1]
+            acts = actions[a:b]
+            if binary is not None and binary[j]:
+                g: Array | None = acts[:, -1:]
+                ks = last_keys
+            else:
+                g = None if gripper is None else gripper[a:b]
+                ks = keys
+            out.append(
+                EpisodeSignals(
+                    name=self._names[e],
+                    actions=acts,
+                    positions=None if positions is None else positions[a:b],
+                    gripper=g,
+                    keys=dict(ks),
+                )
+            )
+        return out
+
+    def _plan(
+        self, ids: list[Any], rows: list[int] | None
+    ) -> tuple[np.dtype[Any], tuple[int, ...], list[int]] | None:
+        """The common dtype and trailing shape of a group's datasets and their row counts
+        (which must equal ``rows`` where given), or None where they differ or are unusual."""
+        dtype = None
+        tail = None
+        counts = []
+        first_type = None
+        for dsid in ids:
+            tid = dsid.get_type()
+            if first_type is None:
+                first_type = tid
+                dtype = tid.dtype
+            elif not first_type.equal(tid):
+                return None
+            shape = dsid.shape
+            if len(shape) not in (1, 2):
+                return None
+            if tail is None:
+                tail = tuple(shape[1:])
+            elif tuple(shape[1:]) != tail:
+                return None
+            counts.append(int(shape[0]))
+        assert dtype is not None and tail is not None
+        if dtype.kind not in "fiub" or dtype.fields is not None or dtype.subdtype is not None:
+            return None
+        if (tail and tail[0] == 0) or (rows is not None and counts != rows):
+            return None
+        return dtype, tail, counts
 
     def frames(self, episode: int, selection: KeySelection | None = None) -> int:
         return frames_from_shape(self, episode, selection)
