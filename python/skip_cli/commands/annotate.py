@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
+import os
+import re
 import sys
 import threading
 import time
@@ -397,9 +400,162 @@ def print_summary(summary: dict[str, Any]) -> None:
     Console(soft_wrap=True).print(table)
 
 
+_INT = re.compile(r"0|[1-9][0-9]{0,8}")
+_FLOAT = re.compile(r"(0|[1-9][0-9]{0,8})(\.[0-9]{1,12})?")
+_KINDS: dict[Any, str] = {str: "str", int: "int", float: "float", Path: "path", bool: "flag"}
+_PLAIN_OPTION = {
+    "callback": None,
+    "envvar": None,
+    "parser": None,
+    "click_type": None,
+    "is_eager": False,
+    "prompt": False,
+    "count": False,
+    "min": None,
+    "max": None,
+    "default_factory": None,
+    "exists": False,
+    "resolve_path": False,
+    "allow_dash": False,
+    "shell_complete": None,
+    "autocompletion": None,
+    "expose_value": True,
+}
+
+
+def _option_table() -> dict[str, tuple[str, str]] | None:
+    """``{"--window": ("window", "int"), ...}`` from the command's own declarations, or None
+    where any parameter is more than a plain option (a callback, an environment variable,
+    a custom parser, ...), which only Typer handles."""
+    import types
+    import typing
+
+    from typer.models import ArgumentInfo, OptionInfo
+
+    table: dict[str, tuple[str, str]] = {}
+    for name, hint in typing.get_type_hints(annotate, include_extras=True).items():
+        if name == "return":
+            continue
+        base, *meta = typing.get_args(hint) or (hint,)
+        if isinstance(base, types.UnionType):
+            args = [a for a in typing.get_args(base) if a is not type(None)]
+            base = args[0] if len(args) == 1 else None
+        kind = _KINDS.get(base)
+        info = meta[0] if len(meta) == 1 else None
+        if kind is None or not isinstance(info, (ArgumentInfo, OptionInfo)):
+            return None
+        if isinstance(info, ArgumentInfo):
+            if name != "source" or kind != "str":
+                return None
+            continue
+        if any(getattr(info, attr, want) != want for attr, want in _PLAIN_OPTION.items()):
+            return None
+        decls = [info.default] if isinstance(info.default, str) else []
+        decls += list(info.param_decls or ())
+        if not decls:
+            if kind == "flag":
+                return None  # Typer adds a --no-... form: leave it to Typer
+            decls = ["--" + name.lower().replace("_", "-")]
+        if any("/" in d or not d.startswith("-") for d in decls):
+            return None
+        for decl in decls:
+            table[decl] = (name, kind)
+    return table
+
+
+def _convert(kind: str, value: str) -> Any:
+    if kind == "int":
+        return int(value) if _INT.fullmatch(value) else None
+    if kind == "float":
+        return float(value) if _FLOAT.fullmatch(value) else None
+    return Path(value) if kind == "path" else value
+
+
+def fast_arguments(argv: list[str]) -> dict[str, Any] | None:
+    """The keywords Typer would call :func:`annotate` with, for a plain command line (one
+    source, known options each given once with a plain value), or None for anything else
+    (help, an unknown or repeated option, a value starting with ``-``, a number in any but
+    the plainest spelling, ...), which Typer parses and reports as always.
+
+    Typer 0.29 builds a pydantic validator per parameter (about 0.15 s of imports and
+    setup): a plain command line needs none of it."""
+    if any(key.endswith("_COMPLETE") for key in os.environ):
+        return None  # shell completion
+    table = _option_table()
+    if table is None:
+        return None
+    kwargs: dict[str, Any] = {}
+    source = None
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        i += 1
+        if not token.startswith("-"):
+            if source is not None or not token:
+                return None
+            source = token
+            continue
+        name, eq, value = token.partition("=") if token.startswith("--") else (token, "", "")
+        spec = table.get(name)
+        if spec is None or spec[0] in kwargs:
+            return None
+        param, kind = spec
+        if kind == "flag":
+            if eq:
+                return None
+            kwargs[param] = True
+            continue
+        if not eq:
+            if i >= len(argv):
+                return None
+            value = argv[i]
+            i += 1
+        if not value or value.startswith("-"):
+            return None
+        converted = _convert(kind, value)
+        if converted is None:
+            return None
+        kwargs[param] = converted
+    if source is None:
+        return None
+    return {"source": source, **kwargs}
+
+
 def main() -> None:
     """The ``skip-annotate`` console script."""
-    app()
+    kwargs = fast_arguments(sys.argv[1:])
+    if kwargs is None:
+        app()
+        return
+    # What Typer's standalone mode does around the command.
+    try:
+        try:
+            annotate(**kwargs)
+        except EOFError as e:
+            print(file=sys.stderr)
+            raise typer.Abort() from e
+        except KeyboardInterrupt as e:
+            raise typer.Exit(130) from e
+        except OSError as e:
+            if e.errno != errno.EPIPE:
+                raise
+            from typer._click.utils import PacifyFlushWrapper
+
+            sys.stdout = PacifyFlushWrapper(sys.stdout)
+            sys.stderr = PacifyFlushWrapper(sys.stderr)
+            sys.exit(1)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        from typer.core import HAS_RICH
+
+        if HAS_RICH:
+            from typer import rich_utils
+
+            rich_utils.rich_abort_error()
+        else:
+            print("Aborted!", file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == "__main__":
