@@ -67,8 +67,10 @@ EVAL_SEED_STRIDE = 10_000
 
 DEFAULT_STEPS = 1000
 """Optimiser steps per policy. With batch 256 that is about 5 passes over pick-place's 50
-demonstrations (about 4,500 samples); the default run (one task, 3 seeds, 100 episodes) then
-takes about 10 minutes on a 2-core CPU (measured figures in the command's help)."""
+demonstrations (about 4,700 samples). Measured: the default run (pick-place-v3, 50 demos at
+speed 0.5, 3 seeds, 100 episodes, MLP 3 x 256) took 8 min 55 s wall (476 s CPU, 1.1 GB RSS) on
+the shared 2-core CPU: per seed about 10 s of demonstrations and labels, 5-15 s of training
+and 15-75 s of rollouts per method (failing episodes, run to the step limit, cost the most)."""
 
 DEFAULT_BATCH = 256
 DEFAULT_HIDDEN = 256

@@ -151,7 +151,7 @@ def demos(
     help="Compare SkiP with dense BC, keyframe-only labels and action subsampling, closed loop: "
     "per task and seed, demonstrations, skip-annotate, skip-train for each method, rollouts. "
     "Writes DIR/results.json (resumable), DIR/results.md and DIR/sr_steps.png. The default run "
-    "(one task, 3 seeds, 100 episodes) takes about 10 minutes on a 2-core CPU."
+    "(one task, 3 seeds, 100 episodes) took 9 minutes on a shared 2-core CPU."
 )
 def run(
     tasks: Annotated[
