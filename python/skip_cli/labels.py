@@ -150,13 +150,96 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
+class _DirectChunks:
+    """Writes whole chunks of a 1-D local zarr v3 array (codecs ``bytes`` then ``zstd``)
+    as zarr itself does: the chunk padded with the fill value, encoded by the same numcodecs
+    Zstd, written to a temporary file and renamed to its key; a chunk equal to the fill
+    value is not stored (``write_empty_chunks`` false). Byte for byte zarr's chunk, without
+    zarr's asynchronous machinery per chunk."""
+
+    def __init__(self, array: Any, root: Path, codec: Any) -> None:
+        from zarr.core.buffer import default_buffer_prototype
+
+        self.array = array
+        self.root = root
+        self.codec = codec
+        self.fill = array.metadata.fill_value
+        self.nd_buffer = default_buffer_prototype().nd_buffer
+        self.made: set[Path] = set()
+
+    @staticmethod
+    def open(array: Any) -> _DirectChunks | None:
+        """The direct writer of ``array``, or None where it is not exactly that layout."""
+        try:
+            import sys
+
+            import numcodecs
+            from zarr.codecs import BytesCodec, ZstdCodec
+            from zarr.storage import LocalStore
+
+            md = array.metadata
+            codecs = tuple(md.codecs)
+            store = array.store_path.store
+            dtype = np.dtype(array.dtype)
+            if not (
+                md.zarr_format == 3
+                and len(md.shape) == 1
+                and len(codecs) == 2
+                and type(codecs[0]) is BytesCodec
+                and type(codecs[1]) is ZstdCodec
+                and (codecs[0].endian is None or codecs[0].endian.value == sys.byteorder)
+                and dtype.isnative
+                and dtype.kind in "biuf"
+                and type(store) is LocalStore
+                and array.order == "C"
+                and not array.async_array.config.write_empty_chunks
+                and md.encode_chunk_key((7,)) == "c/7"
+            ):
+                return None
+            codec = numcodecs.Zstd(level=codecs[1].level, checksum=codecs[1].checksum)
+            return _DirectChunks(array, Path(store.root) / array.store_path.path, codec)
+        except Exception:  # any other zarr: its own write path
+            return None
+
+    def write(self, index: int, block: np.ndarray[Any, Any], chunk: int) -> None:
+        if len(block) < chunk:
+            full = np.full(chunk, self.fill, dtype=block.dtype)
+            full[: len(block)] = block
+        else:
+            full = np.ascontiguousarray(block)
+        path = self.root / self.array.metadata.encode_chunk_key((index,))
+        if self.nd_buffer.from_numpy_array(full).all_equal(self.fill):
+            path.unlink(missing_ok=True)
+            return
+        data = self.codec.encode(full)
+        if path.parent not in self.made:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.made.add(path.parent)
+        tmp = path.with_suffix(f".{uuid.uuid4().hex}.partial")
+        try:
+            with tmp.open("wb") as f:
+                f.write(data)
+            tmp.replace(path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+
+
 class _Column:
     """One growing zarr array, filled through a chunk-sized buffer and written in whole
     chunks, in order, by the writer's background thread (so labeling never waits on
     compression); at most :data:`_IN_FLIGHT` chunks per array are queued."""
 
-    def __init__(self, array: Any, chunk: int, dtype: Any, executor: ThreadPoolExecutor) -> None:
+    def __init__(
+        self,
+        array: Any,
+        chunk: int,
+        dtype: Any,
+        executor: ThreadPoolExecutor,
+        direct: _DirectChunks | None = None,
+    ) -> None:
         self.array = array
+        self.direct = direct
         self.chunk = chunk
         self.dtype = dtype
         self.tail = tuple(array.shape[1:])
@@ -209,7 +292,10 @@ class _Column:
 
     def _write(self, block: np.ndarray[Any, Any], start: int) -> None:
         self.array.resize((start + len(block), *self.tail))
-        self.array[start : start + len(block)] = block
+        if self.direct is not None:
+            self.direct.write(start // self.chunk, block, self.chunk)
+        else:
+            self.array[start : start + len(block)] = block
 
     def finish(self) -> None:
         """Write the last, partial chunk and wait for every write."""
@@ -246,15 +332,25 @@ class LabelsWriter:
         # One thread writes every chunk, in order; no zarr array is written concurrently.
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="labels-writer")
 
-        def column(parent: Any, name: str, dtype: Any, chunk: int, width: int = 0) -> _Column:
+        def column(
+            parent: Any, name: str, dtype: Any, chunk: int, width: int = 0, direct: bool = False
+        ) -> _Column:
             shape = (0, width) if width else (0,)
             chunks = (chunk, width) if width else (chunk,)
             kwargs = {"fill_value": np.nan} if dtype == "float64" else {}
             array = parent.create_array(name, shape=shape, dtype=dtype, chunks=chunks, **kwargs)
-            return _Column(array, chunk, object if dtype is str else dtype, self._executor)
+            return _Column(
+                array,
+                chunk,
+                object if dtype is str else dtype,
+                self._executor,
+                _DirectChunks.open(array) if direct else None,
+            )
 
+        # The per-frame arrays hold nearly all the bytes: their chunks are written directly.
         self._frames = {
-            name: column(group, name, dtype, FRAME_CHUNK) for name, dtype in FRAME_ARRAYS.items()
+            name: column(group, name, dtype, FRAME_CHUNK, direct=True)
+            for name, dtype in FRAME_ARRAYS.items()
         }
         episodes = group.create_group("episodes")
         self._names = column(episodes, "name", str, EPISODE_CHUNK)
