@@ -307,16 +307,17 @@ class ZarrSource(Source):
         if chunk * row_bytes > MAX_CACHED_CHUNK_BYTES:
             return np.asarray(arr[start:stop])
         per_block = max(chunk, (BLOCK_BYTES // max(row_bytes, 1)) // chunk * chunk)
+        if block is not None and block[0] <= start < block[1] < stop:
+            # Reading on past the block's end (which is chunk-aligned): the next block
+            # starts there, and only the rows spanning the two blocks are copied.
+            lo = block[1]
+            hi = min(int(arr.shape[0]), max(-(-stop // chunk) * chunk, lo + per_block))
+            data = np.asarray(arr[lo:hi])
+            self._blocks[key] = (lo, hi, data)
+            return np.concatenate([block[2][start - block[0] :], data[: stop - lo]])
         lo = start // chunk * chunk
         hi = min(int(arr.shape[0]), max(-(-stop // chunk) * chunk, lo + per_block))
-        if block is not None and block[0] <= lo < block[1] < hi:
-            # Reading on: the rows already decoded are copied, not decoded again.
-            data = np.empty((hi - lo, *block[2].shape[1:]), dtype=block[2].dtype)
-            kept = block[1] - lo
-            data[:kept] = block[2][lo - block[0] :]
-            data[kept:] = np.asarray(arr[block[1] : hi])
-        else:
-            data = np.asarray(arr[lo:hi])
+        data = np.asarray(arr[lo:hi])
         self._blocks[key] = (lo, hi, data)
         return data[start - lo : stop - lo]
 
