@@ -347,18 +347,18 @@ class LabelsWriter:
                 _DirectChunks.open(array) if direct else None,
             )
 
-        # The per-frame arrays hold nearly all the bytes: their chunks are written directly.
+        # The 1-D numeric arrays (nearly all the bytes) have their chunks written directly.
         self._frames = {
             name: column(group, name, dtype, FRAME_CHUNK, direct=True)
             for name, dtype in FRAME_ARRAYS.items()
         }
         episodes = group.create_group("episodes")
         self._names = column(episodes, "name", str, EPISODE_CHUNK)
-        self._ends = column(episodes, "ends", "int64", EPISODE_CHUNK)
-        self._thresholds = column(episodes, "threshold", "float64", EPISODE_CHUNK)
+        self._ends = column(episodes, "ends", "int64", EPISODE_CHUNK, direct=True)
+        self._thresholds = column(episodes, "threshold", "float64", EPISODE_CHUNK, direct=True)
         segments = group.create_group("segments")
         self._bounds = column(segments, "bounds", "int64", SEGMENT_CHUNK, width=2)
-        self._segment_ends = column(segments, "ends", "int64", EPISODE_CHUNK)
+        self._segment_ends = column(segments, "ends", "int64", EPISODE_CHUNK, direct=True)
         self.episodes = 0
         self.frames = 0
         self.segments = 0
