@@ -164,8 +164,19 @@ class _DirectChunks:
         self.root = root
         self.codec = codec
         self.fill = array.metadata.fill_value
-        self.nd_buffer = default_buffer_prototype().nd_buffer
+        self.prototype = default_buffer_prototype()
+        self.nd_buffer = self.prototype.nd_buffer
         self.made: set[Path] = set()
+
+    def metadata(self, rows: int) -> bytes:
+        """The array's ``zarr.json`` at ``rows`` rows, serialised by zarr itself."""
+        new = self.array.metadata.update_shape((rows,))
+        data: bytes = new.to_buffer_dict(self.prototype)["zarr.json"].to_bytes()
+        return data
+
+    def resize(self, rows: int) -> None:
+        """What ``array.resize((rows,))`` writes when the array grows: its metadata."""
+        self._put(self.root / "zarr.json", self.metadata(rows))
 
     @staticmethod
     def open(array: Any) -> _DirectChunks | None:
@@ -197,7 +208,11 @@ class _DirectChunks:
             ):
                 return None
             codec = numcodecs.Zstd(level=codecs[1].level, checksum=codecs[1].checksum)
-            return _DirectChunks(array, Path(store.root) / array.store_path.path, codec)
+            direct = _DirectChunks(array, Path(store.root) / array.store_path.path, codec)
+            # The metadata zarr wrote is the one this writer would write.
+            if (direct.root / "zarr.json").read_bytes() != direct.metadata(md.shape[0]):
+                return None
+            return direct
         except Exception:  # any other zarr: its own write path
             return None
 
@@ -211,10 +226,14 @@ class _DirectChunks:
         if self.nd_buffer.from_numpy_array(full).all_equal(self.fill):
             path.unlink(missing_ok=True)
             return
-        data = self.codec.encode(full)
         if path.parent not in self.made:
             path.parent.mkdir(parents=True, exist_ok=True)
             self.made.add(path.parent)
+        self._put(path, self.codec.encode(full))
+
+    @staticmethod
+    def _put(path: Path, data: Any) -> None:
+        """Write a file whole, by a temporary file renamed into place (as zarr's store)."""
         tmp = path.with_suffix(f".{uuid.uuid4().hex}.partial")
         try:
             with tmp.open("wb") as f:
@@ -291,10 +310,11 @@ class _Column:
         self.fill = 0
 
     def _write(self, block: np.ndarray[Any, Any], start: int) -> None:
-        self.array.resize((start + len(block), *self.tail))
         if self.direct is not None:
+            self.direct.resize(start + len(block))
             self.direct.write(start // self.chunk, block, self.chunk)
         else:
+            self.array.resize((start + len(block), *self.tail))
             self.array[start : start + len(block)] = block
 
     def finish(self) -> None:
