@@ -12,6 +12,22 @@ import numpy.typing as npt
 from skip_cli import _msk
 from skip_cli.exceptions import DataError
 
+KEYWORDS = (
+    "window",
+    "q",
+    "min_len",
+    "bend_cutoff",
+    "bend_q",
+    "bend_expand",
+    "keyframe_radius",
+    "exclude_head",
+    "stop_frac",
+    "use_bend",
+    "use_keyframes",
+    "labeler",
+)
+"""The labeling keywords of :func:`annotate` and :func:`annotate_many` (SPEC sections 2-3)."""
+
 LABELERS = ("msk", "keyframes", "velocity", "low-velocity", "random-stride", "external")
 
 FloatArray = npt.NDArray[np.float64]

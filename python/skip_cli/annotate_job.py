@@ -25,23 +25,11 @@ from typing import Any
 
 import numpy as np
 
+from skip_cli._core import KEYWORDS
 from skip_cli.exceptions import DataError, ParameterError, SkipError
 from skip_cli.sources.base import EpisodeSignals, KeySelection, Source, SourceError
 
-CORE_KEYWORDS = (
-    "window",
-    "q",
-    "min_len",
-    "bend_cutoff",
-    "bend_q",
-    "bend_expand",
-    "keyframe_radius",
-    "exclude_head",
-    "stop_frac",
-    "use_bend",
-    "use_keyframes",
-    "labeler",
-)
+CORE_KEYWORDS = KEYWORDS
 """The keywords of :func:`skip_cli.annotate` that a job passes through."""
 
 

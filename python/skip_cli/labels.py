@@ -39,28 +39,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from skip_cli._core import KEYWORDS
 from skip_cli.exceptions import DataError
 from skip_cli.selectors import select_episodes
 from skip_cli.sources.base import SourceError
 
 SCHEMA = "skip-labels/1"
-PARAM_KEYS = (
-    "window",
-    "q",
-    "min_len",
-    "bend_cutoff",
-    "bend_q",
-    "bend_expand",
-    "keyframe_radius",
-    "exclude_head",
-    "stop_frac",
-    "use_bend",
-    "use_keyframes",
-    "labeler",
-    "external",
-    "filter_key",
-    "episodes",
-)
+PARAM_KEYS = (*KEYWORDS, "external", "filter_key", "episodes")
 SOURCE_KEYS = ("path", "format", "size", "sha256")
 KEYS_KEYS = ("actions", "eef", "gripper", "dims")
 STATS_KEYS = (
