@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from skip_cli.commands import fail
+from skip_cli.commands import fail, new_app, summary_table
 from skip_cli.options import (
     ActionsOption,
     DimsOption,
@@ -40,11 +40,7 @@ if TYPE_CHECKING:
 
 COMMAND = "skip-annotate"
 
-app = typer.Typer(
-    add_completion=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
-    pretty_exceptions_enable=False,
-)
+app = new_app()
 
 
 @dataclass(frozen=True)
@@ -376,12 +372,6 @@ def _consume(
 
 def print_summary(summary: dict[str, Any]) -> None:
     """The summary table on stdout."""
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"{COMMAND}: {summary['out']}", show_header=False, title_justify="left")
-    table.add_column("", style="bold")
-    table.add_column("", justify="right")
     rows = [
         ("episodes", f"{summary['episodes']:,}"),
         ("frames", f"{summary['frames']:,}"),
@@ -395,9 +385,7 @@ def print_summary(summary: dict[str, Any]) -> None:
     ]
     for what, selector in summary["keys"].items():
         rows.append((f"{what} selector", "-" if selector is None else str(selector)))
-    for name, value in rows:
-        table.add_row(name, value)
-    Console(soft_wrap=True).print(table)
+    summary_table(f"{COMMAND}: {summary['out']}", rows)
 
 
 _INT = re.compile(r"0|[1-9][0-9]{0,8}")

@@ -29,7 +29,7 @@ from skip_cli.bench.run import (
     DEFAULT_STEPS,
     LIMIT_FACTOR,
 )
-from skip_cli.commands import fail
+from skip_cli.commands import fail, new_app
 from skip_cli.options import JsonOption, OverwriteOption, QuietOption
 
 if TYPE_CHECKING:
@@ -37,10 +37,7 @@ if TYPE_CHECKING:
 
 COMMAND = "skip-bench"
 
-main = typer.Typer(
-    add_completion=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
-    pretty_exceptions_enable=False,
+main = new_app(
     no_args_is_help=True,
     help="Meta-World tasks driven by absolute targets: scripted demonstrations, and closed-loop "
     "comparisons of SkiP with dense behaviour cloning.",

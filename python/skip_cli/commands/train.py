@@ -13,16 +13,12 @@ from typing import Annotated, Any
 
 import typer
 
-from skip_cli.commands import fail
+from skip_cli.commands import fail, new_app, summary_table
 from skip_cli.options import JsonOption, OverwriteOption, QuietOption
 
 COMMAND = "skip-train"
 
-app = typer.Typer(
-    add_completion=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
-    pretty_exceptions_enable=False,
-)
+app = new_app()
 
 
 @app.command(
@@ -188,15 +184,10 @@ def run_train(
 
 def print_summary(summary: dict[str, Any]) -> None:
     """The summary table on stdout."""
-    from rich.console import Console
-    from rich.table import Table
 
     def loss(value: float | None) -> str:
         return "-" if value is None else f"{value:.5f}"
 
-    table = Table(title=f"{COMMAND}: {summary['out']}", show_header=False, title_justify="left")
-    table.add_column("", style="bold")
-    table.add_column("", justify="right")
     mode = summary["mode"]
     if summary["stride"] > 1:
         mode += f" (stride {summary['stride']})"
@@ -213,9 +204,7 @@ def print_summary(summary: dict[str, Any]) -> None:
         ("device", summary["device"]),
         ("seconds", f"{summary['seconds']:.2f}"),
     ]
-    for name, value in rows:
-        table.add_row(name, value)
-    Console(soft_wrap=True).print(table)
+    summary_table(f"{COMMAND}: {summary['out']}", rows)
 
 
 def main() -> None:

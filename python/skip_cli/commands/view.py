@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from skip_cli.commands import fail
+from skip_cli.commands import fail, new_app
 from skip_cli.options import OverwriteOption
 
 if TYPE_CHECKING:
@@ -29,11 +29,7 @@ COMMAND = "skip-view"
 GRPC_PORT = 9876
 WEB_PORT = 9090
 
-app = typer.Typer(
-    add_completion=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
-    pretty_exceptions_enable=False,
-)
+app = new_app()
 
 
 @dataclass(frozen=True)
