@@ -37,3 +37,4 @@ bench:  ## The speed benchmarks (not tests; they print ratios against baselines)
 	cargo bench -p msk-core
 	$(PYTHON) benchmarks/bench_core.py
 	$(PYTHON) benchmarks/bench_annotate.py
+	$(PYTHON) benchmarks/bench_train.py
