@@ -24,9 +24,11 @@ Attributes, all strict JSON (NaN written as null):
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
+import time
 import uuid
 from collections import deque
 from collections.abc import Iterator, Mapping, Sequence
@@ -309,6 +311,117 @@ class _Column:
         while self.queued:
             self.queued.popleft().result()
 
+    @property
+    def total(self) -> int:
+        """Rows added so far (written or still in the chunk buffer)."""
+        return self.rows + self.fill
+
+    def flush(self) -> None:
+        """Wait for every queued write and write the rows still buffered as a partial chunk
+        (kept in the buffer: the whole chunk is written again once full)."""
+        if self.fill:
+            block = self.buffer[: self.fill].copy()
+            self.queued.append(self.executor.submit(self._write, block, self.rows))
+        while self.queued:
+            self.queued.popleft().result()
+
+    def _chunk_dir(self) -> Path | None:
+        store = self.array.store_path.store
+        root = getattr(store, "root", None)
+        return None if root is None else Path(root) / self.array.store_path.path
+
+    def sync(self, start: int) -> None:
+        """fsync the metadata and the chunk files holding rows ``start`` onwards."""
+        root = self._chunk_dir()
+        if root is None:
+            return
+        paths = [root / "zarr.json"]
+        for i in range(start // self.chunk, -(-self.total // self.chunk)):
+            idx = (i,) if not self.tail else (i, *(0 for _ in self.tail))
+            paths.append(root / self.array.metadata.encode_chunk_key(idx))
+        for path in {*paths, *(q.parent for q in paths)}:
+            _fsync(path)
+
+    def restore(self, rows: int) -> None:
+        """Resume at ``rows`` durable rows: drop what lies past them (chunk files, temporary
+        files, the shape) and reload the last partial chunk into the buffer."""
+        if self.direct is not None:
+            self.direct.resize(rows)
+        else:
+            self.array.resize((rows, *self.tail))
+        root = self._chunk_dir()
+        keep = -(-rows // self.chunk)
+        if root is not None and (root / "c").is_dir():
+            for entry in (root / "c").iterdir():
+                if not entry.name.isdigit() or int(entry.name) >= keep:
+                    _remove(entry)
+        base = rows // self.chunk * self.chunk
+        if rows > base:
+            self.buffer[: rows - base] = np.asarray(self.array[base:rows])
+        self.rows = base
+        self.fill = rows - base
+
+
+def _fsync(path: Path) -> None:
+    """fsync one file or folder, where it exists."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_json_durably(path: Path, value: Any) -> None:
+    """Write ``value`` as JSON to ``path`` by write, fsync, rename, fsync of the folder."""
+    tmp = path.with_name(f"{path.name}.{uuid.uuid4().hex}.tmp")
+    try:
+        with tmp.open("w") as f:
+            json.dump(strict_json(value), f, indent=1)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync(path.parent)
+
+
+MANIFEST = "skip-resume.json"
+"""The resume manifest inside ``<out>.partial/`` (removed from the finished store)."""
+MANIFEST_SCHEMA = "skip-resume/1"
+CHECKPOINT_SECONDS = 2.0
+"""Least time between two checkpoints of a run (each flushes partial chunks and fsyncs)."""
+KILL_ENV = "SKIP_CLI_TEST_KILL_AFTER"
+"""Test hook, read only here: ``N`` kills this process with SIGKILL right after the N-th
+durable checkpoint (0: the empty store's), ``unrecorded-N`` once the N-th checkpoint's data
+is written but not yet its manifest (chunks past the recorded counts), ``before-rename``
+just before the final rename. While it is set, every batch is checkpointed."""
+
+
+def _test_kill(point: str) -> None:
+    if os.environ.get(KILL_ENV) == point:
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def read_manifest(out: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The resume manifest of ``<out>.partial``, or None where there is none."""
+    path = partial_path(out) / MANIFEST
+    try:
+        with path.open() as f:
+            value = json.load(f)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(value, dict) or value.get("schema") != MANIFEST_SCHEMA:
+        return None
+    return value
+
 
 _IN_FLIGHT = 2
 
@@ -322,17 +435,32 @@ class LabelsWriter:
     partial store (bad input leaves nothing behind).
     """
 
-    def __init__(self, out: str | os.PathLike[str], *, overwrite: bool = False) -> None:
+    def __init__(
+        self,
+        out: str | os.PathLike[str],
+        *,
+        overwrite: bool = False,
+        run: Mapping[str, Any] | None = None,
+        resume: Mapping[str, Any] | None = None,
+    ) -> None:
         import zarr
 
         self.out = Path(out)
         self.partial = partial_path(self.out)
         self.overwrite = overwrite
+        self.run: dict[str, Any] | None = None if run is None else dict(run)
+        """What identifies the run (parameters, source, selectors, episodes, ``created``):
+        with it, a resume manifest is written after each durable checkpoint."""
+        self._checkpoints = 0
+        self._last_checkpoint = time.monotonic()
         check_output(self.out, overwrite=overwrite)
-        if self.partial.exists() or self.partial.is_symlink():
-            _remove(self.partial)
-        self.partial.parent.mkdir(parents=True, exist_ok=True)
-        group = zarr.open_group(str(self.partial), mode="w", zarr_format=3)
+        if resume is None:
+            if self.partial.exists() or self.partial.is_symlink():
+                _remove(self.partial)
+            self.partial.parent.mkdir(parents=True, exist_ok=True)
+            group = zarr.open_group(str(self.partial), mode="w", zarr_format=3)
+        else:
+            group = zarr.open_group(str(self.partial), mode="r+", zarr_format=3)
         self._group = group
         # One thread writes every chunk, in order; no zarr array is written concurrently.
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="labels-writer")
@@ -343,7 +471,10 @@ class LabelsWriter:
             shape = (0, width) if width else (0,)
             chunks = (chunk, width) if width else (chunk,)
             kwargs = {"fill_value": np.nan} if dtype == "float64" else {}
-            array = parent.create_array(name, shape=shape, dtype=dtype, chunks=chunks, **kwargs)
+            if resume is not None:
+                array = parent[name]
+            else:
+                array = parent.create_array(name, shape=shape, dtype=dtype, chunks=chunks, **kwargs)
             return _Column(
                 array,
                 chunk,
@@ -357,11 +488,11 @@ class LabelsWriter:
             name: column(group, name, dtype, FRAME_CHUNK, direct=True)
             for name, dtype in FRAME_ARRAYS.items()
         }
-        episodes = group.create_group("episodes")
+        episodes = group["episodes"] if resume is not None else group.create_group("episodes")
         self._names = column(episodes, "name", str, EPISODE_CHUNK)
         self._ends = column(episodes, "ends", "int64", EPISODE_CHUNK, direct=True)
         self._thresholds = column(episodes, "threshold", "float64", EPISODE_CHUNK, direct=True)
-        segments = group.create_group("segments")
+        segments = group["segments"] if resume is not None else group.create_group("segments")
         self._bounds = column(segments, "bounds", "int64", SEGMENT_CHUNK, width=2)
         self._segment_ends = column(segments, "ends", "int64", EPISODE_CHUNK, direct=True)
         self.episodes = 0
@@ -373,6 +504,65 @@ class LabelsWriter:
         self._skip_frames = 0
         self._skip_sum = 0
         self._keys: dict[str, list[str]] = {"actions": [], "eef": [], "gripper": []}
+        if resume is not None:
+            self._restore(resume)
+        elif self.run is not None:
+            self.checkpoint(force=True)
+
+    # -- resuming ----------------------------------------------------------------------
+
+    _STATE = ("_key_frames", "_segment_frames", "_horizon", "_skip_frames", "_skip_sum")
+
+    def _durable(self) -> dict[str, Any]:
+        return {
+            "episodes": self.episodes,
+            "frames": self.frames,
+            "segments": self.segments,
+            "state": {name.lstrip("_"): getattr(self, name) for name in self._STATE},
+            "keys": self._keys,
+        }
+
+    def _restore(self, manifest: Mapping[str, Any]) -> None:
+        done = manifest["done"]
+        self.episodes = int(done["episodes"])
+        self.frames = int(done["frames"])
+        self.segments = int(done["segments"])
+        for name in self._STATE:
+            setattr(self, name, int(done["state"][name.lstrip("_")]))
+        self._keys = {k: list(v) for k, v in done["keys"].items()}
+        for column in self._frames.values():
+            column.restore(self.frames)
+        for column in (self._names, self._ends, self._thresholds, self._segment_ends):
+            column.restore(self.episodes)
+        self._bounds.restore(self.segments)
+        self._checkpoints = int(manifest.get("checkpoints", -1)) + 1
+
+    def checkpoint(self, *, force: bool = False) -> None:
+        """Make what was appended so far durable and record it in the manifest (write,
+        fsync, rename), at most every :data:`CHECKPOINT_SECONDS` unless ``force``."""
+        if self.run is None:
+            return
+        testing = os.environ.get(KILL_ENV) is not None
+        if not (force or testing) and time.monotonic() - self._last_checkpoint < CHECKPOINT_SECONDS:
+            return
+        columns = self._columns()
+        before = [c.rows for c in columns]
+        for column in columns:
+            column.flush()
+        for column, start in zip(columns, before, strict=True):
+            column.sync(start)
+        _fsync(self.partial / "zarr.json")
+        _test_kill(f"unrecorded-{self._checkpoints}")
+        manifest = {
+            "schema": MANIFEST_SCHEMA,
+            **self.run,
+            "checkpoints": self._checkpoints,
+            "done": self._durable(),
+        }
+        write_json_durably(self.partial / MANIFEST, manifest)
+        self._last_checkpoint = time.monotonic()
+        _test_kill(str(self._checkpoints))
+        self._checkpoints += 1
 
     def append(
         self, name: str, labels: EpisodeArrays, keys: Mapping[str, str | None] | None = None
@@ -558,6 +748,9 @@ class LabelsWriter:
             "stats": self.stats(),
         }
         self._group.update_attributes(strict_json(attrs))
+        if self.run is not None:
+            self.checkpoint(force=True)
+        _test_kill("before-rename")
         check_output(self.out, overwrite=self.overwrite)
         aside = None
         if self.out.exists() or self.out.is_symlink():
@@ -565,6 +758,7 @@ class LabelsWriter:
             aside = self.out.with_name(f"{self.out.name}.old-{uuid.uuid4().hex[:8]}")
             os.replace(self.out, aside)
         os.replace(self.partial, self.out)
+        (self.out / MANIFEST).unlink(missing_ok=True)
         if aside is not None:
             _remove(aside)
         return self.out
@@ -821,6 +1015,7 @@ def open(path: str | os.PathLike[str]) -> Labels:
 __all__ = [
     "ATTR_KEYS",
     "KEYS_KEYS",
+    "MANIFEST",
     "PARAM_KEYS",
     "SCHEMA",
     "SOURCE_KEYS",
@@ -833,6 +1028,7 @@ __all__ = [
     "check_output",
     "open",
     "partial_path",
+    "read_manifest",
     "strict_json",
     "utc_now",
 ]

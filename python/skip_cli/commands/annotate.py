@@ -42,6 +42,14 @@ COMMAND = "skip-annotate"
 
 app = new_app()
 
+ResumeOption = Annotated[
+    bool,
+    typer.Option(
+        "--resume",
+        help="Continue the interrupted run left in <out>.partial (same source and parameters).",
+    ),
+]
+
 
 @dataclass(frozen=True)
 class Options:
@@ -61,6 +69,7 @@ class Options:
     overwrite: bool
     json: bool
     quiet: bool
+    resume: bool = False
 
 
 @app.command(help="Find the key segments of a dataset's episodes and write labels.zarr.")
@@ -106,6 +115,7 @@ def annotate(
     episodes: EpisodesOption = None,
     workers: WorkersOption = None,
     overwrite: OverwriteOption = False,
+    resume: ResumeOption = False,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -137,6 +147,7 @@ def annotate(
         overwrite=overwrite,
         json=json_,
         quiet=quiet,
+        resume=resume,
     )
     from skip_cli.annotate_job import WorkerError
     from skip_cli.exceptions import SkipError
@@ -151,7 +162,8 @@ def annotate(
         fail(COMMAND, f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
     except KeyboardInterrupt:
         print(
-            f"{COMMAND}: interrupted; the unfinished output is left in {opts.out}.partial",
+            f"{COMMAND}: interrupted; the unfinished output is left in {opts.out}.partial "
+            "(run again with --resume to finish it)",
             file=sys.stderr,
         )
         raise typer.Exit(130) from None
@@ -167,7 +179,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
 
     from skip_cli.annotate_job import External, Job, auto_workers, check_params, run
     from skip_cli.exceptions import ParameterError
-    from skip_cli.labels import LabelsWriter, check_output
+    from skip_cli.labels import LabelsWriter, check_output, utc_now
     from skip_cli.sources import KeySelection, open_source, source_sha256, source_size
 
     started = time.perf_counter()
@@ -204,6 +216,37 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         )
         tasks = _tasks(src, job, positions)
         digest = hasher.submit(source_sha256, opts.source, stop_hashing)
+        all_params = {
+            **opts.params,
+            "external": opts.external,
+            "filter_key": opts.filter_key,
+            "episodes": opts.episodes,
+        }
+        names = src.episodes()
+        run_id: dict[str, Any] = {
+            "params": all_params,
+            "source": {
+                "path": opts.source,
+                "format": src.format,
+                "size": source_size(opts.source),
+                "sha256": None,
+            },
+            "selectors": {
+                "actions": opts.actions,
+                "eef": opts.eef,
+                "gripper": opts.gripper,
+                "dims": opts.dims,
+            },
+            "episodes": [names[p] for p in positions],
+            "created": utc_now(),
+        }
+        todo = tasks
+        if opts.resume:
+            manifest = _resumable(opts.out, run_id, digest)
+            run_id["created"] = manifest["created"]
+            run_id["source"]["sha256"] = digest.result()
+            writer = LabelsWriter(opts.out, overwrite=opts.overwrite, run=run_id, resume=manifest)
+            todo = tasks[writer.episodes :]
         if opts.workers is None:
             # The first episode's length times the count: enough to choose processes or not.
             estimate = src.frames(tasks[0].position, selection) * len(tasks)
@@ -213,14 +256,25 @@ def run_annotate(opts: Options) -> dict[str, Any]:
 
         def open_writer() -> LabelsWriter:
             nonlocal writer
-            writer = LabelsWriter(opts.out, overwrite=opts.overwrite)
+            if writer is None:
+                writer = LabelsWriter(opts.out, overwrite=opts.overwrite, run=run_id)
             return writer
 
+        def checkpoint(w: LabelsWriter) -> None:
+            if w.run is not None and w.run["source"]["sha256"] is None and digest.done():
+                w.run["source"]["sha256"] = digest.result()
+            w.checkpoint()
+
         # The writer is opened when the first results arrive (zarr imports meanwhile).
-        with run(job, tasks, workers=workers, source=src) as results:
-            _consume(
-                results.batches(), open_writer, total=len(tasks), progress=_show_progress(opts)
-            )
+        if todo:
+            with run(job, todo, workers=min(workers, len(todo)), source=src) as results:
+                _consume(
+                    results.batches(),
+                    open_writer,
+                    total=len(todo),
+                    progress=_show_progress(opts),
+                    after_batch=checkpoint,
+                )
         assert writer is not None
         source_attr = {
             "path": opts.source,
@@ -228,16 +282,14 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             "size": source_size(opts.source),
             "sha256": digest.result(),
         }
+        if writer.run is not None:
+            writer.run["source"]["sha256"] = source_attr["sha256"]
         writer.finish(
             labeler=labeler,
-            params={
-                **opts.params,
-                "external": opts.external,
-                "filter_key": opts.filter_key,
-                "episodes": opts.episodes,
-            },
+            params=all_params,
             source=source_attr,
             dims=dims,
+            created=run_id["created"],
         )
     except KeyboardInterrupt:
         raise
@@ -262,6 +314,41 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         "workers": workers,
         "keys": writer.keys(dims),
     }
+
+
+_IDENTITY = {
+    "params": "parameters",
+    "selectors": "signal selectors",
+    "episodes": "episodes",
+}
+
+
+def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]:
+    """The manifest of the interrupted run in ``<out>.partial``, checked against this
+    command line and source (SPEC section 6); else an :class:`OutputError`."""
+    from skip_cli.labels import OutputError, partial_path, read_manifest
+
+    partial = partial_path(out)
+    manifest = read_manifest(out)
+    if manifest is None:
+        raise OutputError(f"{partial}: no interrupted run to resume; run without --resume")
+    for key, what in _IDENTITY.items():
+        if manifest.get(key) != run_id[key]:
+            raise OutputError(
+                f"{partial}: the interrupted run had other {what}; "
+                "resume with the same command line, or run without --resume to start again"
+            )
+    recorded = manifest.get("source") or {}
+    mine = run_id["source"]
+    same = all(recorded.get(k) == mine[k] for k in ("path", "format", "size"))
+    if same and recorded.get("sha256") is not None:
+        same = recorded["sha256"] == digest.result()
+    if not same:
+        raise OutputError(
+            f"{partial}: the interrupted run read another source (path, size or SHA-256 "
+            "differ); run without --resume to start again"
+        )
+    return manifest
 
 
 def _check_out_of_source(source: str, out: Path) -> None:
@@ -333,15 +420,18 @@ def _consume(
     *,
     total: int,
     progress: bool,
+    after_batch: Callable[[LabelsWriter], None] | None = None,
 ) -> None:
     """Write every batch of results in order (opening the writer on the first), with a
-    progress bar over episodes on a terminal."""
+    progress bar over episodes on a terminal; ``after_batch`` runs after each batch."""
     writer: LabelsWriter | None = None
     if not progress:
         for batch in batches:
             if writer is None:
                 writer = open_writer()
             writer.append_many([(r.name, r, r.keys) for r in batch])
+            if after_batch is not None:
+                after_batch(writer)
         return
     from rich.console import Console
     from rich.progress import (
@@ -367,6 +457,8 @@ def _consume(
             if writer is None:
                 writer = open_writer()
             writer.append_many([(r.name, r, r.keys) for r in batch])
+            if after_batch is not None:
+                after_batch(writer)
             bar.advance(tid, len(batch))
 
 

@@ -1,0 +1,204 @@
+"""skip-annotate --resume (SPEC section 6): runs killed with SIGKILL at several points leave
+only ``<out>.partial/``; the same command with ``--resume`` finishes them, and the finished
+store equals an uninterrupted run's array by array and attribute by attribute, keeping the
+first run's ``created``. Other parameters, another source or no partial run: exit 2."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import pytest
+import zarr
+
+from fixtures.make_fixtures import make_robomimic_many
+from skip_cli import labels
+from skip_cli.labels import KILL_ENV, MANIFEST
+from tests.conftest import REPO
+
+EPISODES = 640
+"""Five batches of 128 episodes labeled in this process; over one frame chunk in all."""
+
+
+def skip_annotate(
+    *args: object, kill: str | None = None, workers: int = 1
+) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if k != KILL_ENV}
+    if kill is not None:
+        env[KILL_ENV] = kill
+    code = "from skip_cli.commands.annotate import main; main()"
+    return subprocess.run(
+        [sys.executable, "-c", code, *(str(a) for a in args), "--quiet", "--workers", str(workers)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def contents(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray[Any, Any]]]:
+    group = zarr.open_group(str(path), mode="r")
+    arrays = {
+        name: np.asarray(node[...])
+        for name, node in group.members(max_depth=None)
+        if isinstance(node, zarr.Array)
+    }
+    return dict(group.attrs.asdict()), arrays
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_robomimic_many(tmp_path_factory.mktemp("resume") / "many.hdf5", EPISODES)
+
+
+@pytest.fixture(scope="module")
+def reference(source: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("reference") / "labels.zarr"
+    done = skip_annotate(source, "--out", out)
+    assert done.returncode == 0, done.stderr
+    assert not (out / MANIFEST).exists()
+    return out
+
+
+def assert_same_store(got: Path, want: Path, created: str) -> None:
+    got_attrs, got_arrays = contents(got)
+    want_attrs, want_arrays = contents(want)
+    assert got_attrs["created"] == created
+    assert {**got_attrs, "created": None} == {**want_attrs, "created": None}
+    assert sorted(got_arrays) == sorted(want_arrays)
+    for name, want_array in want_arrays.items():
+        assert got_arrays[name].dtype == want_array.dtype, name
+        np.testing.assert_array_equal(got_arrays[name], want_array, err_msg=name)
+    assert not (got / MANIFEST).exists()
+
+
+@pytest.mark.parametrize(
+    ("kill", "episodes"),
+    [
+        ("0", 0),  # the empty store, before the first episode is written
+        ("2", 256),  # mid-way, inside the first frame chunk
+        ("unrecorded-3", 256),  # batch 3 written past the manifest's counts
+        ("4", 512),  # mid-way, past the first frame chunk
+        ("before-rename", EPISODES),  # everything written, not yet renamed
+    ],
+)
+def test_killed_runs_resume_to_the_uninterrupted_store(
+    source: Path, reference: Path, tmp_path: Path, kill: str, episodes: int
+) -> None:
+    out = tmp_path / "labels.zarr"
+    partial = labels.partial_path(out)
+    killed = skip_annotate(source, "--out", out, kill=kill)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    assert not out.exists() and partial.is_dir()
+    manifest = json.loads((partial / MANIFEST).read_text())
+    assert manifest["done"]["episodes"] == episodes
+    assert len(manifest["episodes"]) == EPISODES
+    if kill == "4":
+        assert manifest["done"]["frames"] > labels.FRAME_CHUNK
+    if kill.startswith("unrecorded"):
+        written = zarr.open_array(str(partial / "key"), mode="r").shape[0]
+        assert written > manifest["done"]["frames"]
+    resumed = skip_annotate(source, "--out", out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert out.is_dir() and not partial.exists()
+    assert_same_store(out, reference, created=manifest["created"])
+
+
+def test_resume_twice_after_two_kills(source: Path, reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(source, "--out", out, kill="1").returncode == -signal.SIGKILL
+    created = json.loads((labels.partial_path(out) / MANIFEST).read_text())["created"]
+    # The resumed run is killed in turn: its checkpoints continue the first run's count.
+    again = skip_annotate(source, "--out", out, "--resume", kill="3")
+    assert again.returncode == -signal.SIGKILL, again.stderr
+    manifest = json.loads((labels.partial_path(out) / MANIFEST).read_text())
+    assert manifest["created"] == created
+    assert manifest["done"]["episodes"] == 384
+    assert skip_annotate(source, "--out", out, "--resume").returncode == 0
+    assert_same_store(out, reference, created=created)
+
+
+def test_resume_on_worker_processes(source: Path, reference: Path, tmp_path: Path) -> None:
+    """--workers is no labeling parameter: a run killed in this process resumes on two."""
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(source, "--out", out, kill="2").returncode == -signal.SIGKILL
+    created = json.loads((labels.partial_path(out) / MANIFEST).read_text())["created"]
+    resumed = skip_annotate(source, "--out", out, "--resume", workers=2)
+    assert resumed.returncode == 0, resumed.stderr
+    assert_same_store(out, reference, created=created)
+
+
+def test_resume_refuses_other_parameters(source: Path, tmp_path: Path) -> None:
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(source, "--out", out, kill="2").returncode == -signal.SIGKILL
+    before = json.loads((labels.partial_path(out) / MANIFEST).read_text())
+    others = (["--window", "12"], ["--no-bend"], ["--episodes", "0:100"], ["--actions", "actions"])
+    for args in others:
+        refused = skip_annotate(source, "--out", out, "--resume", *args)
+        assert refused.returncode == 2, (args, refused.stderr)
+        lines = refused.stderr.strip().splitlines()
+        assert len(lines) == 1 and "--resume" in lines[0], (args, lines)
+    # The partial run is untouched and still resumable.
+    assert json.loads((labels.partial_path(out) / MANIFEST).read_text()) == before
+    assert not out.exists()
+
+
+def test_resume_refuses_another_source(source: Path, tmp_path: Path) -> None:
+    out = tmp_path / "labels.zarr"
+    other = make_robomimic_many(tmp_path / "many.hdf5", EPISODES, seed=7)
+    assert skip_annotate(other, "--out", out, kill="2").returncode == -signal.SIGKILL
+    refused = skip_annotate(source, "--out", out, "--resume")
+    assert refused.returncode == 2
+    assert len(refused.stderr.strip().splitlines()) == 1
+    # Same path, same size, other bytes: the recorded SHA-256 tells them apart.
+    same_size = tmp_path / "same.hdf5"
+    same_size.write_bytes(other.read_bytes())
+    out2 = tmp_path / "labels2.zarr"
+    assert skip_annotate(same_size, "--out", out2, kill="4").returncode == -signal.SIGKILL
+    manifest = json.loads((labels.partial_path(out2) / MANIFEST).read_text())
+    assert manifest["source"]["sha256"] is not None
+    size = same_size.stat().st_size
+    with h5py.File(same_size, "r+") as f:
+        f["data/demo_0/actions"][0, 0] += 1.0
+    assert same_size.stat().st_size == size
+    refused = skip_annotate(same_size, "--out", out2, "--resume")
+    assert refused.returncode == 2, refused.stderr
+    assert "another source" in refused.stderr
+
+
+def test_resume_without_a_partial_run(source: Path, tmp_path: Path) -> None:
+    out = tmp_path / "labels.zarr"
+    refused = skip_annotate(source, "--out", out, "--resume")
+    assert refused.returncode == 2
+    lines = refused.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no interrupted run" in lines[0]
+    # A partial folder without a manifest (killed before its first checkpoint) is no run.
+    labels.partial_path(out).mkdir()
+    assert skip_annotate(source, "--out", out, "--resume").returncode == 2
+    assert not out.exists()
+
+
+def test_a_run_without_resume_starts_again(source: Path, reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(source, "--out", out, kill="2").returncode == -signal.SIGKILL
+    created = json.loads((labels.partial_path(out) / MANIFEST).read_text())["created"]
+    done = skip_annotate(source, "--out", out)
+    assert done.returncode == 0, done.stderr
+    assert not labels.partial_path(out).exists()
+    attrs, _ = contents(out)
+    assert_same_store(out, reference, created=attrs["created"])
+    assert attrs["created"] >= created
+
+
+def test_the_fast_parser_knows_resume() -> None:
+    from skip_cli.commands.annotate import fast_arguments
+
+    assert fast_arguments(["src.hdf5", "--resume"]) == {"source": "src.hdf5", "resume": True}
