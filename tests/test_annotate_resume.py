@@ -17,7 +17,10 @@ import h5py
 import numpy as np
 import pytest
 import zarr
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
+import skip_cli
 from fixtures.make_fixtures import make_robomimic_many
 from skip_cli import labels
 from skip_cli.labels import KILL_ENV, MANIFEST
@@ -202,3 +205,69 @@ def test_the_fast_parser_knows_resume() -> None:
     from skip_cli.commands.annotate import fast_arguments
 
     assert fast_arguments(["src.hdf5", "--resume"]) == {"source": "src.hdf5", "resume": True}
+
+
+def _random_episode(rng: np.random.Generator, frames: int) -> skip_cli.EpisodeLabels:
+    return skip_cli.annotate(
+        np.cumsum(rng.normal(size=(frames, 3)), axis=0), rng.normal(size=(frames, 3))
+    )
+
+
+@settings(
+    max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    frames=st.lists(st.integers(1, 40), min_size=1, max_size=12),
+    cut=st.integers(0, 12),
+    unrecorded=st.integers(0, 12),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_writer_resumes_across_chunks(
+    frames: list[int],
+    cut: int,
+    unrecorded: int,
+    seed: int,
+    tmp_path_factory: pytest.TempPathFactory,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Tiny chunks: a writer dropped after a checkpoint, with more chunks written past it,
+    resumes into the same store as a writer that never stopped."""
+    for name, size in (("FRAME_CHUNK", 16), ("EPISODE_CHUNK", 3), ("SEGMENT_CHUNK", 4)):
+        monkeypatch.setattr(labels, name, size)
+    rng = np.random.default_rng(seed)
+    eps = [
+        (f"ep_{i}", _random_episode(rng, n), {"actions": f"a{i % 2}"}) for i, n in enumerate(frames)
+    ]
+    cut = min(cut, len(eps))
+    unrecorded = min(unrecorded, len(eps) - cut)
+    run = {
+        "params": {},
+        "source": {"path": "x", "format": "f", "size": 1, "sha256": None},
+        "selectors": {},
+        "episodes": [name for name, _, _ in eps],
+        "created": "2025-01-31T12:00:00Z",
+    }
+    finish = {"labeler": "msk", "params": {}, "source": {"path": "x"}, "dims": None}
+    root = tmp_path_factory.mktemp("resume")
+    want = root / "want.zarr"
+    straight = labels.LabelsWriter(want)
+    straight.append_many(eps)
+    straight.finish(**finish, created=run["created"])
+
+    got = root / "got.zarr"
+    first = labels.LabelsWriter(got, run=run)
+    for ep in eps[:cut]:
+        first.append(*ep)
+    first.checkpoint(force=True)
+    for ep in eps[cut : cut + unrecorded]:
+        first.append(*ep)
+    for column in first._columns():
+        column.flush()
+    first._executor.shutdown(wait=True)
+    del first  # as if killed: the partial store and its manifest stay
+    manifest = labels.read_manifest(got)
+    assert manifest is not None and manifest["done"]["episodes"] == cut
+    second = labels.LabelsWriter(got, run=run, resume=manifest)
+    second.append_many(eps[cut:])
+    second.finish(**finish, created=manifest["created"])
+    assert_same_store(got, want, created=run["created"])

@@ -453,6 +453,8 @@ class LabelsWriter:
         with it, a resume manifest is written after each durable checkpoint."""
         self._checkpoints = 0
         self._last_checkpoint = time.monotonic()
+        self._synced: list[int] = []
+        """Rows of each column durable at the last checkpoint."""
         check_output(self.out, overwrite=overwrite)
         if resume is None:
             if self.partial.exists() or self.partial.is_symlink():
@@ -535,6 +537,7 @@ class LabelsWriter:
         for column in (self._names, self._ends, self._thresholds, self._segment_ends):
             column.restore(self.episodes)
         self._bounds.restore(self.segments)
+        self._synced = [c.total for c in self._columns()]
         self._checkpoints = int(manifest.get("checkpoints", -1)) + 1
 
     def checkpoint(self, *, force: bool = False) -> None:
@@ -546,10 +549,11 @@ class LabelsWriter:
         if not (force or testing) and time.monotonic() - self._last_checkpoint < CHECKPOINT_SECONDS:
             return
         columns = self._columns()
-        before = [c.rows for c in columns]
         for column in columns:
             column.flush()
-        for column, start in zip(columns, before, strict=True):
+        # Every chunk written since the last checkpoint (handed over or flushed) is synced.
+        synced = self._synced or [0] * len(columns)
+        for column, start in zip(columns, synced, strict=True):
             column.sync(start)
         _fsync(self.partial / "zarr.json")
         _test_kill(f"unrecorded-{self._checkpoints}")
@@ -561,6 +565,7 @@ class LabelsWriter:
         }
         write_json_durably(self.partial / MANIFEST, manifest)
         self._last_checkpoint = time.monotonic()
+        self._synced = [c.total for c in columns]
         _test_kill(str(self._checkpoints))
         self._checkpoints += 1
 
