@@ -49,6 +49,15 @@ ResumeOption = Annotated[
         help="Continue the interrupted run left in <out>.partial (same source and parameters).",
     ),
 ]
+SchedulerOption = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler",
+        help="Run on a Dask distributed cluster: a scheduler address, or local:N to start "
+        "a local cluster of N workers (needs the cluster extra).",
+        show_default=False,
+    ),
+]
 
 
 @dataclass(frozen=True)
@@ -70,6 +79,7 @@ class Options:
     json: bool
     quiet: bool
     resume: bool = False
+    scheduler: str | None = None
 
 
 @app.command(help="Find the key segments of a dataset's episodes and write labels.zarr.")
@@ -116,6 +126,7 @@ def annotate(
     workers: WorkersOption = None,
     overwrite: OverwriteOption = False,
     resume: ResumeOption = False,
+    scheduler: SchedulerOption = None,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -148,6 +159,7 @@ def annotate(
         json=json_,
         quiet=quiet,
         resume=resume,
+        scheduler=scheduler,
     )
     from skip_cli.annotate_job import WorkerError
     from skip_cli.exceptions import SkipError
@@ -194,6 +206,12 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         raise ParameterError("--external is only read by --labeler external")
     if opts.workers is not None and opts.workers < 1:
         raise ParameterError(f"--workers must be at least 1, got {opts.workers}")
+    if opts.workers is not None and opts.scheduler is not None:
+        raise ParameterError("--workers and --scheduler exclude each other")
+    if opts.scheduler is not None:
+        from skip_cli.cluster import parse_local
+
+        parse_local(opts.scheduler)
     selection = KeySelection.parse(opts.actions, opts.eef, opts.gripper, opts.dims)
     dims = None if selection.dims is None else str(selection.dims)
     _check_out_of_source(opts.source, opts.out)
@@ -247,7 +265,9 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             run_id["source"]["sha256"] = digest.result()
             writer = LabelsWriter(opts.out, overwrite=opts.overwrite, run=run_id, resume=manifest)
             todo = tasks[writer.episodes :]
-        if opts.workers is None:
+        if opts.scheduler is not None:
+            workers = 0  # the cluster's count, once connected
+        elif opts.workers is None:
             # The first episode's length times the count: enough to choose processes or not.
             estimate = src.frames(tasks[0].position, selection) * len(tasks)
             workers = auto_workers(estimate, len(tasks))
@@ -266,7 +286,19 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             w.checkpoint()
 
         # The writer is opened when the first results arrive (zarr imports meanwhile).
-        if todo:
+        if todo and opts.scheduler is not None:
+            from skip_cli import cluster
+
+            with cluster.run(job, todo, scheduler=opts.scheduler) as on_cluster:
+                workers = on_cluster.workers
+                _consume(
+                    on_cluster.batches(),
+                    open_writer,
+                    total=len(todo),
+                    progress=_show_progress(opts),
+                    after_batch=checkpoint,
+                )
+        elif todo:
             with run(job, todo, workers=min(workers, len(todo)), source=src) as results:
                 _consume(
                     results.batches(),

@@ -1,0 +1,191 @@
+"""``skip-annotate --scheduler``: the annotation job on a Dask distributed cluster.
+
+The command's metadata pass fixes the episodes, their order and their offsets (the
+:class:`~skip_cli.annotate_job.Task` list); this module sends consecutive batches of tasks
+to the cluster, where each worker opens the source itself from its path and format (cached
+per worker thread, never a pickled handle) and runs the same pure per-episode function as
+the process pool (:func:`~skip_cli.annotate_job.prepare_many` then
+:func:`~skip_cli.annotate_job.label_many`). The arrays come back and are yielded in task
+order, so the command's single writer writes a store identical to a ``--workers 1`` run.
+
+``--scheduler local:N`` starts a ``LocalCluster`` of N single-threaded worker processes
+(one Rayon thread each) and closes it at the end; any other value is the address of a
+running scheduler. Dask is imported only here.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import deque
+from collections.abc import Generator, Iterator, Sequence
+from typing import Any
+
+from skip_cli.annotate_job import (
+    EpisodeResult,
+    Job,
+    Task,
+    WorkerError,
+    batch_size,
+    label_many,
+    prepare_many,
+)
+from skip_cli.exceptions import ParameterError, SkipError
+
+LOCAL = "local:"
+"""The prefix of ``--scheduler local:N``."""
+
+
+class ClusterError(SkipError):
+    """The scheduler cannot be reached or the cluster cannot start (exit 2)."""
+
+
+# -- on the workers ----------------------------------------------------------------------
+
+_opened = threading.local()
+
+
+def _open(job: Job) -> tuple[Any, Any]:
+    """The source (and external masks) of ``job``, opened once per worker thread."""
+    from skip_cli.sources import open_source
+
+    key = (job.source, job.format, job.external)
+    cache: dict[Any, tuple[Any, Any]] = getattr(_opened, "cache", None) or {}
+    _opened.cache = cache
+    if key not in cache:
+        src = open_source(job.source, format=job.format)
+        ext = None if job.external is None else job.external.open()
+        cache[key] = (src, ext)
+    return cache[key]
+
+
+def annotate_tasks(job: Job, tasks: Sequence[Task]) -> list[EpisodeResult]:
+    """Label consecutive episodes on a cluster worker (the process pool's batch work)."""
+    src, ext = _open(job)
+    return label_many(src, prepare_many(src, tasks, job, ext), job)
+
+
+# -- on the client -----------------------------------------------------------------------
+
+
+def parse_local(scheduler: str) -> int | None:
+    """N of ``local:N``; None for a scheduler address."""
+    if not scheduler.startswith(LOCAL):
+        return None
+    text = scheduler[len(LOCAL) :]
+    if not text.isdigit() or int(text) < 1:
+        raise ParameterError(f"--scheduler {scheduler}: local:N needs a worker count N >= 1")
+    return int(text)
+
+
+def _quiet() -> None:
+    # Dask logs connection retries and shutdown chatter; the command reports one line.
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+class ClusterResults:
+    """The ordered results of :func:`run`, as :class:`skip_cli.annotate_job.Results`:
+    iterate once (or through :meth:`batches`), then (or on error) :meth:`close`."""
+
+    def __init__(self, client: Any, cluster: Any, job: Job, tasks: Sequence[Task]) -> None:
+        self._client = client
+        self._cluster = cluster
+        self.workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
+        size = batch_size(len(tasks), self.workers)
+        self._batches = [tasks[i : i + size] for i in range(0, len(tasks), size)]
+        self._job = job
+        self._it = self._drain()
+
+    def _drain(self) -> Generator[list[EpisodeResult], None, None]:
+        from distributed import KilledWorker
+
+        client, job = self._client, self._job
+        # Scattered once, so that each batch carries only its tasks.
+        [job_future] = client.scatter([job], broadcast=True, hash=False)
+        pending: deque[Any] = deque()
+        queue = iter(self._batches)
+        try:
+            for batch in queue:
+                pending.append(client.submit(annotate_tasks, job_future, batch, pure=False))
+                if len(pending) >= 2 * self.workers:
+                    break
+            while pending:
+                try:
+                    results = pending.popleft().result()
+                except KilledWorker:
+                    raise WorkerError(
+                        "a cluster worker died unexpectedly (killed, or out of memory?)"
+                    ) from None
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending.append(client.submit(annotate_tasks, job_future, nxt, pure=False))
+                yield results
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+    def __iter__(self) -> Iterator[EpisodeResult]:
+        for batch in self._it:
+            yield from batch
+
+    def batches(self) -> Iterator[list[EpisodeResult]]:
+        return self._it
+
+    def close(self) -> None:
+        """Cancel what is queued, disconnect, and stop a local cluster."""
+        self._it.close()
+        try:
+            self._client.close()
+        finally:
+            if self._cluster is not None:
+                self._cluster.close()
+
+    def __enter__(self) -> ClusterResults:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
+    """Label ``tasks`` on the cluster of ``scheduler`` (``local:N`` or an address); the
+    results come back in the order given. Raises :class:`ClusterError` at once when the
+    scheduler cannot be reached or the local cluster cannot start."""
+    n = parse_local(scheduler)
+    _quiet()
+    try:
+        import distributed
+    except ImportError:
+        raise ClusterError(
+            "--scheduler needs dask.distributed: pip install 'skip-cli[cluster]'"
+        ) from None
+    # Untyped: dask.distributed ships no complete annotations.
+    dask: Any = distributed
+    cluster = None
+    try:
+        if n is not None:
+            cluster = dask.LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.CRITICAL,
+                env={"RAYON_NUM_THREADS": "1"},
+            )
+            client = dask.Client(cluster)
+        else:
+            client = dask.Client(scheduler)
+    except Exception as e:
+        if cluster is not None:
+            cluster.close()
+        what = "cannot start a local cluster" if n is not None else "cannot connect"
+        detail = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise ClusterError(f"--scheduler {scheduler}: {what}: {detail}") from None
+    try:
+        return ClusterResults(client, cluster, job, tasks)
+    except BaseException:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+        raise

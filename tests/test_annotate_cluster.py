@@ -1,0 +1,114 @@
+"""skip-annotate --scheduler (issue 9): a local Dask cluster of 2 workers writes the labels a
+``--workers 1`` run writes, array by array and attribute by attribute except ``created``;
+errors on the workers and unreachable schedulers are one line and exit 2."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zarr
+
+from fixtures.make_fixtures import make_bad, make_robomimic_many
+from tests.conftest import REPO
+
+pytest.importorskip("distributed")
+
+EPISODES = 96
+"""16 batches of 6 episodes on 2 workers: more batches than are kept in flight."""
+
+
+def skip_annotate(*args: object) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
+    code = "from skip_cli.commands.annotate import main; main()"
+    return subprocess.run(
+        [sys.executable, "-c", code, *(str(a) for a in args), "--quiet"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def contents(path: Path) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray[Any, Any]]]:
+    group = zarr.open_group(str(path), mode="r")
+    arrays = {}
+    array_attrs = {}
+    for name, node in group.members(max_depth=None):
+        if isinstance(node, zarr.Array):
+            arrays[name] = np.asarray(node[...])
+            array_attrs[name] = dict(node.attrs.asdict())
+    return dict(group.attrs.asdict()), array_attrs, arrays
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_robomimic_many(tmp_path_factory.mktemp("cluster") / "many.hdf5", EPISODES)
+
+
+def test_local_cluster_of_two_equals_one_worker(source: Path, tmp_path: Path) -> None:
+    one = tmp_path / "one.zarr"
+    done = skip_annotate(source, "--out", one, "--workers", "1")
+    assert done.returncode == 0, done.stderr
+    two = tmp_path / "two.zarr"
+    done = skip_annotate(source, "--out", two, "--scheduler", "local:2", "--json")
+    assert done.returncode == 0, done.stderr
+    assert '"workers": 2' in done.stdout
+    got_attrs, got_array_attrs, got_arrays = contents(two)
+    want_attrs, want_array_attrs, want_arrays = contents(one)
+    assert {**got_attrs, "created": None} == {**want_attrs, "created": None}
+    assert got_array_attrs == want_array_attrs
+    assert sorted(got_arrays) == sorted(want_arrays)
+    for name, want in want_arrays.items():
+        assert got_arrays[name].dtype == want.dtype, name
+        np.testing.assert_array_equal(got_arrays[name], want, err_msg=name)
+    assert not Path(f"{two}.partial").exists()
+
+
+def test_bad_input_on_the_cluster_is_one_line_exit_2(tmp_path: Path) -> None:
+    bad = make_bad(tmp_path / "nan.hdf5", "nan")
+    out = tmp_path / "labels.zarr"
+    local = skip_annotate(bad, "--out", tmp_path / "local.zarr", "--workers", "1")
+    done = skip_annotate(bad, "--out", out, "--scheduler", "local:2")
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1, done.stderr
+    assert done.stderr == local.stderr
+    assert "episode demo_1" in done.stderr and "key actions" in done.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("scheduler", "message"),
+    [
+        ("tcp://127.0.0.1:1", "cannot connect"),
+        ("nonsense", "cannot connect"),
+        ("local:0", "worker count"),
+        ("local:two", "worker count"),
+    ],
+)
+def test_bad_scheduler_is_one_line_exit_2(
+    source: Path, tmp_path: Path, scheduler: str, message: str
+) -> None:
+    out = tmp_path / "labels.zarr"
+    done = skip_annotate(source, "--out", out, "--scheduler", scheduler)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1, done.stderr
+    assert done.stderr.startswith(f"skip-annotate: error: --scheduler {scheduler}: ")
+    assert message in done.stderr
+    assert not out.exists()
+    assert not Path(f"{out}.partial").exists()
+
+
+def test_scheduler_and_workers_exclude_each_other(source: Path, tmp_path: Path) -> None:
+    done = skip_annotate(
+        source, "--out", tmp_path / "l.zarr", "--scheduler", "local:2", "--workers", "2"
+    )
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1, done.stderr
+    assert "exclude each other" in done.stderr
