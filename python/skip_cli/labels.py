@@ -573,48 +573,7 @@ class LabelsWriter:
         self, name: str, labels: EpisodeArrays, keys: Mapping[str, str | None] | None = None
     ) -> None:
         """Add the next episode (in source order) and the selectors that gave its signals."""
-        key = np.asarray(labels.key, dtype=bool)
-        frames = len(key)
-        columns = (
-            ("key", key),
-            ("ratio", np.asarray(labels.ratio, dtype=np.float32)),
-            ("bend", np.asarray(labels.bend, dtype=np.float32)),
-            ("keyframe", np.asarray(labels.keyframe, dtype=bool)),
-            ("next_key_start", np.asarray(labels.next_key_start, dtype=np.int64)),
-            ("t_star", np.asarray(labels.t_star, dtype=np.int64)),
-        )
-        for col_name, values in columns:
-            if values.shape != (frames,):
-                raise OutputError(
-                    f"episode {name}: {col_name} has shape {values.shape}, expected ({frames},)"
-                )
-        for col_name, values in columns:
-            self._frames[col_name].add(values)
-        bounds = np.asarray(labels.segments, dtype=np.int64).reshape(-1, 2)
-        self.episodes += 1
-        self.frames += frames
-        self.segments += len(bounds)
-        self._names.add_one(name)
-        self._ends.add_one(self.frames)
-        self._thresholds.add_one(labels.threshold)
-        self._segment_ends.add_one(self.segments)
-        if len(bounds):
-            self._bounds.add(bounds)
-            # From the segments alone (SPEC section 4): the key frames are the segments'
-            # frames, and the frames that skip are those of each gap before a segment, each
-            # jumping to that segment's start, so a gap of n frames skips 1 + 2 + ... + n.
-            starts = bounds[:, 0]
-            lengths = bounds[:, 1] - starts + 1
-            gaps = starts - np.concatenate(([0], bounds[:-1, 1] + 1))
-            self._key_frames += int(lengths.sum())
-            self._segment_frames += int(lengths.sum())
-            self._horizon = max(self._horizon, int(lengths.max()))
-            self._skip_frames += int(gaps.sum())
-            self._skip_sum += int((gaps * (gaps + 1) // 2).sum())
-        for what, selector in (keys or {}).items():
-            used = self._keys.setdefault(what, [])
-            if selector is not None and selector not in used:
-                used.append(selector)
+        self.append_many([(name, labels, keys)])
 
     def append_many(
         self,
@@ -626,7 +585,7 @@ class LabelsWriter:
         bound_parts: list[np.ndarray[Any, Any]] = []
         lengths: list[int] = []
         counts: list[int] = []
-        for _name, labels, _keys in episodes:
+        for i, (name, labels, _keys) in enumerate(episodes):
             key = np.asarray(labels.key, dtype=bool)
             frames = len(key)
             columns = (
@@ -639,11 +598,11 @@ class LabelsWriter:
             )
             for col_name, values in columns:
                 if values.shape != (frames,):
-                    # The episode-by-episode path appends the good episodes before this one
-                    # and raises the same error.
-                    for args in episodes:
-                        self.append(*args)
-                    raise AssertionError("unreachable: append raised")  # pragma: no cover
+                    # The good episodes before this one are kept, as if appended one by one.
+                    self.append_many(episodes[:i])
+                    raise OutputError(
+                        f"episode {name}: {col_name} has shape {values.shape}, expected ({frames},)"
+                    )
                 frame_parts[col_name].append(values)
             bounds = np.asarray(labels.segments, dtype=np.int64).reshape(-1, 2)
             bound_parts.append(bounds)
