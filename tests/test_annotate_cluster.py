@@ -15,6 +15,7 @@ import pytest
 import zarr
 
 from fixtures.make_fixtures import make_bad, make_robomimic_many
+from skip_cli.labels import KILL_ENV
 from tests.conftest import REPO
 
 pytest.importorskip("distributed")
@@ -23,8 +24,11 @@ EPISODES = 96
 """16 batches of 6 episodes on 2 workers: more batches than are kept in flight."""
 
 
-def skip_annotate(*args: object) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
+def skip_annotate(*args: object, kill: str | None = None) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if k != KILL_ENV}
+    env["DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT"] = "2s"
+    if kill is not None:
+        env[KILL_ENV] = kill
     code = "from skip_cli.commands.annotate import main; main()"
     return subprocess.run(
         [sys.executable, "-c", code, *(str(a) for a in args), "--quiet"],
@@ -52,14 +56,15 @@ def source(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return make_robomimic_many(tmp_path_factory.mktemp("cluster") / "many.hdf5", EPISODES)
 
 
-def test_local_cluster_of_two_equals_one_worker(source: Path, tmp_path: Path) -> None:
-    one = tmp_path / "one.zarr"
-    done = skip_annotate(source, "--out", one, "--workers", "1")
+@pytest.fixture(scope="module")
+def one(source: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("one") / "one.zarr"
+    done = skip_annotate(source, "--out", out, "--workers", "1")
     assert done.returncode == 0, done.stderr
-    two = tmp_path / "two.zarr"
-    done = skip_annotate(source, "--out", two, "--scheduler", "local:2", "--json")
-    assert done.returncode == 0, done.stderr
-    assert '"workers": 2' in done.stdout
+    return out
+
+
+def assert_same_store(two: Path, one: Path) -> None:
     got_attrs, got_array_attrs, got_arrays = contents(two)
     want_attrs, want_array_attrs, want_arrays = contents(one)
     assert {**got_attrs, "created": None} == {**want_attrs, "created": None}
@@ -69,6 +74,24 @@ def test_local_cluster_of_two_equals_one_worker(source: Path, tmp_path: Path) ->
         assert got_arrays[name].dtype == want.dtype, name
         np.testing.assert_array_equal(got_arrays[name], want, err_msg=name)
     assert not Path(f"{two}.partial").exists()
+
+
+def test_local_cluster_of_two_equals_one_worker(source: Path, one: Path, tmp_path: Path) -> None:
+    two = tmp_path / "two.zarr"
+    done = skip_annotate(source, "--out", two, "--scheduler", "local:2", "--json")
+    assert done.returncode == 0, done.stderr
+    assert '"workers": 2' in done.stdout
+    assert_same_store(two, one)
+
+
+def test_killed_cluster_run_resumes_on_the_cluster(source: Path, one: Path, tmp_path: Path) -> None:
+    two = tmp_path / "two.zarr"
+    killed = skip_annotate(source, "--out", two, "--scheduler", "local:2", kill="2")
+    assert killed.returncode == -9, killed.stderr
+    assert not two.exists() and Path(f"{two}.partial").exists()
+    done = skip_annotate(source, "--out", two, "--scheduler", "local:2", "--resume")
+    assert done.returncode == 0, done.stderr
+    assert_same_store(two, one)
 
 
 def test_bad_input_on_the_cluster_is_one_line_exit_2(tmp_path: Path) -> None:
