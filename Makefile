@@ -3,7 +3,7 @@ PYTHON ?= python3
 PY_DIRS := python tests benchmarks fixtures examples
 # torch from PyPI is a multi-GB CUDA build: one exact version, installed before the extras.
 TORCH ?= torch==2.15.0
-EXTRAS ?= cli,lerobot,mcap,view,train,bench,dev
+EXTRAS ?= cli,lerobot,mcap,view,train,bench,cluster,dev
 
 .PHONY: help dev check lint-rust test-rust lint-python test-python bench
 
