@@ -385,7 +385,13 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
 
 def _check_out_of_source(source: str, out: Path) -> None:
     from skip_cli.exceptions import ParameterError
+    from skip_cli.sources.remote import is_url, local_path
 
+    if is_url(source):
+        local = local_path(source)
+        if local is None:
+            return  # another filesystem: the output, a local path, cannot lie inside it
+        source = local
     src = Path(source).resolve()
     dst = out.resolve()
     if dst == src or src in dst.parents:

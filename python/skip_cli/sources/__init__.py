@@ -13,7 +13,9 @@ import os
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+from skip_cli.sources import remote
 from skip_cli.sources.base import (
     EpisodeSignals,
     KeySelection,
@@ -22,6 +24,7 @@ from skip_cli.sources.base import (
     binary_like,
     natural_sorted,
 )
+from skip_cli.sources.remote import filesystem, is_url
 
 __all__ = [
     "EpisodeSignals",
@@ -92,6 +95,8 @@ register("hdf5", _hdf5)
 
 def detect(path: str | os.PathLike[str]) -> type[Source]:
     """The :class:`Source` class that reads ``path``; a :class:`SourceError` when none does."""
+    if is_url(path):
+        return _detect_url(str(path))
     p = Path(path)
     if not p.exists():
         raise SourceError("no such file or folder", file=str(path))
@@ -119,6 +124,30 @@ def detect(path: str | os.PathLike[str]) -> type[Source]:
     )
 
 
+def _detect_url(url: str) -> type[Source]:
+    """:func:`detect` for an fsspec URL (zarr stores and LeRobot folders)."""
+    fs, root = filesystem(url)
+    _check_url(fs, root, url)
+    for loader in _LOADERS.values():
+        cls = loader()
+        if cls.sniff_url(fs, root):
+            return cls
+    raise SourceError(
+        "unknown layout: through a URL this version reads a Diffusion Policy zarr store "
+        "(meta/episode_ends) or a LeRobot dataset (meta/info.json)",
+        file=url,
+    )
+
+
+def _check_url(fs: Any, root: str, url: str) -> None:
+    try:
+        found = fs.exists(root)
+    except OSError as e:
+        raise SourceError(f"cannot reach: {e}", file=url) from None
+    if not found:
+        raise SourceError("no such file or folder", file=url)
+
+
 def open_source(path: str | os.PathLike[str], format: str | None = None) -> Source:
     """Open ``path`` read-only, detecting its format unless ``format`` names one."""
     if format is None:
@@ -127,7 +156,9 @@ def open_source(path: str | os.PathLike[str], format: str | None = None) -> Sour
         raise SourceError(
             f"unknown source format {format!r} (known: {', '.join(_LOADERS)})", file=str(path)
         )
-    if not Path(path).exists():
+    if is_url(path):
+        _check_url(*filesystem(str(path)), str(path))
+    elif not Path(path).exists():
         raise SourceError("no such file or folder", file=str(path))
     return _LOADERS[format]()(path)
 
@@ -144,6 +175,11 @@ def folder_files(root: Path) -> list[tuple[str, int]]:
 
 def source_size(path: str | os.PathLike[str]) -> int:
     """Bytes of the file, or summed over a folder's files (SPEC section 5)."""
+    if is_url(path):
+        fs, root = filesystem(str(path))
+        if fs.isdir(root):
+            return sum(size for _, size in remote.folder_files(fs, root))
+        return int(fs.size(root))
     p = Path(path)
     if p.is_dir():
         return sum(size for _, size in folder_files(p))
@@ -154,13 +190,22 @@ def source_sha256(path: str | os.PathLike[str], stop: threading.Event | None = N
     """SHA-256 of the file's bytes; for a folder, of its sorted ``relative/path<TAB>size``
     lines, each ended by a newline (SPEC section 5). Setting ``stop`` abandons a long hash
     (the result is then meaningless)."""
-    p = Path(path)
     digest = hashlib.sha256()
-    if p.is_dir():
-        for rel, size in folder_files(p):
-            digest.update(f"{rel}\t{size}\n".encode())
-        return digest.hexdigest()
-    with p.open("rb") as f:
+    if is_url(path):
+        fs, root = filesystem(str(path))
+        if fs.isdir(root):
+            for rel, size in remote.folder_files(fs, root):
+                digest.update(f"{rel}\t{size}\n".encode())
+            return digest.hexdigest()
+        opened = fs.open(root, "rb")
+    else:
+        p = Path(path)
+        if p.is_dir():
+            for rel, size in folder_files(p):
+                digest.update(f"{rel}\t{size}\n".encode())
+            return digest.hexdigest()
+        opened = p.open("rb")
+    with opened as f:
         while block := f.read(1 << 22):
             if stop is not None and stop.is_set():
                 break

@@ -232,6 +232,12 @@ class Source(ABC):
     def sniff(cls, path: Path) -> bool:
         """True when ``path`` looks like this format (cheap: no full parse)."""
 
+    @classmethod
+    def sniff_url(cls, fs: Any, root: str) -> bool:
+        """:meth:`sniff` for ``root`` in the fsspec filesystem ``fs`` (a SOURCE given as a
+        URL); False unless the format reads through fsspec."""
+        return False
+
     @abstractmethod
     def episodes(self) -> list[str]:
         """Episode names in source order (SPEC section 5)."""

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from skip_cli.sources.base import Array, KeySelection, Source, SourceError
+from skip_cli.sources.remote import filesystem, is_url
 
 INFO = Path("meta") / "info.json"
 V2_EPISODES = Path("meta") / "episodes.jsonl"
@@ -63,10 +64,16 @@ class LeRobotSource(Source):
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         super().__init__(path)
-        self._root = Path(self.path)
+        self._fs: Any = None
+        """The fsspec filesystem of a SOURCE given as a URL; None for a local folder."""
+        if is_url(self.path):
+            self._fs, root = filesystem(self.path)
+            self._root = Path(root)
+        else:
+            self._root = Path(self.path)
         info_path = self._root / INFO
         try:
-            self._info: dict[str, Any] = json.loads(info_path.read_text())
+            self._info: dict[str, Any] = json.loads(self._read_text(info_path))
         except FileNotFoundError:
             raise SourceError("no meta/info.json: not a LeRobot dataset", file=self.path) from None
         except (OSError, ValueError) as e:
@@ -103,7 +110,7 @@ class LeRobotSource(Source):
     def _v2_episodes(self) -> list[Episode]:
         listing = self._root / V2_EPISODES
         try:
-            lines = listing.read_text().splitlines()
+            lines = self._read_text(listing).splitlines()
         except FileNotFoundError:
             raise SourceError("no meta/episodes.jsonl (LeRobot v2.x)", file=self.path) from None
         except OSError as e:
@@ -138,7 +145,7 @@ class LeRobotSource(Source):
         import pyarrow.parquet as pq
 
         folder = self._root / V3_EPISODES
-        files = sorted(folder.glob("chunk-*/file-*.parquet"))
+        files = self._glob(folder, "chunk-*/file-*.parquet")
         if not files:
             raise SourceError(
                 "no meta/episodes/chunk-*/file-*.parquet (LeRobot v3.0)", file=self.path
@@ -154,7 +161,7 @@ class LeRobotSource(Source):
         out = []
         for meta in files:
             try:
-                table = pq.read_table(meta, columns=columns)
+                table = pq.read_table(meta, columns=columns, **self._parquet())
             except (OSError, ValueError) as e:
                 if "No match for" in str(e) or "not in schema" in str(e).lower():
                     raise SourceError(
@@ -183,7 +190,7 @@ class LeRobotSource(Source):
 
     def _check_complete(self, episodes: list[Episode]) -> None:
         """Every listed episode's data file exists, and info.json agrees on the count."""
-        missing = sorted({e.file for e in episodes if not e.file.is_file()})
+        missing = sorted({e.file for e in episodes if not self._is_file(e.file)})
         if missing:
             have = len({e.file for e in episodes}) - len(missing)
             first = missing[0].relative_to(self._root).as_posix()
@@ -205,6 +212,30 @@ class LeRobotSource(Source):
     @classmethod
     def sniff(cls, path: Path) -> bool:
         return path.is_dir() and (path / INFO).is_file()
+
+    @classmethod
+    def sniff_url(cls, fs: Any, root: str) -> bool:
+        return bool(fs.isfile(f"{root}/{INFO.as_posix()}"))
+
+    # -- files, local or through fsspec ------------------------------------------------
+
+    def _read_text(self, path: Path) -> str:
+        if self._fs is None:
+            return path.read_text()
+        data: bytes = self._fs.cat_file(path.as_posix())
+        return data.decode()
+
+    def _is_file(self, path: Path) -> bool:
+        return path.is_file() if self._fs is None else bool(self._fs.isfile(path.as_posix()))
+
+    def _glob(self, folder: Path, pattern: str) -> list[Path]:
+        if self._fs is None:
+            return sorted(folder.glob(pattern))
+        return sorted(Path(p) for p in self._fs.glob(f"{folder.as_posix()}/{pattern}"))
+
+    def _parquet(self) -> dict[str, Any]:
+        """pyarrow's ``filesystem=`` for a URL (a local file needs none)."""
+        return {} if self._fs is None else {"filesystem": self._fs}
 
     # -- episodes ----------------------------------------------------------------------
 
@@ -241,7 +272,7 @@ class LeRobotSource(Source):
         if cached is None:
             self._tables.clear()
             try:
-                names = set(pq.read_schema(path).names)
+                names = set(pq.read_schema(path, **self._parquet()).names)
             except (OSError, ValueError) as e:
                 raise self.error(
                     f"cannot read as parquet (truncated or damaged?): {e}", episode=episode
@@ -255,7 +286,7 @@ class LeRobotSource(Source):
         if self._episodes[episode].start is not None:
             wanted.add("index")
         try:
-            table = pq.read_table(path, columns=sorted(wanted & names))
+            table = pq.read_table(path, columns=sorted(wanted & names), **self._parquet())
         except (OSError, ValueError) as e:
             raise self.error(
                 f"cannot read as parquet (truncated or damaged?): {e}", episode=episode

@@ -29,6 +29,7 @@ from skip_cli.sources.base import (
     _last_column,
     binary_like_many,
 )
+from skip_cli.sources.remote import is_url
 
 ENDS_KEY = "meta/episode_ends"
 BLOCK_BYTES = 8 << 20
@@ -69,7 +70,10 @@ class ZarrSource(Source):
 
         self._store: Any = None
         try:
-            if Path(self.path).is_file():
+            if is_url(self.path):
+                # zarr opens fsspec URLs itself (an FsspecStore), on every worker too.
+                self._root = zarr.open_group(self.path, mode="r")
+            elif Path(self.path).is_file():
                 self._store = zarr.storage.ZipStore(self.path, mode="r")
                 self._root = zarr.open_group(self._store, mode="r")
             else:
@@ -110,6 +114,11 @@ class ZarrSource(Source):
     @classmethod
     def sniff(cls, path: Path) -> bool:
         return _is_zarr_dir(path) if path.is_dir() else _is_zarr_zip(path)
+
+    @classmethod
+    def sniff_url(cls, fs: Any, root: str) -> bool:
+        ends = f"{root}/{ENDS_KEY}"
+        return bool(fs.isfile(f"{ends}/.zarray") or fs.isfile(f"{ends}/zarr.json"))
 
     def episodes(self) -> list[str]:
         return list(self._names)

@@ -1,0 +1,141 @@
+"""skip-annotate on fsspec URLs (issue 9): a ``file://`` URL of a zarr store and of a LeRobot
+folder is detected, listed, read, sized and hashed through fsspec, on the cluster path too
+(each worker opens the URL itself); the labels equal the local-path run's array by array,
+and attribute by attribute except ``created`` and ``source.path`` (the URL as given)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zarr
+
+from fixtures.make_fixtures import make_umi_v3
+from fixtures.make_fixtures_lerobot_mcap import make_arrays, make_lerobot_v21, make_lerobot_v30
+from skip_cli.labels import KILL_ENV
+from skip_cli.sources import open_source, source_sha256, source_size
+from tests.conftest import REPO
+
+
+def skip_annotate(*args: object) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if k != KILL_ENV}
+    code = "from skip_cli.commands.annotate import main; main()"
+    return subprocess.run(
+        [sys.executable, "-c", code, *(str(a) for a in args), "--quiet"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def contents(path: Path) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray[Any, Any]]]:
+    group = zarr.open_group(str(path), mode="r")
+    arrays = {}
+    array_attrs = {}
+    for name, node in group.members(max_depth=None):
+        if isinstance(node, zarr.Array):
+            arrays[name] = np.asarray(node[...])
+            array_attrs[name] = dict(node.attrs.asdict())
+    return dict(group.attrs.asdict()), array_attrs, arrays
+
+
+@pytest.fixture(scope="module")
+def sources(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = tmp_path_factory.mktemp("fsspec")
+    episodes = make_arrays()
+    return {
+        "zarr": make_umi_v3(out / "umi_v3.zarr", np.random.default_rng(7)),
+        "lerobot_v21": make_lerobot_v21(out / "lerobot_v21", episodes),
+        "lerobot_v30": make_lerobot_v30(out / "lerobot_v30", episodes),
+    }
+
+
+@pytest.fixture(scope="module")
+def local_runs(
+    sources: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, Path]:
+    out = tmp_path_factory.mktemp("local")
+    runs = {}
+    for name, path in sources.items():
+        runs[name] = out / f"{name}.zarr"
+        done = skip_annotate(path, "--out", runs[name], "--workers", "1")
+        assert done.returncode == 0, done.stderr
+    return runs
+
+
+def assert_same_labels(got: Path, want: Path, url: str) -> None:
+    got_attrs, got_array_attrs, got_arrays = contents(got)
+    want_attrs, want_array_attrs, want_arrays = contents(want)
+    assert got_attrs["source"]["path"] == url
+    for attrs in (got_attrs, want_attrs):
+        attrs["created"] = None
+        attrs["source"] = {**attrs["source"], "path": None}
+    assert got_attrs == want_attrs
+    assert got_array_attrs == want_array_attrs
+    assert sorted(got_arrays) == sorted(want_arrays)
+    for name, array in want_arrays.items():
+        assert got_arrays[name].dtype == array.dtype, name
+        np.testing.assert_array_equal(got_arrays[name], array, err_msg=name)
+
+
+@pytest.mark.parametrize("name", ["zarr", "lerobot_v21", "lerobot_v30"])
+def test_url_reads_as_the_local_path(sources: dict[str, Path], name: str) -> None:
+    path = sources[name]
+    url = path.resolve().as_uri()
+    assert source_size(url) == source_size(path)
+    assert source_sha256(url) == source_sha256(path)
+    with open_source(path) as local, open_source(url) as remote:
+        assert remote.format == local.format
+        assert remote.path == url
+        assert remote.episodes() == local.episodes()
+        for i in range(len(local.episodes())):
+            a, b = local.read(i), remote.read(i)
+            np.testing.assert_array_equal(b.actions, a.actions)
+            assert b.keys == a.keys
+
+
+@pytest.mark.parametrize("name", ["zarr", "lerobot_v30"])
+def test_url_annotates_as_the_local_path(
+    sources: dict[str, Path], local_runs: dict[str, Path], tmp_path: Path, name: str
+) -> None:
+    url = sources[name].resolve().as_uri()
+    out = tmp_path / "url.zarr"
+    done = skip_annotate(url, "--out", out, "--workers", "1")
+    assert done.returncode == 0, done.stderr
+    assert_same_labels(out, local_runs[name], url)
+
+
+@pytest.mark.parametrize("name", ["zarr", "lerobot_v21"])
+def test_url_on_a_local_cluster_annotates_as_the_local_path(
+    sources: dict[str, Path], local_runs: dict[str, Path], tmp_path: Path, name: str
+) -> None:
+    pytest.importorskip("distributed")
+    url = sources[name].resolve().as_uri()
+    out = tmp_path / "cluster.zarr"
+    done = skip_annotate(url, "--out", out, "--scheduler", "local:2", "--json")
+    assert done.returncode == 0, done.stderr
+    assert '"workers": 2' in done.stdout
+    assert_same_labels(out, local_runs[name], url)
+
+
+def test_missing_url_is_one_line_exit_2(tmp_path: Path) -> None:
+    url = (tmp_path / "absent.zarr").as_uri()
+    out = tmp_path / "labels.zarr"
+    done = skip_annotate(url, "--out", out)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == f"skip-annotate: error: {url}: no such file or folder\n"
+    assert not out.exists()
+
+
+def test_output_inside_a_file_url_source_is_refused(sources: dict[str, Path]) -> None:
+    url = sources["zarr"].resolve().as_uri()
+    done = skip_annotate(url, "--out", sources["zarr"] / "labels.zarr")
+    assert done.returncode == 2, done.stderr
+    assert "must not be the source or lie inside it" in done.stderr
