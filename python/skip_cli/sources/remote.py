@@ -22,10 +22,14 @@ def is_url(path: object) -> bool:
 
 def filesystem(url: str) -> tuple[Any, str]:
     """The fsspec filesystem of ``url`` and the path inside it (no trailing slash)."""
-    from fsspec.core import url_to_fs
-
     from skip_cli.sources.base import SourceError
 
+    try:
+        from fsspec.core import url_to_fs
+    except ImportError:
+        raise SourceError(
+            "a URL source needs fsspec: pip install fsspec (or 'skip-cli[cluster]')", file=url
+        ) from None
     try:
         fs, root = url_to_fs(url)
     except (ImportError, ValueError) as e:
