@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -35,3 +39,41 @@ def assert_exact(got: np.ndarray, want: np.ndarray, what: str) -> None:
     want = np.asarray(want)
     assert got.shape == want.shape, f"{what}: shape {got.shape} != {want.shape}"
     np.testing.assert_array_equal(got, want, err_msg=what)
+
+
+def run_annotate(
+    *args: object, kill: str | None = None, extra_env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    """``skip-annotate ARGS --quiet`` in a subprocess (so SIGKILL and worker pools are real),
+    with the writer's test kill hook set only where ``kill`` is given."""
+    from skip_cli.labels import KILL_ENV
+
+    env = {k: v for k, v in os.environ.items() if k != KILL_ENV}
+    env.update(extra_env or {})
+    if kill is not None:
+        env[KILL_ENV] = kill
+    code = "from skip_cli.commands.annotate import main; main()"
+    return subprocess.run(
+        [sys.executable, "-c", code, *(str(a) for a in args), "--quiet"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def store_contents(
+    path: Path,
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray[Any, Any]]]:
+    """A zarr store's group attributes, each array's attributes, and each array's values."""
+    import zarr
+
+    group = zarr.open_group(str(path), mode="r")
+    arrays = {}
+    array_attrs = {}
+    for name, node in group.members(max_depth=None):
+        if isinstance(node, zarr.Array):
+            arrays[name] = np.asarray(node[...])
+            array_attrs[name] = dict(node.attrs.asdict())
+    return dict(group.attrs.asdict()), array_attrs, arrays

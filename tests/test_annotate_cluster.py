@@ -4,19 +4,14 @@ errors on the workers and unreachable schedulers are one line and exit 2."""
 
 from __future__ import annotations
 
-import os
 import subprocess
-import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
-import zarr
 
 from fixtures.make_fixtures import make_bad, make_robomimic_many
-from skip_cli.labels import KILL_ENV
-from tests.conftest import REPO
+from tests.conftest import run_annotate, store_contents
 
 pytest.importorskip("distributed")
 
@@ -25,30 +20,12 @@ EPISODES = 96
 
 
 def skip_annotate(*args: object, kill: str | None = None) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if k != KILL_ENV}
-    env["DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT"] = "2s"
-    if kill is not None:
-        env[KILL_ENV] = kill
-    code = "from skip_cli.commands.annotate import main; main()"
-    return subprocess.run(
-        [sys.executable, "-c", code, *(str(a) for a in args), "--quiet"],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    return run_annotate(
+        *args, kill=kill, extra_env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
     )
 
 
-def contents(path: Path) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray[Any, Any]]]:
-    group = zarr.open_group(str(path), mode="r")
-    arrays = {}
-    array_attrs = {}
-    for name, node in group.members(max_depth=None):
-        if isinstance(node, zarr.Array):
-            arrays[name] = np.asarray(node[...])
-            array_attrs[name] = dict(node.attrs.asdict())
-    return dict(group.attrs.asdict()), array_attrs, arrays
+contents = store_contents
 
 
 @pytest.fixture(scope="module")

@@ -5,45 +5,18 @@ and attribute by attribute except ``created`` and ``source.path`` (the URL as gi
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
-import zarr
 
 from fixtures.make_fixtures import make_umi_v3
 from fixtures.make_fixtures_lerobot_mcap import make_arrays, make_lerobot_v21, make_lerobot_v30
-from skip_cli.labels import KILL_ENV
 from skip_cli.sources import open_source, source_sha256, source_size
-from tests.conftest import REPO
+from tests.conftest import run_annotate, store_contents
 
-
-def skip_annotate(*args: object) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if k != KILL_ENV}
-    code = "from skip_cli.commands.annotate import main; main()"
-    return subprocess.run(
-        [sys.executable, "-c", code, *(str(a) for a in args), "--quiet"],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-
-
-def contents(path: Path) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray[Any, Any]]]:
-    group = zarr.open_group(str(path), mode="r")
-    arrays = {}
-    array_attrs = {}
-    for name, node in group.members(max_depth=None):
-        if isinstance(node, zarr.Array):
-            arrays[name] = np.asarray(node[...])
-            array_attrs[name] = dict(node.attrs.asdict())
-    return dict(group.attrs.asdict()), array_attrs, arrays
+skip_annotate = run_annotate
+contents = store_contents
 
 
 @pytest.fixture(scope="module")

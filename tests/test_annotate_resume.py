@@ -6,10 +6,8 @@ first run's ``created``. Other parameters, another source or no partial run: exi
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +21,8 @@ from hypothesis import strategies as st
 import skip_cli
 from fixtures.make_fixtures import make_robomimic_many
 from skip_cli import labels
-from skip_cli.labels import KILL_ENV, MANIFEST
-from tests.conftest import REPO
+from skip_cli.labels import MANIFEST
+from tests.conftest import run_annotate, store_contents
 
 EPISODES = 640
 """Five batches of 128 episodes labeled in this process; over one frame chunk in all."""
@@ -33,28 +31,12 @@ EPISODES = 640
 def skip_annotate(
     *args: object, kill: str | None = None, workers: int = 1
 ) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if k != KILL_ENV}
-    if kill is not None:
-        env[KILL_ENV] = kill
-    code = "from skip_cli.commands.annotate import main; main()"
-    return subprocess.run(
-        [sys.executable, "-c", code, *(str(a) for a in args), "--quiet", "--workers", str(workers)],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    return run_annotate(*args, "--workers", workers, kill=kill)
 
 
 def contents(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray[Any, Any]]]:
-    group = zarr.open_group(str(path), mode="r")
-    arrays = {
-        name: np.asarray(node[...])
-        for name, node in group.members(max_depth=None)
-        if isinstance(node, zarr.Array)
-    }
-    return dict(group.attrs.asdict()), arrays
+    attrs, _, arrays = store_contents(path)
+    return attrs, arrays
 
 
 @pytest.fixture(scope="module")
