@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -114,6 +114,18 @@ def _params(
         "use_keyframes": bool(use_keyframes),
         "labeler": str(labeler),
     }
+
+
+def params_of(params: Mapping[str, Any]) -> _msk._Params:
+    """The core's parameter mapping from the keywords of :func:`annotate` (all of
+    :data:`KEYWORDS`)."""
+    return _params(*(params[k] for k in KEYWORDS))
+
+
+signal = _signal
+"""A C-contiguous f32/f64 (T, d) view of an array, copying only when it must."""
+optional = _optional
+""":data:`signal`, or None for None."""
 
 
 def _labels(t: _msk._Labels) -> EpisodeLabels:

@@ -11,6 +11,7 @@ __all__ = [
     "SkipError",
     "__version__",
     "annotate",
+    "annotate_block",
     "annotate_many",
     "bend_score",
     "high_ratio",
@@ -61,6 +62,27 @@ def annotate_many(
     params: _Params,
     external: list[_F64] | None = None,
 ) -> list[_Labels]: ...
+
+_Block = tuple[
+    npt.NDArray[np.float32],
+    npt.NDArray[np.float32],
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.int64],
+    _F64,
+]
+
+def annotate_block(
+    actions: npt.NDArray[Any],
+    positions: npt.NDArray[Any] | None,
+    gripper: npt.NDArray[Any] | None,
+    ends: npt.NDArray[np.int64],
+    params: _Params,
+    gripper_episodes: npt.NDArray[np.bool_] | None = None,
+) -> _Block: ...
 def high_ratio(actions: npt.NDArray[Any], window: int) -> _F64: ...
 def bend_score(positions: npt.NDArray[Any], window: int) -> _F64: ...
 def relabel_chunks(

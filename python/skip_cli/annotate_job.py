@@ -8,8 +8,15 @@ the core's Rayon threads on every core, batches of :data:`HERE_BATCH` episodes) 
 ``workers`` processes (``spawn`` start method, each worker opening the source itself and
 running one Rayon thread), with a bounded number of batches in flight so memory stays flat
 however long the dataset is. The single writer (:class:`skip_cli.labels.LabelsWriter`)
-consumes them in that order. A cluster backend reuses :class:`Job`, :class:`Task`,
-:func:`annotate_episode` and :func:`label_many` unchanged.
+consumes them in that order. A cluster backend reuses :class:`Job`, :class:`Task` and
+:func:`annotate_tasks` unchanged.
+
+Batches are read and labeled as one block where they can be (:func:`prepare_batch`,
+:func:`label_block`): the source hands over consecutive episodes end to end
+(:class:`~skip_cli.sources.base.SignalsBlock`), the core labels them in one call and returns
+one concatenated array per field (:class:`ResultBatch`), which the writer copies as it is;
+the labels equal :func:`annotate_episode` on each episode. Anything unusual (the external
+labeler, episodes of different layouts, an error to report) goes episode by episode.
 """
 
 from __future__ import annotations
@@ -21,13 +28,19 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 
 from skip_cli._core import KEYWORDS
 from skip_cli.exceptions import DataError, ParameterError, SkipError
-from skip_cli.sources.base import EpisodeSignals, KeySelection, Source, SourceError
+from skip_cli.sources.base import (
+    EpisodeSignals,
+    KeySelection,
+    SignalsBlock,
+    Source,
+    SourceError,
+)
 
 CORE_KEYWORDS = KEYWORDS
 """The keywords of :func:`skip_cli.annotate` that a job passes through."""
@@ -295,6 +308,179 @@ def label_many(source: Source, preps: Sequence[Prepared], job: Job) -> list[Epis
     return [_result(p, labels) for p, labels in zip(preps, many, strict=True)]
 
 
+@dataclass(frozen=True, eq=False)
+class ResultBatch(Sequence[EpisodeResult]):
+    """The labels of consecutive episodes concatenated, in the dtypes and layout of
+    labels.zarr (one array per field for the whole batch), as :func:`label_block` returns
+    them; a sequence of :class:`EpisodeResult` views for whoever wants them one by one."""
+
+    positions: list[int]
+    names: list[str]
+    ends: np.ndarray[Any, np.dtype[np.int64]]
+    """Cumulative frame ends within the batch."""
+    ratio: np.ndarray[Any, np.dtype[np.float32]]
+    bend: np.ndarray[Any, np.dtype[np.float32]]
+    keyframe: np.ndarray[Any, np.dtype[np.bool_]]
+    key: np.ndarray[Any, np.dtype[np.bool_]]
+    next_key_start: np.ndarray[Any, np.dtype[np.int64]]
+    t_star: np.ndarray[Any, np.dtype[np.int64]]
+    segments: np.ndarray[Any, np.dtype[np.int64]]
+    """(M, 2), episode-local, every episode's in order."""
+    segment_counts: np.ndarray[Any, np.dtype[np.int64]]
+    threshold: np.ndarray[Any, np.dtype[np.float64]]
+    keys: list[dict[str, str | None]]
+
+    @property
+    def frames(self) -> int:
+        return len(self.key)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __iter__(self) -> Iterator[EpisodeResult]:
+        s0 = 0
+        for i in range(len(self)):
+            yield self._one(i, s0)
+            s0 += int(self.segment_counts[i])
+
+    def _one(self, i: int, s0: int | None = None) -> EpisodeResult:
+        a = int(self.ends[i - 1]) if i > 0 else 0
+        b = int(self.ends[i])
+        if s0 is None:
+            s0 = int(self.segment_counts[:i].sum())
+        s1 = s0 + int(self.segment_counts[i])
+        return EpisodeResult(
+            position=self.positions[i],
+            name=self.names[i],
+            ratio=self.ratio[a:b],
+            bend=self.bend[a:b],
+            keyframe=self.keyframe[a:b],
+            key=self.key[a:b],
+            next_key_start=self.next_key_start[a:b],
+            t_star=self.t_star[a:b],
+            segments=self.segments[s0:s1],
+            threshold=float(self.threshold[i]),
+            keys=dict(self.keys[i]),
+        )
+
+    @overload
+    def __getitem__(self, i: int) -> EpisodeResult: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[EpisodeResult]: ...
+    def __getitem__(self, i: int | slice) -> EpisodeResult | list[EpisodeResult]:
+        if isinstance(i, slice):
+            return [self._one(j) for j in range(*i.indices(len(self)))]
+        i = int(i)
+        if i < 0:
+            i += len(self)
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        return self._one(i)
+
+
+def _block_signals(block: SignalsBlock, i: int) -> EpisodeSignals:
+    """Episode ``i`` of ``block`` as :meth:`Source.read` gives it."""
+    a = int(block.ends[i - 1]) if i > 0 else 0
+    b = int(block.ends[i])
+    mask = block.gripper_episodes
+    uses = block.gripper is not None and (mask is None or bool(mask[i]))
+    return EpisodeSignals(
+        name=block.names[i],
+        actions=block.actions[a:b],
+        positions=None if block.positions is None else block.positions[a:b],
+        gripper=block.gripper[a:b] if uses and block.gripper is not None else None,
+        keys=dict(block.keys[i]),
+    )
+
+
+@dataclass(frozen=True)
+class PreparedBlock:
+    """Consecutive episodes read as one block and ready for the core."""
+
+    tasks: Sequence[Task]
+    signals: SignalsBlock
+    spectrum: np.ndarray[Any, Any]
+
+
+def prepare_batch(
+    source: Source, tasks: Sequence[Task], job: Job, external: Any = None
+) -> list[Prepared] | PreparedBlock:
+    """Read consecutive tasks: as one block where the source and the labeler allow it,
+    else as :func:`prepare_many` does (the same signals and the same first error)."""
+    if not tasks or (job.external is not None and job.params.get("labeler") == "external"):
+        return prepare_many(source, tasks, job, external)
+    try:
+        block = source.read_block([t.position for t in tasks], job.selection)
+    except Exception:
+        # Episode by episode, the first error is exactly the one prepare() raises.
+        return [prepare(source, t, job, external) for t in tasks]
+    if block is None:
+        return prepare_many(source, tasks, job, external)
+    try:
+        spectrum = block.spectrum_actions(job.selection.dims)
+    except ValueError:
+        return prepare_many(source, tasks, job, external)
+    return PreparedBlock(tasks, block, spectrum)
+
+
+def label_block(source: Source, prep: PreparedBlock, job: Job) -> ResultBatch:
+    """Run the core once over a block (Rayon threads, no GIL) and keep its concatenated
+    outputs; an error is re-raised by labeling episode by episode, so that it names its
+    episode and key."""
+    from skip_cli import _core, _msk
+
+    block = prep.signals
+    params = _core.params_of(job.params)
+    mask = block.gripper_episodes
+    try:
+        out = _msk.annotate_block(
+            _core.signal("actions", prep.spectrum),
+            _core.optional("positions", block.positions),
+            _core.optional("gripper", block.gripper),
+            np.ascontiguousarray(block.ends, dtype=np.int64),
+            params,
+            None if mask is None else np.ascontiguousarray(mask, dtype=bool),
+        )
+    except DataError:
+        for i, task in enumerate(prep.tasks):
+            sig = _block_signals(block, i)
+            spectrum = sig.spectrum_actions(job.selection.dims)
+            label(source, Prepared(task, sig, spectrum, None), job)
+        raise
+    ratio, bend, keyframe, key, next_key_start, t_star, segments, counts, threshold = out
+    return ResultBatch(
+        positions=[t.position for t in prep.tasks],
+        names=list(block.names),
+        ends=np.asarray(block.ends, dtype=np.int64),
+        ratio=ratio,
+        bend=bend,
+        keyframe=keyframe,
+        key=key,
+        next_key_start=next_key_start,
+        t_star=t_star,
+        segments=segments,
+        segment_counts=counts,
+        threshold=threshold,
+        keys=block.keys,
+    )
+
+
+def label_batch(
+    source: Source, prep: list[Prepared] | PreparedBlock, job: Job
+) -> Sequence[EpisodeResult]:
+    """:func:`label_block` or :func:`label_many`, whichever ``prep`` needs."""
+    if isinstance(prep, PreparedBlock):
+        return label_block(source, prep, job)
+    return label_many(source, prep, job)
+
+
+def annotate_tasks(
+    source: Source, tasks: Sequence[Task], job: Job, external: Any = None
+) -> Sequence[EpisodeResult]:
+    """Read and label consecutive tasks: the batch work of every backend."""
+    return label_batch(source, prepare_batch(source, tasks, job, external), job)
+
+
 def annotate_episode(
     source: Source,
     task: Task | int,
@@ -331,11 +517,10 @@ def _init_worker(job: Job) -> None:
     _worker_external = None if job.external is None else job.external.open()
 
 
-def annotate_batch(tasks: Sequence[Task]) -> list[EpisodeResult]:
+def annotate_batch(tasks: Sequence[Task]) -> Sequence[EpisodeResult]:
     """Label consecutive episodes in a worker set up by the pool initializer."""
     assert _worker_job is not None and _worker_source is not None
-    src, job = _worker_source, _worker_job
-    return label_many(src, prepare_many(src, tasks, job, _worker_external), job)
+    return annotate_tasks(_worker_source, tasks, _worker_job, _worker_external)
 
 
 def default_workers() -> int:
@@ -374,7 +559,9 @@ class Results:
     """The ordered results of :func:`run`; iterate once (episode by episode, or batch by
     batch through :meth:`batches`), then (or on error) :meth:`close`."""
 
-    def __init__(self, it: Iterator[list[EpisodeResult]], pool: ProcessPoolExecutor | None) -> None:
+    def __init__(
+        self, it: Iterator[Sequence[EpisodeResult]], pool: ProcessPoolExecutor | None
+    ) -> None:
         self._it = it
         self._pool = pool
 
@@ -382,7 +569,7 @@ class Results:
         for batch in self._it:
             yield from batch
 
-    def batches(self) -> Iterator[list[EpisodeResult]]:
+    def batches(self) -> Iterator[Sequence[EpisodeResult]]:
         """The results in consecutive batches, in order (the batches the core labeled)."""
         return self._it
 
@@ -430,7 +617,7 @@ def run(
         initializer=_init_worker,
         initargs=(job,),
     )
-    pending: deque[Future[list[EpisodeResult]]] = deque()
+    pending: deque[Future[Sequence[EpisodeResult]]] = deque()
     queue = iter(batches)
     for batch in queue:
         pending.append(pool.submit(annotate_batch, batch))
@@ -441,9 +628,9 @@ def run(
 
 def _drain(
     pool: ProcessPoolExecutor,
-    pending: deque[Future[list[EpisodeResult]]],
+    pending: deque[Future[Sequence[EpisodeResult]]],
     queue: Iterator[Sequence[Task]],
-) -> Iterator[list[EpisodeResult]]:
+) -> Iterator[Sequence[EpisodeResult]]:
     try:
         while pending:
             try:
@@ -468,7 +655,7 @@ HERE_BATCH = 128
 
 def _run_here(
     job: Job, tasks: Sequence[Task], source: Source | None
-) -> Iterator[list[EpisodeResult]]:
+) -> Iterator[Sequence[EpisodeResult]]:
     """Read on this thread while a second thread runs the core (which drops the GIL and uses
     every core through Rayon) on the previous batch."""
     from concurrent.futures import ThreadPoolExecutor
@@ -478,18 +665,18 @@ def _run_here(
     own = source is None
     src = open_source(job.source, format=job.format) if source is None else source
     opened = None if job.external is None else job.external.open()
-    pending: deque[Future[list[EpisodeResult]]] = deque()
+    pending: deque[Future[Sequence[EpisodeResult]]] = deque()
     core = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msk-core")
     try:
         for i in range(0, len(tasks), HERE_BATCH):
             try:
-                preps = prepare_many(src, tasks[i : i + HERE_BATCH], job, opened)
+                preps = prepare_batch(src, tasks[i : i + HERE_BATCH], job, opened)
             except BaseException:
                 # An earlier batch's error comes first (episodes are reported in order).
                 while pending:
                     pending.popleft().result()
                 raise
-            pending.append(core.submit(label_many, src, preps, job))
+            pending.append(core.submit(label_batch, src, preps, job))
             while len(pending) > 1:
                 yield pending.popleft().result()
         while pending:

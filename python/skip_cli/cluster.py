@@ -3,9 +3,8 @@
 The command's metadata pass fixes the episodes, their order and their offsets (the
 :class:`~skip_cli.annotate_job.Task` list); this module sends consecutive batches of tasks
 to the cluster, where each worker opens the source itself from its path and format (cached
-per worker thread, never a pickled handle) and runs the same pure per-episode function as
-the process pool (:func:`~skip_cli.annotate_job.prepare_many` then
-:func:`~skip_cli.annotate_job.label_many`). The arrays come back and are yielded in task
+per worker thread, never a pickled handle) and runs the same batch work as the process pool
+(:func:`~skip_cli.annotate_job.annotate_tasks`). The arrays come back and are yielded in task
 order, so the command's single writer writes a store identical to a ``--workers 1`` run.
 
 ``--scheduler local:N`` starts a ``LocalCluster`` of N single-threaded worker processes
@@ -27,9 +26,8 @@ from skip_cli.annotate_job import (
     Task,
     WorkerError,
     batch_size,
-    label_many,
-    prepare_many,
 )
+from skip_cli.annotate_job import annotate_tasks as _annotate_tasks
 from skip_cli.exceptions import ParameterError, SkipError
 
 LOCAL = "local:"
@@ -59,10 +57,10 @@ def _open(job: Job) -> tuple[Any, Any]:
     return cache[key]
 
 
-def annotate_tasks(job: Job, tasks: Sequence[Task]) -> list[EpisodeResult]:
+def annotate_tasks(job: Job, tasks: Sequence[Task]) -> Sequence[EpisodeResult]:
     """Label consecutive episodes on a cluster worker (the process pool's batch work)."""
     src, ext = _open(job)
-    return label_many(src, prepare_many(src, tasks, job, ext), job)
+    return _annotate_tasks(src, tasks, job, ext)
 
 
 # -- on the client -----------------------------------------------------------------------
@@ -97,7 +95,7 @@ class ClusterResults:
         self._job = job
         self._it = self._drain()
 
-    def _drain(self) -> Generator[list[EpisodeResult], None, None]:
+    def _drain(self) -> Generator[Sequence[EpisodeResult], None, None]:
         from distributed import KilledWorker
 
         client, job = self._client, self._job
@@ -129,7 +127,7 @@ class ClusterResults:
         for batch in self._it:
             yield from batch
 
-    def batches(self) -> Iterator[list[EpisodeResult]]:
+    def batches(self) -> Iterator[Sequence[EpisodeResult]]:
         return self._it
 
     def close(self) -> None:

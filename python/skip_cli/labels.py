@@ -610,22 +610,78 @@ class LabelsWriter:
             counts.append(len(bounds))
         if not episodes:
             return
-        total = sum(lengths)
-        for col_name, parts in frame_parts.items():
+        self._append(
+            names=[name for name, _, _ in episodes],
+            columns=frame_parts,
+            lengths=np.asarray(lengths, dtype=np.int64),
+            bound_parts=bound_parts,
+            counts=np.asarray(counts, dtype=np.int64),
+            thresholds=np.asarray([labels.threshold for _, labels, _ in episodes]),
+            keys=[keys for _, _, keys in episodes],
+        )
+
+    def append_results(self, batch: Sequence[Any]) -> None:
+        """Append a batch of results in order: a
+        :class:`~skip_cli.annotate_job.ResultBatch` (its concatenated arrays copied as they
+        are), or a sequence of per-episode results with ``name`` and ``keys``."""
+        if getattr(batch, "segment_counts", None) is None:
+            self.append_many([(r.name, r, r.keys) for r in batch])
+            return
+        whole: Any = batch
+        n = len(whole)
+        if not n:
+            return
+        ends = np.asarray(whole.ends, dtype=np.int64)
+        frames = int(ends[-1])
+        columns: dict[str, list[np.ndarray[Any, Any]]] = {}
+        for col_name, dtype in FRAME_ARRAYS.items():
+            values = np.asarray(getattr(batch, col_name), dtype=dtype)
+            if values.shape != (frames,):
+                raise OutputError(
+                    f"a batch of {n} episodes from {whole.names[0]}: {col_name} has shape "
+                    f"{values.shape}, expected ({frames},)"
+                )
+            columns[col_name] = [values]
+        counts = np.asarray(whole.segment_counts, dtype=np.int64)
+        self._append(
+            names=list(whole.names),
+            columns=columns,
+            lengths=np.diff(ends, prepend=0),
+            bound_parts=[np.asarray(whole.segments, dtype=np.int64).reshape(-1, 2)],
+            counts=counts,
+            thresholds=np.asarray(whole.threshold, dtype=np.float64),
+            keys=whole.keys,
+        )
+
+    def _append(
+        self,
+        *,
+        names: list[str],
+        columns: Mapping[str, list[np.ndarray[Any, Any]]],
+        lengths: np.ndarray[Any, np.dtype[np.int64]],
+        bound_parts: list[np.ndarray[Any, Any]],
+        counts: np.ndarray[Any, np.dtype[np.int64]],
+        thresholds: np.ndarray[Any, Any],
+        keys: Sequence[Mapping[str, str | None] | None],
+    ) -> None:
+        """Add consecutive episodes: per-frame columns (as parts, in order), frame counts,
+        segment bounds (as parts) and counts, thresholds and the selectors per episode."""
+        total = int(lengths.sum())
+        for col_name, parts in columns.items():
             self._frames[col_name].add_many(parts, total)
-        n = len(episodes)
-        ends = self.frames + np.cumsum(np.asarray(lengths, dtype=np.int64))
-        segment_ends = self.segments + np.cumsum(np.asarray(counts, dtype=np.int64))
+        n = len(names)
+        ends = self.frames + np.cumsum(lengths)
+        segment_ends = self.segments + np.cumsum(counts)
         self.episodes += n
         self.frames = int(ends[-1])
         self.segments = int(segment_ends[-1])
-        names = np.empty(n, dtype=object)
-        names[:] = [name for name, _, _ in episodes]
-        self._names.add(names)
+        name_array = np.empty(n, dtype=object)
+        name_array[:] = names
+        self._names.add(name_array)
         self._ends.add(ends)
-        self._thresholds.add(np.asarray([labels.threshold for _, labels, _ in episodes]))
+        self._thresholds.add(thresholds)
         self._segment_ends.add(segment_ends)
-        segments = sum(counts)
+        segments = int(counts.sum())
         if segments:
             bounds = np.concatenate(bound_parts) if len(bound_parts) > 1 else bound_parts[0]
             self._bounds.add(bounds)
@@ -636,8 +692,8 @@ class LabelsWriter:
             previous = np.empty_like(starts)
             previous[0] = 0
             previous[1:] = bounds[:-1, 1] + 1
-            firsts = np.cumsum(np.asarray(counts, dtype=np.int64)) - np.asarray(counts)
-            previous[firsts[np.asarray(counts) > 0]] = 0
+            firsts = np.cumsum(counts) - counts
+            previous[firsts[counts > 0]] = 0
             gaps = starts - previous
             key_frames = int(seg_lengths.sum())
             self._key_frames += key_frames
@@ -646,11 +702,11 @@ class LabelsWriter:
             self._skip_frames += int(gaps.sum())
             self._skip_sum += int((gaps * (gaps + 1) // 2).sum())
         last: Mapping[str, str | None] | None = None
-        for _, _, keys in episodes:
-            if keys is None or keys is last or keys == last:
+        for k in keys:
+            if k is None or k is last or k == last:
                 continue
-            last = keys
-            for what, selector in keys.items():
+            last = k
+            for what, selector in k.items():
                 used = self._keys.setdefault(what, [])
                 if selector is not None and selector not in used:
                     used.append(selector)

@@ -63,6 +63,18 @@ pub enum MskError {
     /// The per-episode masks of `annotate_many` do not match the episodes.
     #[error("external holds {got} masks for {expected} episodes")]
     ExternalCount { got: usize, expected: usize },
+    /// Episode ends of a block that do not cut its frames into consecutive episodes.
+    #[error(
+        "episode ends must be non-decreasing and end at the block's {frames} frames, got {detail}"
+    )]
+    BlockEnds { frames: usize, detail: String },
+    /// A per-episode vector of a block with another length than its episodes.
+    #[error("{name} has {got} entries for {expected} episodes")]
+    BlockCount {
+        name: &'static str,
+        got: usize,
+        expected: usize,
+    },
     /// An error inside one episode of a batch.
     #[error("episode {index}: {error}")]
     InEpisode { index: usize, error: Box<MskError> },

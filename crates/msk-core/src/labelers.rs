@@ -279,3 +279,192 @@ pub fn bend(positions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
     bend_score(positions, window, &mut out, &mut Scratch::default());
     Ok(out)
 }
+
+/// Consecutive episodes stored end to end, as a ReplayBuffer (or a batch read as one block)
+/// holds them: episode `e` spans frames `[ends[e-1], ends[e])` of every signal.
+#[derive(Debug, Clone, Copy)]
+pub struct Block<'a> {
+    /// `a` of every episode, (N, d).
+    pub actions: Signal<'a>,
+    /// `p` of every episode, (N, m), if any.
+    pub positions: Option<Signal<'a>>,
+    /// `g` of every episode, (N, k), if any.
+    pub gripper: Option<Signal<'a>>,
+    /// Per episode, whether `gripper` is that episode's `g` (None: every episode's).
+    pub gripper_episodes: Option<&'a [bool]>,
+    /// Cumulative frame ends, one per episode; the last is N.
+    pub ends: &'a [usize],
+}
+
+/// The labels of a [`Block`], concatenated as the labels store holds them (SPEC section 5):
+/// per-frame vectors of N entries, in the store's dtypes.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct BlockLabels {
+    /// r, as f32.
+    pub ratio: Vec<f32>,
+    /// b, as f32.
+    pub bend: Vec<f32>,
+    pub keyframe: Vec<bool>,
+    pub key: Vec<bool>,
+    /// Episode-local.
+    pub next_key_start: Vec<i64>,
+    /// Episode-local.
+    pub t_star: Vec<i64>,
+    /// Every episode's segments, in order (episode-local).
+    pub segments: Vec<[i64; 2]>,
+    /// Segments per episode.
+    pub segment_counts: Vec<i64>,
+    /// tau per episode (NaN where the labeler has none).
+    pub threshold: Vec<f64>,
+}
+
+impl Block<'_> {
+    fn check(&self) -> Result<()> {
+        let frames = self.actions.rows();
+        let bad = |detail: String| Err(MskError::BlockEnds { frames, detail });
+        let mut last = 0;
+        for &end in self.ends {
+            if end < last {
+                return bad(format!("{end} after {last}"));
+            }
+            last = end;
+        }
+        if last != frames {
+            return bad(format!("a last end of {last}"));
+        }
+        if let Some(mask) = self.gripper_episodes {
+            if mask.len() != self.ends.len() {
+                return Err(MskError::BlockCount {
+                    name: "gripper_episodes",
+                    got: mask.len(),
+                    expected: self.ends.len(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Episode `e` as the per-episode pipeline takes it.
+    fn episode(&self, e: usize, lo: usize, hi: usize) -> Episode<'_> {
+        let uses_gripper = self
+            .gripper_episodes
+            .is_none_or(|m| m.get(e).copied().unwrap_or(false));
+        Episode {
+            actions: self.actions.slice_rows(lo, hi),
+            positions: self.positions.map(|p| p.slice_rows(lo, hi)),
+            gripper: self
+                .gripper
+                .filter(|_| uses_gripper)
+                .map(|g| g.slice_rows(lo, hi)),
+            external: None,
+        }
+    }
+}
+
+/// One episode's share of the block's per-frame outputs.
+struct Part<'o> {
+    index: usize,
+    lo: usize,
+    ratio: &'o mut [f32],
+    bend: &'o mut [f32],
+    keyframe: &'o mut [bool],
+    key: &'o mut [bool],
+    next_key_start: &'o mut [i64],
+    t_star: &'o mut [i64],
+}
+
+/// Labels every episode of a block on all of Rayon's threads (the labels of
+/// [`annotate`] on each episode, concatenated). The first failing episode (in order) is
+/// reported with its index.
+pub fn annotate_block(block: &Block<'_>, params: &Params) -> Result<BlockLabels> {
+    params.validate()?;
+    if params.labeler == Labeler::External {
+        return Err(MskError::ExternalMissing);
+    }
+    if let Some(p) = &block.positions {
+        check_rows("positions", p, block.actions.rows())?;
+    }
+    if let Some(g) = &block.gripper {
+        check_rows("gripper", g, block.actions.rows())?;
+    }
+    block.check()?;
+    let n = block.actions.rows();
+    let mut out = BlockLabels {
+        ratio: vec![0.0; n],
+        bend: vec![0.0; n],
+        keyframe: vec![false; n],
+        key: vec![false; n],
+        next_key_start: vec![0; n],
+        t_star: vec![0; n],
+        ..BlockLabels::default()
+    };
+    let mut parts = Vec::with_capacity(block.ends.len());
+    {
+        let mut ratio = &mut out.ratio[..];
+        let mut bend = &mut out.bend[..];
+        let mut keyframe = &mut out.keyframe[..];
+        let mut key = &mut out.key[..];
+        let mut next = &mut out.next_key_start[..];
+        let mut star = &mut out.t_star[..];
+        let mut lo = 0;
+        for (index, &hi) in block.ends.iter().enumerate() {
+            let len = hi - lo;
+            let (r, rest) = std::mem::take(&mut ratio).split_at_mut(len);
+            ratio = rest;
+            let (b, rest) = std::mem::take(&mut bend).split_at_mut(len);
+            bend = rest;
+            let (kf, rest) = std::mem::take(&mut keyframe).split_at_mut(len);
+            keyframe = rest;
+            let (k, rest) = std::mem::take(&mut key).split_at_mut(len);
+            key = rest;
+            let (ns, rest) = std::mem::take(&mut next).split_at_mut(len);
+            next = rest;
+            let (ts, rest) = std::mem::take(&mut star).split_at_mut(len);
+            star = rest;
+            parts.push(Part {
+                index,
+                lo,
+                ratio: r,
+                bend: b,
+                keyframe: kf,
+                key: k,
+                next_key_start: ns,
+                t_star: ts,
+            });
+            lo = hi;
+        }
+    }
+    let results: Vec<Result<(Vec<[i64; 2]>, f64)>> = parts
+        .into_par_iter()
+        .map_init(
+            || Workspace::new(params.window),
+            |ws, part| {
+                let hi = part.lo + part.key.len();
+                let labels = ws.annotate(&block.episode(part.index, part.lo, hi), params)?;
+                for (o, &v) in part.ratio.iter_mut().zip(&labels.ratio) {
+                    *o = v as f32;
+                }
+                for (o, &v) in part.bend.iter_mut().zip(&labels.bend) {
+                    *o = v as f32;
+                }
+                part.keyframe.copy_from_slice(&labels.keyframe);
+                part.key.copy_from_slice(&labels.key);
+                part.next_key_start.copy_from_slice(&labels.next_key_start);
+                part.t_star.copy_from_slice(&labels.t_star);
+                Ok((labels.segments, labels.threshold))
+            },
+        )
+        .collect();
+    out.segment_counts.reserve(results.len());
+    out.threshold.reserve(results.len());
+    for (index, r) in results.into_iter().enumerate() {
+        let (segments, threshold) = r.map_err(|error| MskError::InEpisode {
+            index,
+            error: Box::new(error),
+        })?;
+        out.segment_counts.push(segments.len() as i64);
+        out.segments.extend_from_slice(&segments);
+        out.threshold.push(threshold);
+    }
+    Ok(out)
+}

@@ -25,7 +25,10 @@ mod simd;
 pub mod stats;
 
 pub use error::{MskError, Result};
-pub use labelers::{annotate, annotate_many, bend, high_ratio, Episode, EpisodeLabels, Workspace};
+pub use labelers::{
+    annotate, annotate_block, annotate_many, bend, high_ratio, Block, BlockLabels, Episode,
+    EpisodeLabels, Workspace,
+};
 pub use params::{Labeler, Params};
 pub use relabel::{relabel_chunks, Chunks};
 pub use signal::{Data, Signal};

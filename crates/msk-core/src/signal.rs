@@ -118,6 +118,23 @@ impl<'a> Signal<'a> {
         out
     }
 
+    /// Frames `[lo, hi)` as a signal of their own (clamped to the signal's frames).
+    #[must_use]
+    pub fn slice_rows(&self, lo: usize, hi: usize) -> Signal<'a> {
+        let hi = hi.min(self.rows);
+        let lo = lo.min(hi);
+        let (a, b) = (lo * self.cols, hi * self.cols);
+        let data = match self.data {
+            Data::F32(x) => Data::F32(&x[a..b]),
+            Data::F64(x) => Data::F64(&x[a..b]),
+        };
+        Signal {
+            data,
+            rows: hi - lo,
+            cols: self.cols,
+        }
+    }
+
     /// Value at (frame, column) as f64; the caller keeps both in range.
     pub fn get(&self, t: usize, c: usize) -> f64 {
         let i = t * self.cols + c;

@@ -248,6 +248,85 @@ fn annotate_many<'py>(
     labels.into_iter().map(|l| labels_to_py(py, l)).collect()
 }
 
+type BlockTuple<'py> = (
+    Bound<'py, PyArray1<f32>>,
+    Bound<'py, PyArray1<f32>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray2<i64>>,
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray1<f64>>,
+);
+
+/// Labels consecutive episodes stored end to end (episode e spans rows
+/// `[ends[e-1], ends[e])` of every signal) on all cores; returns the concatenated (ratio f32,
+/// bend f32, keyframe, key, next_key_start, t_star), the segments (M, 2), the segment counts
+/// and the thresholds per episode. `gripper_episodes` marks the episodes whose `g` is
+/// `gripper` (all when None).
+#[pyfunction]
+#[pyo3(signature = (actions, positions, gripper, ends, params, gripper_episodes=None))]
+fn annotate_block<'py>(
+    py: Python<'py>,
+    actions: &Bound<'py, PyAny>,
+    positions: Option<&Bound<'py, PyAny>>,
+    gripper: Option<&Bound<'py, PyAny>>,
+    ends: PyReadonlyArray1<'py, i64>,
+    params: RawParams,
+    gripper_episodes: Option<PyReadonlyArray1<'py, bool>>,
+) -> PyResult<BlockTuple<'py>> {
+    let params = params.resolve()?;
+    let a = Array::extract("actions", actions)?;
+    let p = optional("positions", positions)?;
+    let g = optional("gripper", gripper)?;
+    let actions = a.signal("actions")?;
+    let ends = ends
+        .as_slice()?
+        .iter()
+        .map(|&e| usize::try_from(e))
+        .collect::<Result<Vec<usize>, _>>()
+        .map_err(|_| {
+            PyMskError(MskError::BlockEnds {
+                frames: actions.rows(),
+                detail: "a negative end".to_owned(),
+            })
+        })?;
+    let mask = gripper_episodes
+        .as_ref()
+        .map(PyReadonlyArray1::as_slice)
+        .transpose()?;
+    let block = msk_core::Block {
+        actions,
+        positions: p.as_ref().map(|x| x.signal("positions")).transpose()?,
+        gripper: g.as_ref().map(|x| x.signal("gripper")).transpose()?,
+        gripper_episodes: mask,
+        ends: &ends,
+    };
+    let l = py
+        .detach(|| msk_core::annotate_block(&block, &params))
+        .map_err(PyMskError)?;
+    let m = l.segments.len();
+    let segments = l
+        .segments
+        .into_iter()
+        .flatten()
+        .collect::<Vec<i64>>()
+        .into_pyarray(py)
+        .reshape([m, 2])?;
+    Ok((
+        l.ratio.into_pyarray(py),
+        l.bend.into_pyarray(py),
+        l.keyframe.into_pyarray(py),
+        l.key.into_pyarray(py),
+        l.next_key_start.into_pyarray(py),
+        l.t_star.into_pyarray(py),
+        segments,
+        l.segment_counts.into_pyarray(py),
+        l.threshold.into_pyarray(py),
+    ))
+}
+
 /// The high-frequency ratio r of every frame (SPEC section 2, step 4).
 #[pyfunction]
 #[pyo3(signature = (actions, window))]
@@ -314,6 +393,7 @@ fn _msk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(annotate, m)?)?;
     m.add_function(wrap_pyfunction!(annotate_many, m)?)?;
+    m.add_function(wrap_pyfunction!(annotate_block, m)?)?;
     m.add_function(wrap_pyfunction!(high_ratio, m)?)?;
     m.add_function(wrap_pyfunction!(bend_score, m)?)?;
     m.add_function(wrap_pyfunction!(relabel_chunks, m)?)?;

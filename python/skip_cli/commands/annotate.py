@@ -32,7 +32,7 @@ from skip_cli.options import (
 )
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Iterable
+    from collections.abc import Callable, Iterable, Sequence
 
     from skip_cli.annotate_job import EpisodeResult, Job, Task
     from skip_cli.labels import LabelsWriter
@@ -453,7 +453,7 @@ def _import_zarr() -> None:
 
 
 def _consume(
-    batches: Iterable[list[EpisodeResult]],
+    batches: Iterable[Sequence[EpisodeResult]],
     open_writer: Callable[[], LabelsWriter],
     *,
     total: int,
@@ -467,7 +467,7 @@ def _consume(
         for batch in batches:
             if writer is None:
                 writer = open_writer()
-            writer.append_many([(r.name, r, r.keys) for r in batch])
+            writer.append_results(batch)
             if after_batch is not None:
                 after_batch(writer)
         return
@@ -494,7 +494,7 @@ def _consume(
         for batch in batches:
             if writer is None:
                 writer = open_writer()
-            writer.append_many([(r.name, r, r.keys) for r in batch])
+            writer.append_results(batch)
             if after_batch is not None:
                 after_batch(writer)
             bar.advance(tid, len(batch))

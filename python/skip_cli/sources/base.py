@@ -154,6 +154,79 @@ class EpisodeSignals:
         return self.actions[:, cols]
 
 
+@dataclass(frozen=True)
+class SignalsBlock:
+    """Consecutive episodes' signals end to end, as a ReplayBuffer stores them: episode
+    ``e`` spans rows ``[ends[e-1], ends[e])`` of each array. The same signals as
+    :class:`EpisodeSignals` episode by episode, without a Python object per episode."""
+
+    names: list[str]
+    actions: Array
+    """(N, d): every column the actions selector took."""
+    positions: Array | None
+    gripper: Array | None
+    """(N, k), or None where no episode has a gripper signal."""
+    gripper_episodes: Array | None
+    """Bool (E,): the episodes whose gripper signal is ``gripper`` (None: all of them)."""
+    ends: Array
+    """Int64 (E,): cumulative frame ends within the block."""
+    keys: list[dict[str, str | None]]
+    """Per episode, the selectors that gave its signals (shared dicts)."""
+
+    def spectrum_actions(self, dims: Columns | None) -> Array:
+        """The action columns used for the spectrum (``--dims``), as (N, k)."""
+        if dims is None:
+            return self.actions
+        return self.actions[:, dims.resolve(self.actions.shape[1])]
+
+    @staticmethod
+    def of(signals: Sequence[EpisodeSignals]) -> SignalsBlock | None:
+        """The block of ``signals`` (copied end to end), or None where the episodes do not
+        share one layout (action or position widths, gripper widths) or there are none."""
+        if not signals:
+            return None
+        first = signals[0]
+        width = first.actions.shape[1]
+        has_p = first.positions is not None
+        p_width = None if first.positions is None else first.positions.shape[1]
+        g_widths = {s.gripper.shape[1] for s in signals if s.gripper is not None}
+        if len(g_widths) > 1:
+            return None
+        for s in signals:
+            if s.actions.shape[1] != width or (s.positions is not None) != has_p:
+                return None
+            if s.positions is not None and s.positions.shape[1] != p_width:
+                return None
+        lengths = np.fromiter((s.frames for s in signals), dtype=np.int64, count=len(signals))
+        gripper = None
+        mask = None
+        if g_widths:
+            present = np.fromiter(
+                (s.gripper is not None for s in signals), dtype=bool, count=len(signals)
+            )
+            (k,) = g_widths
+            parts = [
+                s.gripper if s.gripper is not None else np.zeros((s.frames, k)) for s in signals
+            ]
+            gripper = np.concatenate(parts)
+            mask = None if present.all() else present
+
+        def joined(parts: list[Array]) -> Array:
+            return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+        return SignalsBlock(
+            names=[s.name for s in signals],
+            actions=joined([s.actions for s in signals]),
+            positions=None
+            if not has_p
+            else joined([s.positions for s in signals if s.positions is not None]),
+            gripper=gripper,
+            gripper_episodes=mask,
+            ends=np.cumsum(lengths),
+            keys=[s.keys for s in signals],
+        )
+
+
 def binary_like(column: Array) -> bool:
     """SPEC section 1: range above 1e-6 and >= 95% of values within 5% of it from an end."""
     col = np.asarray(column, dtype=np.float64).reshape(-1)
@@ -353,6 +426,15 @@ class Source(ABC):
         :meth:`read` raises). A format may override it with a faster batched read that gives
         the same signals and errors."""
         return [self.read(episode, selection) for episode in episodes]
+
+    def read_block(
+        self, episodes: Sequence[int], selection: KeySelection | None = None
+    ) -> SignalsBlock | None:
+        """The signals of consecutive ``episodes`` as one :class:`SignalsBlock` (the same
+        signals and the same first error as :meth:`read_many`), or None where they do not
+        share one layout. A format that stores episodes end to end reads the block
+        directly."""
+        return SignalsBlock.of(self.read_many(episodes, selection))
 
     def frames(self, episode: int, selection: KeySelection | None = None) -> int:
         """The episode's frame count (a format may answer from metadata alone)."""

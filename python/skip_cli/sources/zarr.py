@@ -24,6 +24,7 @@ from skip_cli.sources.base import (
     Array,
     EpisodeSignals,
     KeySelection,
+    SignalsBlock,
     Source,
     SourceError,
     _last_column,
@@ -200,9 +201,42 @@ class ZarrSource(Source):
             i = j
         return out
 
+    def read_block(
+        self, episodes: Sequence[int], selection: KeySelection | None = None
+    ) -> SignalsBlock | None:
+        """Consecutive episodes read as one block of rows per array, without a copy or a
+        Python object per episode; anything unusual goes through :meth:`read_many`."""
+        sel = selection or KeySelection()
+        block = self._read_block(episodes, sel) if len(episodes) > 0 else None
+        return block if block is not None else super().read_block(episodes, sel)
+
     def _read_consecutive(
         self, episodes: Sequence[int], sel: KeySelection
     ) -> list[EpisodeSignals] | None:
+        block = self._read_block(episodes, sel)
+        if block is None:
+            return None
+        out = []
+        bounds = [0, *block.ends.tolist()]
+        mask = block.gripper_episodes
+        for i, name in enumerate(block.names):
+            a, b = bounds[i], bounds[i + 1]
+            uses = block.gripper is not None and (mask is None or bool(mask[i]))
+            out.append(
+                EpisodeSignals(
+                    name=name,
+                    actions=block.actions[a:b],
+                    positions=None if block.positions is None else block.positions[a:b],
+                    gripper=block.gripper[a:b] if uses and block.gripper is not None else None,
+                    keys=dict(block.keys[i]),
+                )
+            )
+        return out
+
+    def _read_block(self, episodes: Sequence[int], sel: KeySelection) -> SignalsBlock | None:
+        """The block of consecutive ``episodes``, checked at once (dtype, shape, columns,
+        NaN / Inf, the binary-like gripper column), or None where :meth:`Source.read` would
+        raise or needs its exact check."""
         first = int(episodes[0])
         n = len(episodes)
         if (
@@ -238,8 +272,14 @@ class ZarrSource(Source):
                 return None
             positions = taken[0]
         gripper_sel = sel.gripper or self._first_present(first, self.default_keys(first, "gripper"))
+        keys = {
+            "actions": str(actions_sel),
+            "eef": None if eef_sel is None else str(eef_sel),
+            "gripper": None if gripper_sel is None else str(gripper_sel),
+        }
         gripper = None
-        binary = None
+        mask = None
+        per_episode = [keys] * n
         if gripper_sel is not None:
             taken = self._block(gripper_sel, lo, hi)
             if taken is None:
@@ -251,34 +291,21 @@ class ZarrSource(Source):
                 gripper = np.abs(gripper.astype(np.float64)).mean(axis=1, keepdims=True)
         else:
             binary = binary_like_many(actions[:, -1], starts - lo)
-        keys = {
-            "actions": str(actions_sel),
-            "eef": None if eef_sel is None else str(eef_sel),
-            "gripper": None if gripper_sel is None else str(gripper_sel),
-        }
-        last_keys = dict(keys)
-        last_keys["gripper"] = str(_last_column(actions_sel, raw_width))
-        out = []
-        bounds = np.append(starts - lo, hi - lo).tolist()
-        for i in range(n):
-            a, b = bounds[i], bounds[i + 1]
-            acts = actions[a:b]
-            if binary is not None and binary[i]:
-                g: Array | None = acts[:, -1:]
-                ks = last_keys
-            else:
-                g = None if gripper is None else gripper[a:b]
-                ks = keys
-            out.append(
-                EpisodeSignals(
-                    name=self._names[first + i],
-                    actions=acts,
-                    positions=None if positions is None else positions[a:b],
-                    gripper=g,
-                    keys=dict(ks),
-                )
-            )
-        return out
+            if binary.any():
+                last_keys = dict(keys)
+                last_keys["gripper"] = str(_last_column(actions_sel, raw_width))
+                gripper = actions[:, -1:]
+                mask = None if binary.all() else binary
+                per_episode = [last_keys if b else keys for b in binary.tolist()]
+        return SignalsBlock(
+            names=self._names[first : first + n],
+            actions=actions,
+            positions=positions,
+            gripper=gripper,
+            gripper_episodes=mask,
+            ends=ends - lo,
+            keys=per_episode,
+        )
 
     def _block(self, sel: Selector, lo: int, hi: int) -> tuple[Array, int] | None:
         """Rows ``[lo, hi)`` of the selected columns as (rows, k) and the stored column
