@@ -69,7 +69,9 @@ for key in ("data/action", "data/robot0_eef_pos"):
     arr = root[key]
     step = arr.chunks[0]
     for start in range(0, arr.shape[0], step):
-        frames += len(arr[start : start + step]) if key == "data/action" else 0
+        block = arr[start : start + step]
+        if key == "data/action":
+            frames += len(block)
 print(f"loop {time.perf_counter() - t:.4f} frames {frames} episodes {len(ends)}")
 """
 

@@ -120,6 +120,55 @@ def test_binary_like_rule() -> None:
     assert binary_like(edge)
 
 
+def binary_parts() -> list[np.ndarray]:
+    t = np.arange(100)
+    mid = np.where(t < 50, 0.0, 1.0)
+    mid[:5] = 0.5
+    mid6 = mid.copy()
+    mid6[:6] = 0.5
+    edge = np.where(t < 50, 0.0, 1.0)
+    edge[:10] = 0.05
+    nan = np.where(t < 50, -1.0, 1.0)
+    nan[3] = np.nan
+    inf = np.where(t < 50, -1.0, 1.0)
+    inf[7] = np.inf
+    rng = np.random.default_rng(0)
+    return [
+        np.where(t < 50, -1.0, 1.0),
+        np.ones(100),
+        np.where(t < 50, 0.0, 5e-7),
+        np.linspace(0.0, 1.0, 100),
+        mid,
+        mid6,
+        edge,
+        nan,
+        inf,
+        np.array([2.0]),
+        rng.choice([0.0, 0.08], 57).astype(np.float32),
+        *(np.where(rng.random(n) < 0.5, -1.0, 1.0) + rng.normal(0, s, n)
+          for n, s in ((30, 0.01), (40, 0.2), (200, 0.04))),
+    ]  # fmt: skip
+
+
+def test_binary_like_many_is_binary_like_part_by_part() -> None:
+    from skip_cli.sources.base import binary_like_many
+
+    parts = binary_parts()
+    starts = np.cumsum([0] + [len(p) for p in parts[:-1]])
+    got = binary_like_many(np.concatenate([p.astype(np.float64) for p in parts]), starts)
+    want = [binary_like(p) for p in parts]
+    assert got.tolist() == want
+    assert want[:9] == [True, False, False, False, True, False, True, False, False]
+
+
+@pytest.mark.parametrize("starts", [[0, 5, 3], [0, 101], [-1, 4]])
+def test_binary_like_many_refuses_bad_parts(starts: list[int]) -> None:
+    from skip_cli.sources.base import binary_like_many
+
+    with pytest.raises(DataError, match="part starts"):
+        binary_like_many(np.zeros(100), np.array(starts))
+
+
 def test_natural_order() -> None:
     assert natural_sorted(["demo_10", "demo_2", "demo_0", "demo_1"]) == [
         "demo_0",

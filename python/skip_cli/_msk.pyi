@@ -14,6 +14,7 @@ __all__ = [
     "annotate_block",
     "annotate_many",
     "bend_score",
+    "binary_like_many",
     "high_ratio",
     "relabel_chunks",
 ]
@@ -83,6 +84,9 @@ def annotate_block(
     params: _Params,
     gripper_episodes: npt.NDArray[np.bool_] | None = None,
 ) -> _Block: ...
+def binary_like_many(
+    column: npt.NDArray[np.float64], starts: npt.NDArray[np.int64]
+) -> npt.NDArray[np.bool_]: ...
 def high_ratio(actions: npt.NDArray[Any], window: int) -> _F64: ...
 def bend_score(positions: npt.NDArray[Any], window: int) -> _F64: ...
 def relabel_chunks(

@@ -37,3 +37,39 @@ pub fn stop_entries(speed: &[f64], stop_frac: f64, out: &mut [bool], buf: &mut V
         *o |= w[1] <= limit && w[0] > limit;
     }
 }
+
+/// A column whose max - min is at most this is constant, not a gripper (SPEC section 1).
+pub const BINARY_RANGE_MIN: f64 = 1e-6;
+/// Values within this fraction of the range from the min or the max count as end values.
+pub const BINARY_BAND: f64 = 0.05;
+/// The share of end values that makes a column binary-like.
+pub const BINARY_SHARE: f64 = 0.95;
+
+/// SPEC section 1's binary-like rule for a gripper command column: a range above
+/// [`BINARY_RANGE_MIN`] and at least [`BINARY_SHARE`] of the values within
+/// [`BINARY_BAND`] of the range from an end. A column holding NaN or Inf is not binary-like
+/// (its range is not finite); an empty one neither.
+pub fn binary_like(x: &[f64]) -> bool {
+    if x.is_empty() {
+        return false;
+    }
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for &v in x {
+        if !v.is_finite() {
+            return false;
+        }
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    let span = hi - lo;
+    if !(span > BINARY_RANGE_MIN && span.is_finite()) {
+        return false;
+    }
+    let band = BINARY_BAND * span;
+    let near = x
+        .iter()
+        .filter(|&&v| v - lo <= band || hi - v <= band)
+        .count();
+    near as f64 / x.len() as f64 >= BINARY_SHARE
+}

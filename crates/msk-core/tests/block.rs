@@ -1,4 +1,5 @@
 //! `annotate_block`: the per-episode labels of consecutive episodes, concatenated.
+#![allow(clippy::unwrap_used)] // a failing test should stop loudly
 mod common;
 
 use common::Rng;

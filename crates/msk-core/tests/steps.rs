@@ -256,3 +256,25 @@ fn chunks_follow_t_star_and_mask_the_tail() {
     assert_eq!(&c.targets[8..12], &[3.0, 13.0, 0.0, 0.0]);
     assert!(c.targets[12..].iter().all(|&x| x == 0.0));
 }
+
+#[test]
+fn binary_like_needs_a_range_and_values_at_its_ends() {
+    use msk_core::keyframes::binary_like;
+    let steps: Vec<f64> = (0..100).map(|t| if t < 50 { -1.0 } else { 1.0 }).collect();
+    assert!(binary_like(&steps));
+    assert!(!binary_like(&[1.0; 100]));
+    assert!(!binary_like(&[]));
+    let ramp: Vec<f64> = (0..100).map(f64::from).collect();
+    assert!(!binary_like(&ramp));
+    let mut mid = steps.clone();
+    mid[..5].fill(0.0); // 95% at the ends
+    assert!(binary_like(&mid));
+    mid[5] = 0.0; // 94%
+    assert!(!binary_like(&mid));
+    let mut nan = steps.clone();
+    nan[3] = f64::NAN;
+    assert!(!binary_like(&nan));
+    let mut inf = steps;
+    inf[3] = f64::INFINITY;
+    assert!(!binary_like(&inf));
+}

@@ -327,6 +327,44 @@ fn annotate_block<'py>(
     ))
 }
 
+/// SPEC section 1's binary-like rule for each part `column[starts[i]..starts[i+1]]` of a
+/// column (the last part runs to the end).
+#[pyfunction]
+#[pyo3(signature = (column, starts))]
+fn binary_like_many<'py>(
+    py: Python<'py>,
+    column: PyReadonlyArray1<'py, f64>,
+    starts: PyReadonlyArray1<'py, i64>,
+) -> PyResult<Bound<'py, PyArray1<bool>>> {
+    let x = column.as_slice()?;
+    let starts = starts.as_slice()?;
+    let mut bounds = Vec::with_capacity(starts.len() + 1);
+    for &s in starts {
+        let s = usize::try_from(s).ok().filter(|&s| s <= x.len());
+        match (s, bounds.last()) {
+            (Some(s), Some(&prev)) if s >= prev => bounds.push(s),
+            (Some(s), None) => bounds.push(s),
+            _ => {
+                return Err(DataError::new_err(format!(
+                    "part starts must be non-decreasing and within the column's {} values",
+                    x.len()
+                )))
+            }
+        }
+    }
+    bounds.push(x.len());
+    let out: Vec<bool> = py.detach(|| {
+        bounds
+            .windows(2)
+            .map(|w| {
+                x.get(w[0]..w[1])
+                    .is_some_and(msk_core::keyframes::binary_like)
+            })
+            .collect()
+    });
+    Ok(out.into_pyarray(py))
+}
+
 /// The high-frequency ratio r of every frame (SPEC section 2, step 4).
 #[pyfunction]
 #[pyo3(signature = (actions, window))]
@@ -394,6 +432,7 @@ fn _msk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(annotate, m)?)?;
     m.add_function(wrap_pyfunction!(annotate_many, m)?)?;
     m.add_function(wrap_pyfunction!(annotate_block, m)?)?;
+    m.add_function(wrap_pyfunction!(binary_like_many, m)?)?;
     m.add_function(wrap_pyfunction!(high_ratio, m)?)?;
     m.add_function(wrap_pyfunction!(bend_score, m)?)?;
     m.add_function(wrap_pyfunction!(relabel_chunks, m)?)?;

@@ -245,22 +245,12 @@ def binary_like(column: Array) -> bool:
 
 def binary_like_many(column: Array, starts: Array) -> Array:
     """:func:`binary_like` of each part ``column[starts[i] : starts[i + 1]]`` (the last part
-    runs to the end) of a finite 1-D column, as a boolean array; every part is non-empty.
-    The same float operations as :func:`binary_like`, element by element, so the same
-    answers."""
-    col = np.asarray(column, dtype=np.float64).reshape(-1)
-    idx = np.asarray(starts, dtype=np.intp)
-    sizes = np.diff(np.append(idx, col.size))
-    lo = np.minimum.reduceat(col, idx)
-    hi = np.maximum.reduceat(col, idx)
-    span = hi - lo
-    band = BINARY_BAND * span
-    lo_f = np.repeat(lo, sizes)
-    hi_f = np.repeat(hi, sizes)
-    band_f = np.repeat(band, sizes)
-    near = np.add.reduceat(((col - lo_f <= band_f) | (hi_f - col <= band_f)).astype(np.intp), idx)
-    ok: Array = (span > BINARY_RANGE_MIN) & np.isfinite(span) & (near / sizes >= BINARY_SHARE)
-    return ok
+    runs to the end) of a 1-D column, as a boolean array: the same rule and the same float
+    operations, in the core (no GIL, one pass per part)."""
+    from skip_cli import _msk
+
+    col = np.ascontiguousarray(np.asarray(column).reshape(-1), dtype=np.float64)
+    return _msk.binary_like_many(col, np.ascontiguousarray(starts, dtype=np.int64))
 
 
 def natural_key(name: str) -> tuple[Any, ...]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -39,6 +40,124 @@ GROUP_ROWS = 1 << 16
 """Consecutive episodes are read and checked together up to this many rows."""
 MAX_CACHED_CHUNK_BYTES = 256 << 20
 """Arrays whose chunks are larger than this are read episode by episode, uncached."""
+
+
+class _DirectRows:
+    """Reads whole chunks of a local zarr array (a regular grid chunked along rows only,
+    plain codecs) straight from their files and decodes them with numcodecs into the
+    result: the bytes zarr itself would decode, without its asynchronous machinery per
+    chunk or the copy out of each chunk. A missing chunk is the fill value. Anything else
+    is read by zarr (:meth:`open` returns None), and so is any chunk this reader cannot
+    decode (:meth:`read` returns None)."""
+
+    def __init__(self, arr: Any, root: Path, codec: Any, dtype: np.dtype[Any]) -> None:
+        self.metadata = arr.metadata
+        self.root = root
+        self.codec = codec
+        self.dtype = dtype
+        self.rows = int(arr.chunks[0])
+        self.tail = tuple(int(n) for n in arr.shape[1:])
+        self.fill = arr.metadata.fill_value
+
+    @staticmethod
+    def open(arr: Any) -> _DirectRows | None:
+        try:
+            import numcodecs
+            from numcodecs.abc import Codec
+            from zarr.codecs import BloscCodec, BytesCodec, ZstdCodec
+            from zarr.storage import LocalStore
+
+            md = arr.metadata
+            store = arr.store_path.store
+            dtype = np.dtype(arr.dtype)
+            little = sys.byteorder == "little"
+            if not (
+                type(store) is LocalStore
+                and arr.ndim in (1, 2)
+                and tuple(arr.chunks[1:]) == tuple(arr.shape[1:])
+                and int(arr.chunks[0]) > 0
+                and dtype.kind in "biuf"
+                and dtype.isnative
+                and (dtype.itemsize == 1 or little)
+                and arr.order == "C"
+            ):
+                return None
+            codec: Any
+            if md.zarr_format == 3:
+                codecs = tuple(md.codecs)
+                if not codecs or type(codecs[0]) is not BytesCodec:
+                    return None
+                endian = codecs[0].endian
+                if dtype.itemsize > 1 and endian is not None and endian.value != sys.byteorder:
+                    return None
+                if len(codecs) == 1:
+                    codec = None
+                elif len(codecs) == 2 and type(codecs[1]) is ZstdCodec:
+                    codec = numcodecs.Zstd()
+                elif len(codecs) == 2 and type(codecs[1]) is BloscCodec:
+                    codec = numcodecs.Blosc()
+                else:
+                    return None
+            elif md.zarr_format == 2:
+                if md.filters or not (md.compressor is None or isinstance(md.compressor, Codec)):
+                    return None
+                endianness = getattr(md.dtype, "endianness", None)
+                if dtype.itemsize > 1 and endianness != sys.byteorder:
+                    return None
+                codec = md.compressor
+            else:
+                return None
+            return _DirectRows(arr, Path(store.root) / arr.store_path.path, codec, dtype)
+        except Exception:  # any other zarr: its own read path
+            return None
+
+    def read(self, lo: int, hi: int) -> Array | None:
+        """Rows ``[lo, hi)``; ``lo`` is a multiple of the chunk rows. Chunks are decoded on
+        :data:`DECODE_THREADS` threads (numcodecs releases the GIL while it decodes)."""
+        c = self.rows
+        first, last = lo // c, -(-hi // c)
+        out = np.empty(((last - first) * c, *self.tail), dtype=self.dtype)
+        jobs = [(out[j * c : (j + 1) * c], i) for j, i in enumerate(range(first, last))]
+        if len(jobs) > 1:
+            done = list(_decode_pool().map(self._chunk, *zip(*jobs, strict=True)))
+        else:
+            done = [self._chunk(*job) for job in jobs]
+        return out[: hi - lo] if all(done) else None
+
+    def _chunk(self, part: Array, i: int) -> bool:
+        """Decode chunk ``i`` into ``part``; False where zarr should read it instead."""
+        index = (0,) * len(self.tail)
+        try:
+            data = (self.root / self.metadata.encode_chunk_key((i, *index))).read_bytes()
+        except FileNotFoundError:
+            part[...] = self.fill
+            return True
+        except OSError:
+            return False
+        try:
+            if self.codec is None:
+                flat = np.frombuffer(data, dtype=self.dtype)
+                if flat.size != part.size:
+                    return False
+                part.reshape(-1)[...] = flat
+            else:
+                self.codec.decode(data, out=part)
+        except Exception:  # a chunk zarr reads otherwise, or reports itself
+            return False
+        return True
+
+
+DECODE_THREADS = 2
+_pool: Any = None
+
+
+def _decode_pool() -> Any:
+    global _pool
+    if _pool is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _pool = ThreadPoolExecutor(max_workers=DECODE_THREADS, thread_name_prefix="zarr-decode")
+    return _pool
 
 
 def _is_zarr_dir(path: Path) -> bool:
@@ -111,6 +230,7 @@ class ZarrSource(Source):
         self._names = [f"episode_{i}" for i in range(len(ends))]
         self._arrays: dict[str, Any] = {}
         self._blocks: dict[str, tuple[int, int, Array]] = {}
+        self._direct: dict[str, _DirectRows | None] = {}
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
@@ -348,14 +468,23 @@ class ZarrSource(Source):
             # starts there, and only the rows spanning the two blocks are copied.
             lo = block[1]
             hi = min(int(arr.shape[0]), max(-(-stop // chunk) * chunk, lo + per_block))
-            data = np.asarray(arr[lo:hi])
+            data = self._read_rows(key, arr, lo, hi)
             self._blocks[key] = (lo, hi, data)
             return np.concatenate([block[2][start - block[0] :], data[: stop - lo]])
         lo = start // chunk * chunk
         hi = min(int(arr.shape[0]), max(-(-stop // chunk) * chunk, lo + per_block))
-        data = np.asarray(arr[lo:hi])
+        data = self._read_rows(key, arr, lo, hi)
         self._blocks[key] = (lo, hi, data)
         return data[start - lo : stop - lo]
+
+    def _read_rows(self, key: str, arr: Any, lo: int, hi: int) -> Array:
+        """Rows ``[lo, hi)`` (``lo`` chunk-aligned) of ``arr``: straight from the chunk files
+        where :class:`_DirectRows` can, else through zarr."""
+        if key not in self._direct:
+            self._direct[key] = _DirectRows.open(arr)
+        direct = self._direct[key]
+        data = None if direct is None else direct.read(lo, hi)
+        return np.asarray(arr[lo:hi]) if data is None else data
 
     def keys(self, episode: int) -> list[str]:
         import zarr
