@@ -144,3 +144,71 @@ def test_zip_is_opened_read_only(fx: dict[str, Path]) -> None:
         src.read(2)
     assert fx["umi_zip"].read_bytes() == before
     assert os.access(fx["umi_zip"], os.R_OK)
+
+
+def _codec_array(root: Any, name: str, data: np.ndarray, codec: str, chunk: int) -> Any:
+    """``data`` stored under ``name`` with the codec (and zarr format) ``codec`` names."""
+    from zarr.codecs import BloscCodec, ZstdCodec
+
+    kwargs: dict[str, Any] = {"chunks": (chunk, *data.shape[1:])}
+    if codec == "v3-zstd":
+        kwargs["compressors"] = ZstdCodec(level=1)
+    elif codec == "v3-blosc":
+        kwargs["compressors"] = BloscCodec(cname="lz4", shuffle="bitshuffle")
+    elif codec == "v3-raw":
+        kwargs["compressors"] = None
+    elif codec == "v2-blosc":
+        import numcodecs
+
+        kwargs["compressors"] = numcodecs.Blosc(cname="zstd", shuffle=numcodecs.Blosc.BITSHUFFLE)
+    elif codec == "v2-raw":
+        kwargs["compressors"] = None
+    arr = root.create_array(name, shape=data.shape, dtype=data.dtype, fill_value=0, **kwargs)
+    arr[...] = data
+    return arr
+
+
+@pytest.mark.parametrize("codec", ["v3-zstd", "v3-blosc", "v3-raw", "v2-blosc", "v2-raw"])
+@pytest.mark.parametrize("dtype", ["float64", "float32", "int16", "bool"])
+def test_direct_chunk_reads_equal_zarr(codec: str, dtype: str, tmp_path: Path) -> None:
+    # Local stores of plain codecs are decoded straight from their chunk files: the rows
+    # equal zarr's, missing chunks (all fill value) included.
+    rng = np.random.default_rng(11)
+    data = (rng.normal(0, 3, (200, 3)) * (rng.random((200, 1)) > 0.1)).astype(dtype)
+    data[70:105] = 0  # whole chunks of the fill value are not stored
+    fmt = 2 if codec.startswith("v2") else 3
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w", zarr_format=fmt)
+    arr = _codec_array(root, "data/x", data, codec, chunk=16)
+    assert not (tmp_path / "s.zarr/data/x" / arr.metadata.encode_chunk_key((5, 0))).exists()
+    direct = zarr_source._DirectRows.open(arr)
+    assert direct is not None
+    for lo, hi in [(0, 200), (16, 40), (64, 112), (192, 200), (0, 1)]:
+        got = direct.read(lo, hi)
+        assert got is not None and got.dtype == data.dtype
+        np.testing.assert_array_equal(got, data[lo:hi])
+
+
+def test_direct_reads_leave_other_layouts_to_zarr(fx: dict[str, Path], tmp_path: Path) -> None:
+    from zarr.codecs import GzipCodec
+
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
+    data = np.arange(60.0).reshape(20, 3)
+    cols = root.create_array("by_columns", data=data, chunks=(5, 1))
+    gzip = root.create_array("gzip", data=data, chunks=(5, 3), compressors=GzipCodec())
+    sharded = root.create_array("sharded", data=data, chunks=(5, 3), shards=(10, 3))
+    for arr in (cols, gzip, sharded):
+        assert zarr_source._DirectRows.open(arr) is None
+    with zarr.storage.ZipStore(str(fx["umi_zip"]), mode="r") as store:
+        zipped = zarr.open_group(store, mode="r")["data/action"]
+        assert zarr_source._DirectRows.open(zipped) is None
+
+
+def test_a_corrupt_chunk_is_left_to_zarr(tmp_path: Path) -> None:
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
+    arr = root.create_array("data/action", data=np.ones((40, 2)), chunks=(10, 2))
+    direct = zarr_source._DirectRows.open(arr)
+    assert direct is not None
+    chunk = tmp_path / "s.zarr/data/action" / arr.metadata.encode_chunk_key((1, 0))
+    chunk.write_bytes(b"not zstd")
+    assert direct.read(0, 40) is None
+    np.testing.assert_array_equal(direct.read(20, 40), np.ones((20, 2)))

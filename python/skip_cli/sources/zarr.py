@@ -291,7 +291,7 @@ class ZarrSource(Source):
                 episode=episode,
                 key=key,
             )
-        return self._rows(key, arr, start, stop)
+        return self._rows(key, arr, start, stop, episode)
 
     def read_many(
         self, episodes: Sequence[int], selection: KeySelection | None = None
@@ -454,14 +454,24 @@ class ZarrSource(Source):
             return None
         return block, width
 
-    def _rows(self, key: str, arr: Any, start: int, stop: int) -> Array:
+    def _rows(self, key: str, arr: Any, start: int, stop: int, episode: int | None = None) -> Array:
+        """Rows ``[start, stop)`` of ``arr``, through the cached block of whole chunks. Where
+        the block cannot be read, the rows alone are read again, so that a bad chunk is
+        reported by the episode that holds it."""
+        try:
+            return self._cached_rows(key, arr, start, stop)
+        except SourceError:
+            self._blocks.pop(key, None)
+            return self._zarr_rows(key, arr, start, stop, episode)
+
+    def _cached_rows(self, key: str, arr: Any, start: int, stop: int) -> Array:
         block = self._blocks.get(key)
         if block is not None and block[0] <= start and stop <= block[1]:
             return block[2][start - block[0] : stop - block[0]]
         chunk = int(arr.chunks[0]) or 1
         row_bytes = int(np.prod(arr.shape[1:], dtype=np.int64)) * np.dtype(arr.dtype).itemsize
         if chunk * row_bytes > MAX_CACHED_CHUNK_BYTES:
-            return np.asarray(arr[start:stop])
+            return self._zarr_rows(key, arr, start, stop, None)
         per_block = max(chunk, (BLOCK_BYTES // max(row_bytes, 1)) // chunk * chunk)
         if block is not None and block[0] <= start < block[1] < stop:
             # Reading on past the block's end (which is chunk-aligned): the next block
@@ -484,7 +494,17 @@ class ZarrSource(Source):
             self._direct[key] = _DirectRows.open(arr)
         direct = self._direct[key]
         data = None if direct is None else direct.read(lo, hi)
-        return np.asarray(arr[lo:hi]) if data is None else data
+        return self._zarr_rows(key, arr, lo, hi, None) if data is None else data
+
+    def _zarr_rows(self, key: str, arr: Any, lo: int, hi: int, episode: int | None) -> Array:
+        """Rows ``[lo, hi)`` read by zarr; a chunk it cannot read or decode (a truncated or
+        corrupt file) is one :class:`SourceError` naming the key and the rows."""
+        try:
+            return np.asarray(arr[lo:hi])
+        except Exception as e:
+            raise self.error(
+                f"cannot read rows {lo}:{hi} ({type(e).__name__}: {e})", episode=episode, key=key
+            ) from None
 
     def keys(self, episode: int) -> list[str]:
         import zarr
