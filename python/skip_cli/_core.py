@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -60,8 +60,18 @@ class EpisodeLabels:
         return len(self.key)
 
 
+_NATIVE_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+
+
 def _signal(name: str, x: Any) -> npt.NDArray[Any]:
     """A C-contiguous f32/f64 (T, d) view of ``x``, copying only when it must."""
+    if (
+        type(x) is np.ndarray
+        and x.ndim == 2
+        and x.dtype in _NATIVE_FLOATS
+        and x.flags.c_contiguous
+    ):
+        return x  # the common case, without the checks below
     if x is None:
         raise DataError(f"{name} is required")
     arr = np.asarray(x)
@@ -128,18 +138,16 @@ optional = _optional
 """:data:`signal`, or None for None."""
 
 
+_LABEL_FIELDS = tuple(f.name for f in fields(EpisodeLabels))
+
+
 def _labels(t: _msk._Labels) -> EpisodeLabels:
-    ratio, bend, keyframe, key, next_key_start, t_star, segments, threshold = t
-    return EpisodeLabels(
-        ratio=ratio,
-        bend=bend,
-        keyframe=keyframe,
-        key=key,
-        next_key_start=next_key_start,
-        t_star=t_star,
-        segments=segments,
-        threshold=float(threshold),
-    )
+    """The core's tuple as :class:`EpisodeLabels`. Filled through the instance dictionary:
+    the frozen dataclass's ``__init__`` (one ``object.__setattr__`` per field) cost more than
+    labeling a short episode."""
+    out = object.__new__(EpisodeLabels)
+    out.__dict__.update(zip(_LABEL_FIELDS, t, strict=True))
+    return out
 
 
 def annotate(

@@ -201,7 +201,7 @@ fn high_block<M: MulAdd, const FOLD: usize, const L: usize>(
         for (j, a) in acc.iter_mut().enumerate() {
             let tap = taps[j][n];
             // High k = FOLD + j: even k takes the sums, odd k the differences.
-            let src = if (FOLD + j) % 2 == 0 { &sum } else { &diff };
+            let src = if (FOLD + j).is_multiple_of(2) { &sum } else { &diff };
             for l in 0..L {
                 a[l] = M::madd(tap, src[l], a[l]);
             }
@@ -225,12 +225,19 @@ fn add_high_energy_fixed<M: MulAdd, const FOLD: usize>(
     high: &mut [f64],
 ) {
     let t_len = high.len();
-    let full = t_len - t_len % LANES;
-    for t0 in (0..full).step_by(LANES) {
-        high_block::<M, FOLD, LANES>(taps, pad, t0, high);
+    let mut t0 = 0;
+    if M::WIDE {
+        while t0 + 2 * LANES <= t_len {
+            high_block::<M, FOLD, { 2 * LANES }>(taps, pad, t0, high);
+            t0 += 2 * LANES;
+        }
     }
-    for t0 in full..t_len {
-        high_block::<M, FOLD, 1>(taps, pad, t0, high);
+    while t0 + LANES <= t_len {
+        high_block::<M, FOLD, LANES>(taps, pad, t0, high);
+        t0 += LANES;
+    }
+    for t in t0..t_len {
+        high_block::<M, FOLD, 1>(taps, pad, t, high);
     }
 }
 

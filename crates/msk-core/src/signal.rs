@@ -74,8 +74,19 @@ impl<'a> Signal<'a> {
     /// The first NaN or Inf, as (frame, column).
     pub fn first_non_finite(&self) -> Option<(usize, usize)> {
         fn find<F: Copy + Into<f64>>(x: &[F], cols: usize) -> Option<(usize, usize)> {
-            let i = x.iter().position(|&v| !v.into().is_finite())?;
-            Some((i / cols, i % cols))
+            // Whole blocks are checked without an early exit (so the check vectorises);
+            // only a block that holds a non-finite value is searched.
+            const BLOCK: usize = 256;
+            for (b, block) in x.chunks(BLOCK).enumerate() {
+                let bad = block
+                    .iter()
+                    .fold(false, |bad, &v| bad | !v.into().is_finite());
+                if bad {
+                    let i = b * BLOCK + block.iter().position(|&v| !v.into().is_finite())?;
+                    return Some((i / cols, i % cols));
+                }
+            }
+            None
         }
         match self.data {
             Data::F32(x) => find(x, self.cols),
@@ -110,12 +121,33 @@ impl<'a> Signal<'a> {
 
     /// The signal as f64 in column-major order: column c occupies `[c*T, (c+1)*T)`.
     pub fn to_columns(&self) -> Vec<f64> {
-        let t = self.rows;
-        let mut out = vec![0.0; t * self.cols];
-        for (c, col) in out.chunks_exact_mut(t.max(1)).enumerate().take(self.cols) {
-            self.column_into(c, col);
-        }
+        let mut out = vec![0.0; self.rows * self.cols];
+        self.columns_into(&mut out);
         out
+    }
+
+    /// Every column as f64 into `out` (length T x d, column-major), in one pass over the
+    /// frames.
+    pub fn columns_into(&self, out: &mut [f64]) {
+        fn copy<F: Copy + Into<f64>>(x: &[F], rows: usize, cols: usize, out: &mut [f64]) {
+            if cols == 1 {
+                for (o, &v) in out.iter_mut().zip(x) {
+                    *o = v.into();
+                }
+                return;
+            }
+            for (t, row) in x.chunks_exact(cols).enumerate().take(rows) {
+                for (c, &v) in row.iter().enumerate() {
+                    if let Some(o) = out.get_mut(c * rows + t) {
+                        *o = v.into();
+                    }
+                }
+            }
+        }
+        match self.data {
+            Data::F32(x) => copy(x, self.rows, self.cols, out),
+            Data::F64(x) => copy(x, self.rows, self.cols, out),
+        }
     }
 
     /// Frames `[lo, hi)` as a signal of their own (clamped to the signal's frames).

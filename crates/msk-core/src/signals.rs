@@ -9,14 +9,15 @@ pub fn velocities(a: &Signal<'_>, out: &mut Vec<f64>, col: &mut Vec<f64>) {
     let t_len = a.rows();
     out.clear();
     out.resize(t_len * a.cols(), 0.0);
-    col.resize(t_len, 0.0);
     if t_len == 0 {
         return;
     }
-    for (c, v) in out.chunks_exact_mut(t_len).enumerate() {
-        a.column_into(c, col);
+    col.clear();
+    col.resize(t_len * a.cols(), 0.0);
+    a.columns_into(col);
+    for (v, x) in out.chunks_exact_mut(t_len).zip(col.chunks_exact(t_len)) {
         v[0] = 0.0;
-        for ((o, &x1), &x0) in v[1..].iter_mut().zip(&col[1..]).zip(col.iter()) {
+        for ((o, &x1), &x0) in v[1..].iter_mut().zip(&x[1..]).zip(x.iter()) {
             *o = x1 - x0;
         }
     }
@@ -65,7 +66,8 @@ fn deviation_block<M: MulAdd, const D: usize, const L: usize>(
         }
     }
     let mut acc = [0.0_f64; L];
-    for n in 0..w {
+    // The two ends lie on the chord (SPEC step 6: they deviate by 0).
+    for n in 1..w - 1 {
         let f = n as f64 / last;
         let mut sq = [0.0_f64; L];
         for (c, col) in pad.chunks_exact(plen).take(D).enumerate() {
@@ -91,12 +93,19 @@ fn deviation_fixed<M: MulAdd, const D: usize>(
     dev: &mut [f64],
 ) {
     let plen = t_len + w - 1;
-    let full = t_len - t_len % LANES;
-    for t0 in (0..full).step_by(LANES) {
-        deviation_block::<M, D, LANES>(pad, plen, w, t0, dev);
+    let mut t0 = 0;
+    if M::WIDE {
+        while t0 + 2 * LANES <= t_len {
+            deviation_block::<M, D, { 2 * LANES }>(pad, plen, w, t0, dev);
+            t0 += 2 * LANES;
+        }
     }
-    for t0 in full..t_len {
-        deviation_block::<M, D, 1>(pad, plen, w, t0, dev);
+    while t0 + LANES <= t_len {
+        deviation_block::<M, D, LANES>(pad, plen, w, t0, dev);
+        t0 += LANES;
+    }
+    for t in t0..t_len {
+        deviation_block::<M, D, 1>(pad, plen, w, t, dev);
     }
 }
 
@@ -114,7 +123,7 @@ fn deviation_any<M: MulAdd>(
     dev.fill(0.0);
     sq.clear();
     sq.resize(t_len, 0.0);
-    for n in 0..w {
+    for n in 1..w - 1 {
         let f = n as f64 / last;
         sq.fill(0.0);
         for col in pad.chunks_exact(plen) {
