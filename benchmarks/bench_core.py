@@ -12,7 +12,10 @@ pauses, hand jitter on top, and a binary gripper command in the last dim; eef po
 (a) ``skip_cli.high_ratio`` called once per episode against ``numpy_msk.high_ratio``,
 (b) ``skip_cli.annotate_many`` over all episodes (Rayon, all cores) against the NumPy full
     pipeline (``numpy_msk.annotate``) called per episode,
-(c) ``skip_cli.annotate`` called per episode (one thread) against the same NumPy pipeline.
+(c) ``skip_cli.annotate`` called per episode (one thread) against the same NumPy pipeline,
+(a') and (b'): (a) and (b) against the NumPy written straight from the spec
+    (``numpy_msk.high_ratio_direct``: every window's full DCT-II by one matrix product, no
+    folding, no Parseval; ``numpy.quantile`` for the thresholds), for scale.
 
 Each figure is the best of ``--repeat`` runs (the median is printed beside it). The targets of
 issue 2 are (a) >= 20x and (b) >= 100x. Before timing, the NumPy and Rust labels of every
@@ -133,12 +136,12 @@ def blas_name() -> str:
         return "unknown"
 
 
-def check_agreement(data: list[Episode], window: int) -> tuple[int, int]:
+def check_agreement(data: list[Episode], window: int, *, direct: bool = False) -> tuple[int, int]:
     """Episodes whose NumPy and Rust labels agree (keys exactly, ratios within 1e-9)."""
     rust = skip_cli.annotate_many(data, window=window)
     same = 0
     for ep, want in zip(data, rust, strict=True):
-        got = numpy_msk.annotate(*ep, window=window)
+        got = numpy_msk.annotate(*ep, window=window, direct=direct)
         same += bool(
             np.array_equal(got.key, want.key)
             and np.array_equal(got.t_star, want.t_star)
@@ -178,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
                                      for k, v in env.items()))  # fmt: skip
     same, total = check_agreement(data, w)
     print(f"  agreement NumPy vs Rust labels identical on {same}/{total} episodes")
+    same, total = check_agreement(data, w, direct=True)
+    print(f"            direct NumPy vs Rust identical on {same}/{total} episodes")
     print()
 
     def np_high() -> None:
@@ -192,6 +197,14 @@ def main(argv: list[str] | None = None) -> int:
         for a, p, g in data:
             numpy_msk.annotate(a, p, g, window=w)
 
+    def np_high_direct() -> None:
+        for a in actions:
+            numpy_msk.high_ratio_direct(a, window=w)
+
+    def np_full_direct() -> None:
+        for a, p, g in data:
+            numpy_msk.annotate(a, p, g, window=w, direct=True)
+
     def rs_many() -> None:
         skip_cli.annotate_many(data, window=w)
 
@@ -204,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         ("numpy high_ratio / episode", np_high),
         ("skip_cli.high_ratio / episode", rs_high),
         ("numpy full pipeline / episode", np_full),
+        ("direct numpy high_ratio / episode", np_high_direct),
+        ("direct numpy pipeline / episode", np_full_direct),
         ("skip_cli.annotate_many (all cores)", rs_many),
         ("skip_cli.annotate / episode (1 thread)", rs_each),
     ]:
@@ -224,6 +239,10 @@ def main(argv: list[str] | None = None) -> int:
          "numpy full pipeline / episode"), TARGET_ANNOTATE_MANY),
         ("(c) annotate 1 thread vs numpy pipeline", ratio(
          "skip_cli.annotate / episode (1 thread)", "numpy full pipeline / episode"), None),
+        ("(a') high_ratio vs direct numpy", ratio("skip_cli.high_ratio / episode",
+         "direct numpy high_ratio / episode"), None),
+        ("(b') annotate_many vs direct numpy", ratio("skip_cli.annotate_many (all cores)",
+         "direct numpy pipeline / episode"), None),
     ]  # fmt: skip
     print(f"{'speed-up (best vs best)':<40} {'ratio':>9} {'target':>9}  result")
     for name, value, target in checks:

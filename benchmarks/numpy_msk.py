@@ -31,6 +31,7 @@ __all__ = [
     "dilate",
     "drop_short_runs",
     "high_ratio",
+    "high_ratio_direct",
     "high_ratio_naive",
     "keyframes",
     "median",
@@ -176,6 +177,23 @@ def high_ratio(actions: Any, *, window: int = 16) -> FloatArray:
     return _high_ratio_v(velocities(a), window)
 
 
+def high_ratio_direct(actions: Any, *, window: int = 16) -> FloatArray:
+    """Step 4 transcribed as SPEC section 2 writes it, vectorised over frames: the windows of
+    the edge-padded velocities (``sliding_window_view``), the full orthonormal DCT-II of each
+    by one matrix product, the energy of every coefficient, the high ones over the sum of
+    all. No folding, no Parseval: the NumPy a user writes first from the spec."""
+    a = _as_2d(actions)
+    w = window
+    if len(a) == 0:
+        return np.zeros(0)
+    v = velocities(a)
+    padded = np.pad(v, ((w // 2, w - 1 - w // 2), (0, 0)), mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, w, axis=0)  # (T, d, W)
+    coef = windows @ dct2_matrix(w).T  # (T, d, W): c[t, k] per action dim
+    energy = (coef**2).sum(axis=1)  # (T, W): E[t, k]
+    return _ratio_from_energies(energy[:, (w + 1) // 2 :].sum(axis=1), energy.sum(axis=1))
+
+
 def high_ratio_naive(actions: Any, *, window: int = 16) -> FloatArray:
     """Step 4 the slow way: per frame, the full DCT-II of its window, energies summed over k."""
     a = _as_2d(actions)
@@ -318,9 +336,11 @@ def annotate(
     stop_frac: float = 0.1,
     use_bend: bool = True,
     use_keyframes: bool = True,
+    direct: bool = False,
 ) -> Labels:
     """SPEC sections 2 and 4 for one episode with labeler ``msk``; the keywords of
-    ``skip_cli.annotate``."""
+    ``skip_cli.annotate``. ``direct`` takes the ratio from :func:`high_ratio_direct` and the
+    thresholds from ``numpy.quantile`` (the version written straight from the spec)."""
     a = _as_2d(actions)
     t_len = len(a)
     ratio = np.zeros(t_len)
@@ -334,13 +354,14 @@ def annotate(
     p = None if positions is None else _as_2d(positions)
     v = velocities(a)
 
-    ratio = _high_ratio_v(v, window)
-    threshold = quantile(ratio, q)
+    level = (lambda x, lv: float(np.quantile(x, lv))) if direct else quantile
+    ratio = high_ratio_direct(a, window=window) if direct else _high_ratio_v(v, window)
+    threshold = level(ratio, q)
     key = drop_short_runs(ratio > threshold, min_len)
 
     if use_bend and p is not None:
         bend = bend_score(p, window=window)
-        cut = max(bend_cutoff, quantile(bend, bend_q))
+        cut = max(bend_cutoff, level(bend, bend_q))
         key |= dilate(bend > cut, bend_expand)
 
     if use_keyframes:

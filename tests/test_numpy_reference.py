@@ -15,6 +15,7 @@ from benchmarks.numpy_msk import (
     bend_score,
     dct2_matrix,
     high_ratio,
+    high_ratio_direct,
     high_ratio_naive,
     median,
     quantile,
@@ -144,12 +145,22 @@ def test_signals_alone(seed: int) -> None:
     ratio = high_ratio(actions, window=window)
     assert_close(ratio, skip_cli.high_ratio(actions, window=window), "high_ratio")
     assert_close(ratio, high_ratio_naive(actions, window=window), "high_ratio vs naive")
+    assert_close(ratio, high_ratio_direct(actions, window=window), "high_ratio vs direct")
     if positions is not None:
         assert_close(
             bend_score(positions, window=window),
             skip_cli.bend_score(positions, window=window),
             "bend_score",
         )
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_direct_pipeline_agrees_with_the_core(seed: int) -> None:
+    # The spec-transcribed NumPy (the benchmark's second baseline) labels as the core does.
+    rng = np.random.default_rng(2000 + seed)
+    actions, positions, gripper = _random_episode(rng)
+    got = annotate(actions, positions, gripper, direct=True)
+    _assert_same(got, skip_cli.annotate(actions, positions, gripper))
 
 
 @pytest.mark.parametrize("w", [2, 3, 8, 15, 16, 33])
