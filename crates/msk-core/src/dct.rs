@@ -201,7 +201,11 @@ fn high_block<M: MulAdd, const FOLD: usize, const L: usize>(
         for (j, a) in acc.iter_mut().enumerate() {
             let tap = taps[j][n];
             // High k = FOLD + j: even k takes the sums, odd k the differences.
-            let src = if (FOLD + j).is_multiple_of(2) { &sum } else { &diff };
+            let src = if (FOLD + j).is_multiple_of(2) {
+                &sum
+            } else {
+                &diff
+            };
             for l in 0..L {
                 a[l] = M::madd(tap, src[l], a[l]);
             }

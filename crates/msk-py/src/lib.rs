@@ -150,15 +150,19 @@ type LabelsTuple<'py> = (
     f64,
 );
 
-fn labels_to_py(py: Python<'_>, l: EpisodeLabels) -> PyResult<LabelsTuple<'_>> {
-    let m = l.segments.len();
-    let segments = l
-        .segments
+/// Segments as an (M, 2) int64 array.
+fn segments_to_py(py: Python<'_>, segments: Vec<[i64; 2]>) -> PyResult<Bound<'_, PyArray2<i64>>> {
+    let m = segments.len();
+    segments
         .into_iter()
         .flatten()
         .collect::<Vec<i64>>()
         .into_pyarray(py)
-        .reshape([m, 2])?;
+        .reshape([m, 2])
+}
+
+fn labels_to_py(py: Python<'_>, l: EpisodeLabels) -> PyResult<LabelsTuple<'_>> {
+    let segments = segments_to_py(py, l.segments)?;
     Ok((
         l.ratio.into_pyarray(py),
         l.bend.into_pyarray(py),
@@ -306,14 +310,7 @@ fn annotate_block<'py>(
     let l = py
         .detach(|| msk_core::annotate_block(&block, &params))
         .map_err(PyMskError)?;
-    let m = l.segments.len();
-    let segments = l
-        .segments
-        .into_iter()
-        .flatten()
-        .collect::<Vec<i64>>()
-        .into_pyarray(py)
-        .reshape([m, 2])?;
+    let segments = segments_to_py(py, l.segments)?;
     Ok((
         l.ratio.into_pyarray(py),
         l.bend.into_pyarray(py),
