@@ -11,7 +11,13 @@ import os
 from pathlib import Path
 from typing import Any
 
-from skip_cli.sources.base import Array, KeySelection, Source, SourceError, natural_sorted
+from skip_cli.sources.base import (
+    Array,
+    FilePerEpisode,
+    KeySelection,
+    SourceError,
+    natural_sorted,
+)
 from skip_cli.sources.hdf5 import (
     frames_from_shape,
     is_hdf5_file,
@@ -35,7 +41,7 @@ def _has_root_action(path: Path) -> bool:
         return False
 
 
-class ActSource(Source):
+class ActSource(FilePerEpisode):
     """A folder of ACT episode files (or one such file)."""
 
     format = "act"
@@ -63,23 +69,6 @@ class ActSource(Source):
         if path.is_dir():
             return any(p.is_file() for p in path.glob(EPISODE_GLOB))
         return is_hdf5_file(path) and _has_root_action(path)
-
-    def episodes(self) -> list[str]:
-        return list(self._names)
-
-    def episode_name(self, episode: int) -> str:
-        return self._names[episode]
-
-    def episode_file(self, episode: int) -> str:
-        """The path of the episode's file, as errors name it."""
-        return str(self._files[episode])
-
-    def error(
-        self, message: str, *, episode: int | None = None, key: str | None = None
-    ) -> SourceError:
-        file = self.path if episode is None else self.episode_file(episode)
-        name = None if episode is None else self._names[episode]
-        return SourceError(message, file=file, episode=name, key=key)
 
     def _handle(self, episode: int) -> Any:
         if self._open_index != episode:

@@ -514,3 +514,29 @@ def _last_column(actions_sel: Selector, width: int) -> Selector:
         return Selector(actions_sel.path, Columns(indices=(-1,)))
     last = actions_sel.columns.resolve(width)[-1]
     return Selector(actions_sel.path, Columns(indices=(last,)))
+
+
+class FilePerEpisode(Source):
+    """A source of one file per episode (a folder of them, or one file): episode names are
+    the files' stems, and errors name the episode's own file. Subclasses fill
+    :attr:`_files` (in source order) and :attr:`_names`."""
+
+    _files: list[Path]
+    _names: list[str]
+
+    def episodes(self) -> list[str]:
+        return list(self._names)
+
+    def episode_name(self, episode: int) -> str:
+        return self._names[episode]
+
+    def episode_file(self, episode: int) -> str:
+        """The path of the episode's file, as errors name it."""
+        return str(self._files[episode])
+
+    def error(
+        self, message: str, *, episode: int | None = None, key: str | None = None
+    ) -> SourceError:
+        file = self.path if episode is None else self.episode_file(episode)
+        name = None if episode is None else self._names[episode]
+        return SourceError(message, file=file, episode=name, key=key)

@@ -44,8 +44,8 @@ from skip_cli.selectors import split_topic
 from skip_cli.sources.base import (
     Array,
     EpisodeSignals,
+    FilePerEpisode,
     KeySelection,
-    Source,
     SourceError,
     natural_sorted,
 )
@@ -342,7 +342,7 @@ def _read_errors() -> tuple[type[BaseException], ...]:
     return (*READ_ERRORS, *extra)
 
 
-class McapSource(Source):
+class McapSource(FilePerEpisode):
     """One MCAP file, or a folder of them (one episode per file)."""
 
     format = "mcap"
@@ -379,23 +379,6 @@ class McapSource(Source):
         if path.is_dir():
             return any(p.is_file() for p in path.glob("*.mcap"))
         return path.suffix == ".mcap" or is_mcap_file(path)
-
-    def episodes(self) -> list[str]:
-        return list(self._names)
-
-    def episode_name(self, episode: int) -> str:
-        return self._names[episode]
-
-    def episode_file(self, episode: int) -> str:
-        """The path of the episode's file, as errors name it."""
-        return str(self._files[episode])
-
-    def error(
-        self, message: str, *, episode: int | None = None, key: str | None = None
-    ) -> SourceError:
-        file = self.path if episode is None else self.episode_file(episode)
-        name = None if episode is None else self._names[episode]
-        return SourceError(message, file=file, episode=name, key=key)
 
     # -- opening -------------------------------------------------------------------------
 
