@@ -159,6 +159,33 @@ def test_resume_refuses_another_source(source: Path, tmp_path: Path) -> None:
     assert "another source" in refused.stderr
 
 
+def test_resume_refuses_external_masks_that_changed(source: Path, tmp_path: Path) -> None:
+    # The masks are part of the run: same path, same size, other bytes is another run.
+    with h5py.File(source, "r") as f:
+        lengths = [len(f[f"data/demo_{i}/actions"]) for i in range(EPISODES)]
+    masks = np.concatenate([np.arange(n) % 7 == 0 for n in lengths])
+    external = tmp_path / "masks.npy"
+    np.save(external, masks)
+    out = tmp_path / "labels.zarr"
+    args = ("--out", out, "--labeler", "external", "--external", external)
+    assert skip_annotate(source, *args, kill="2").returncode == -signal.SIGKILL
+    manifest = json.loads((labels.partial_path(out) / MANIFEST).read_text())
+    assert manifest["external"]["size"] == external.stat().st_size
+    np.save(external, ~masks)
+    refused = skip_annotate(source, *args, "--resume")
+    assert refused.returncode == 2, refused.stderr
+    assert "external masks" in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
+    np.save(external, masks)
+    resumed = skip_annotate(source, *args, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    full = skip_annotate(source, "--out", tmp_path / "full.zarr", *args[2:])
+    assert full.returncode == 0, full.stderr
+    _, got = contents(out)
+    _, want = contents(tmp_path / "full.zarr")
+    for name, array in want.items():
+        np.testing.assert_array_equal(got[name], array, err_msg=name)
+
+
 def test_resume_without_a_partial_run(source: Path, tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
     refused = skip_annotate(source, "--out", out, "--resume")

@@ -65,12 +65,7 @@ _NATIVE_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 def _signal(name: str, x: Any) -> npt.NDArray[Any]:
     """A C-contiguous f32/f64 (T, d) view of ``x``, copying only when it must."""
-    if (
-        type(x) is np.ndarray
-        and x.ndim == 2
-        and x.dtype in _NATIVE_FLOATS
-        and x.flags.c_contiguous
-    ):
+    if type(x) is np.ndarray and x.ndim == 2 and x.dtype in _NATIVE_FLOATS and x.flags.c_contiguous:
         return x  # the common case, without the checks below
     if x is None:
         raise DataError(f"{name} is required")

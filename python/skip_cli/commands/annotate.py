@@ -256,6 +256,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
                 "dims": opts.dims,
             },
             "episodes": [names[p] for p in positions],
+            "external": None if opts.external is None else external_identity(opts.external),
             "created": utc_now(),
         }
         todo = tasks
@@ -352,7 +353,27 @@ _IDENTITY = {
     "params": "parameters",
     "selectors": "signal selectors",
     "episodes": "episodes",
+    "external": "external masks (the --external file's bytes differ)",
 }
+
+
+def external_identity(path: str) -> dict[str, Any]:
+    """Size and SHA-256 of the ``--external`` masks, over the bytes of every file (a zarr
+    array is a folder: its files' relative paths and bytes, in sorted order), so that
+    ``--resume`` refuses masks that changed since the interrupted run."""
+    import hashlib
+
+    root = Path(path)
+    files = sorted(p for p in root.rglob("*") if p.is_file()) if root.is_dir() else [root]
+    digest = hashlib.sha256()
+    size = 0
+    for f in files:
+        data = f.read_bytes()
+        size += len(data)
+        if root.is_dir():
+            digest.update(f"{f.relative_to(root).as_posix()}\t{len(data)}\n".encode())
+        digest.update(data)
+    return {"size": size, "sha256": digest.hexdigest()}
 
 
 def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]:
