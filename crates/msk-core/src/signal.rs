@@ -73,20 +73,25 @@ impl<'a> Signal<'a> {
 
     /// The first NaN or Inf, as (frame, column).
     pub fn first_non_finite(&self) -> Option<(usize, usize)> {
-        fn find<F: Copy + Into<f64>>(x: &[F], cols: usize) -> Option<(usize, usize)> {
-            // Whole blocks are checked without an early exit (so the check vectorises);
-            // only a block that holds a non-finite value is searched.
-            const BLOCK: usize = 256;
-            for (b, block) in x.chunks(BLOCK).enumerate() {
-                let bad = block
-                    .iter()
-                    .fold(false, |bad, &v| bad | !v.into().is_finite());
-                if bad {
-                    let i = b * BLOCK + block.iter().position(|&v| !v.into().is_finite())?;
-                    return Some((i / cols, i % cols));
+        /// True where `x` holds a NaN or an Inf: `v * 0` is NaN exactly for those, and a
+        /// NaN survives the sums (eight of them, so that the loop vectorises).
+        fn any_non_finite<F: Copy + Into<f64>>(x: &[F]) -> bool {
+            let mut acc = [0.0_f64; 8];
+            let mut chunks = x.chunks_exact(8);
+            for c in &mut chunks {
+                for (a, &v) in acc.iter_mut().zip(c) {
+                    *a += v.into() * 0.0;
                 }
             }
-            None
+            let tail: f64 = chunks.remainder().iter().map(|&v| v.into() * 0.0).sum();
+            (acc.iter().sum::<f64>() + tail).is_nan()
+        }
+        fn find<F: Copy + Into<f64>>(x: &[F], cols: usize) -> Option<(usize, usize)> {
+            if !any_non_finite(x) {
+                return None;
+            }
+            let i = x.iter().position(|&v| !v.into().is_finite())?;
+            Some((i / cols, i % cols))
         }
         match self.data {
             Data::F32(x) => find(x, self.cols),
