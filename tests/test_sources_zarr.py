@@ -196,7 +196,10 @@ def test_direct_reads_leave_other_layouts_to_zarr(fx: dict[str, Path], tmp_path:
     cols = root.create_array("by_columns", data=data, chunks=(5, 1))
     gzip = root.create_array("gzip", data=data, chunks=(5, 3), compressors=GzipCodec())
     sharded = root.create_array("sharded", data=data, chunks=(5, 3), shards=(10, 3))
-    for arr in (cols, gzip, sharded):
+    v2 = zarr.open_group(str(tmp_path / "v2.zarr"), mode="w", zarr_format=2)
+    no_fill = v2.create_array("x", shape=(20, 3), chunks=(5, 3), dtype="f8", fill_value=None)
+    no_fill[:5] = 1.0
+    for arr in (cols, gzip, sharded, no_fill):
         assert zarr_source._DirectRows.open(arr) is None
     with zarr.storage.ZipStore(str(fx["umi_zip"]), mode="r") as store:
         zipped = zarr.open_group(store, mode="r")["data/action"]

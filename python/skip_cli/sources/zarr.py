@@ -80,6 +80,7 @@ class _DirectRows:
                 and dtype.isnative
                 and (dtype.itemsize == 1 or little)
                 and arr.order == "C"
+                and md.fill_value is not None  # zarr's own default fills the holes
             ):
                 return None
             codec: Any
