@@ -147,19 +147,21 @@ def test_empty_episode_in_a_zarr_store(tmp_path: Path) -> None:
     )
 
 
-@pytest.mark.parametrize("codec", ["zstd", "gzip"])
+@pytest.mark.parametrize("codec", ["zstd", "gzip", "zstd-short"])
 def test_corrupt_chunk_in_a_zarr_store(codec: str, tmp_path: Path) -> None:
-    # A chunk that does not decode (read straight from its file, or by zarr for gzip) is
-    # reported by the episode whose rows it holds.
+    # A chunk that does not decode (read straight from its file, or by zarr for gzip), or
+    # decodes to fewer rows than a chunk, is reported by the episode whose rows it holds.
+    import numcodecs
     import zarr
     from zarr.codecs import GzipCodec, ZstdCodec
 
     root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
-    compressor = ZstdCodec() if codec == "zstd" else GzipCodec()
+    compressor = GzipCodec() if codec == "gzip" else ZstdCodec()
     data = np.random.default_rng(0).normal(size=(400, 3))
     arr = root.create_array("data/action", data=data, chunks=(64, 3), compressors=compressor)
     root.create_array("meta/episode_ends", data=np.array([100, 200, 400]))
-    (tmp_path / "s.zarr/data/action" / arr.metadata.encode_chunk_key((2, 0))).write_bytes(b"?")
+    chunk = tmp_path / "s.zarr/data/action" / arr.metadata.encode_chunk_key((2, 0))
+    chunk.write_bytes(numcodecs.Zstd().encode(data[:10]) if codec == "zstd-short" else b"?")
     line = refused(
         tmp_path / "s.zarr",
         out=tmp_path / "o.zarr",

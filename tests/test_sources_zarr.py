@@ -215,3 +215,10 @@ def test_a_corrupt_chunk_is_left_to_zarr(tmp_path: Path) -> None:
     chunk.write_bytes(b"not zstd")
     assert direct.read(0, 40) is None
     np.testing.assert_array_equal(direct.read(20, 40), np.ones((20, 2)))
+    # A valid frame of fewer rows than the chunk is refused too (never half-filled rows).
+    import numcodecs
+
+    chunk.write_bytes(numcodecs.Zstd().encode(np.full((5, 2), 2.0)))
+    assert direct.read(0, 40) is None
+    with pytest.raises(ValueError):
+        arr[0:40]

@@ -135,6 +135,9 @@ impl<'a> Signal<'a> {
     /// frames.
     pub fn columns_into(&self, out: &mut [f64]) {
         fn copy<F: Copy + Into<f64>>(x: &[F], rows: usize, cols: usize, out: &mut [f64]) {
+            if rows == 0 || cols == 0 {
+                return;
+            }
             if cols == 1 {
                 for (o, &v) in out.iter_mut().zip(x) {
                     *o = v.into();

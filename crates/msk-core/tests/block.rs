@@ -259,3 +259,12 @@ fn block_errors() {
         .unwrap_err()
         .is_parameter_error());
 }
+
+#[test]
+fn empty_signals_transpose_to_nothing() {
+    let none: Vec<f64> = Vec::new();
+    for cols in [0, 1, 3] {
+        let s = Signal::new("actions", &none[..], 0, cols).unwrap();
+        assert!(s.to_columns().is_empty());
+    }
+}

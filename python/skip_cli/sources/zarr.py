@@ -136,13 +136,13 @@ class _DirectRows:
         except OSError:
             return False
         try:
-            if self.codec is None:
-                flat = np.frombuffer(data, dtype=self.dtype)
-                if flat.size != part.size:
-                    return False
-                part.reshape(-1)[...] = flat
-            else:
-                self.codec.decode(data, out=part)
+            # Decoded on its own (not into ``part``): a codec writing into a buffer accepts
+            # a chunk that decodes short, and would leave rows unwritten.
+            raw = data if self.codec is None else self.codec.decode(data)
+            flat = np.frombuffer(raw, dtype=self.dtype)
+            if flat.size != part.size:
+                return False  # zarr reports the chunk
+            part.reshape(-1)[...] = flat
         except Exception:  # a chunk zarr reads otherwise, or reports itself
             return False
         return True
