@@ -41,6 +41,29 @@ def assert_exact(got: np.ndarray, want: np.ndarray, what: str) -> None:
     np.testing.assert_array_equal(got, want, err_msg=what)
 
 
+def assert_store_matches_golden(store: Any, golden: Any, what: str) -> None:
+    """A labels store read back (:func:`skip_cli.labels.open`) equals a golden ``.npz``:
+    names in order; per episode, ratio and bend as the store's float32 within the float
+    tolerance, every integer and boolean array exactly, the threshold (NaN as NaN)."""
+    import math
+
+    assert store.names == [str(n) for n in golden["episodes"]]
+    for ep in store:
+        g = {k.split("/", 1)[1]: golden[k] for k in golden.files if k.startswith(f"{ep.name}/")}
+        where = f"{what}/{ep.name}"
+        assert_close(ep.ratio, g["ratio"].astype(np.float32), f"{where} ratio")
+        assert_close(ep.bend, g["bend"].astype(np.float32), f"{where} bend")
+        assert_exact(ep.key, g["key"], f"{where} key")
+        assert_exact(ep.keyframe, g["keyframe"], f"{where} keyframe")
+        assert_exact(ep.next_key_start, g["next_key_start"], f"{where} next_key_start")
+        assert_exact(ep.t_star, g["t_star"], f"{where} t_star")
+        assert_exact(ep.segments, g["segments"].reshape(-1, 2), f"{where} segments")
+        if math.isnan(float(g["threshold"])):
+            assert math.isnan(ep.threshold), f"{where} threshold"
+        else:
+            assert_close(np.float64(ep.threshold), g["threshold"], f"{where} threshold")
+
+
 def run_annotate(
     *args: object, kill: str | None = None, extra_env: dict[str, str] | None = None
 ) -> subprocess.CompletedProcess[str]:

@@ -8,7 +8,6 @@ the threshold is stored as f64 and compared at the golden tolerance.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +17,12 @@ from typer.testing import CliRunner
 from skip_cli import labels
 from skip_cli.commands.annotate import app
 from skip_cli.sources import open_source
-from tests.conftest import DATA, GOLDEN, assert_close, assert_exact, need
+from tests.conftest import (
+    DATA,
+    GOLDEN,
+    assert_store_matches_golden,
+    need,
+)
 
 CASES = {
     "robosuite-lift-panda": "robosuite-lift-panda/demo.hdf5",
@@ -48,22 +52,7 @@ def annotated(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def test_golden_through_the_cli(name: str, annotated: dict[str, Path]) -> None:
     need(DATA / CASES[name])
     golden = np.load(need(GOLDEN / f"{name}.npz"))
-    store = labels.open(annotated[name])
-    assert store.names == [str(n) for n in golden["episodes"]]
-    for ep in store:
-        g = {k.split("/", 1)[1]: golden[k] for k in golden.files if k.startswith(f"{ep.name}/")}
-        what = f"{name}/{ep.name}"
-        assert_close(ep.ratio, g["ratio"].astype(np.float32), f"{what} ratio")
-        assert_close(ep.bend, g["bend"].astype(np.float32), f"{what} bend")
-        assert_exact(ep.key, g["key"], f"{what} key")
-        assert_exact(ep.keyframe, g["keyframe"], f"{what} keyframe")
-        assert_exact(ep.next_key_start, g["next_key_start"], f"{what} next_key_start")
-        assert_exact(ep.t_star, g["t_star"], f"{what} t_star")
-        assert_exact(ep.segments, g["segments"].reshape(-1, 2), f"{what} segments")
-        if math.isnan(float(g["threshold"])):
-            assert math.isnan(ep.threshold)
-        else:
-            assert_close(np.float64(ep.threshold), g["threshold"], f"{what} threshold")
+    assert_store_matches_golden(labels.open(annotated[name]), golden, name)
 
 
 @pytest.mark.parametrize("name", list(CASES))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import shutil
 from pathlib import Path
 
@@ -17,7 +16,12 @@ from skip_cli import labels
 from skip_cli.commands.annotate import app
 from skip_cli.sources import KeySelection, SourceError, detect, open_source
 from skip_cli.sources.lerobot import LeRobotSource
-from tests.conftest import DATA, GOLDEN, assert_close, assert_exact, need
+from tests.conftest import (
+    DATA,
+    GOLDEN,
+    assert_store_matches_golden,
+    need,
+)
 
 SO101 = DATA / "lerobot-so101-record-test"
 LABEL_ARRAYS = ("key", "ratio", "bend", "keyframe", "next_key_start", "t_star", "segments")
@@ -153,22 +157,8 @@ def test_so101_golden_through_the_cli(tmp_path: Path) -> None:
     need(SO101)
     golden = np.load(need(GOLDEN / "lerobot-so101-record-test.npz"))
     store = annotate(SO101, tmp_path / "so101.zarr")
-    assert store.names == [str(n) for n in golden["episodes"]]
     assert store.keys == {"actions": "action", "eef": None, "gripper": None, "dims": None}
-    for ep in store:
-        g = {k.split("/", 1)[1]: golden[k] for k in golden.files if k.startswith(f"{ep.name}/")}
-        what = f"so101/{ep.name}"
-        assert_close(ep.ratio, g["ratio"].astype(np.float32), f"{what} ratio")
-        assert_close(ep.bend, g["bend"].astype(np.float32), f"{what} bend")
-        assert_exact(ep.key, g["key"], f"{what} key")
-        assert_exact(ep.keyframe, g["keyframe"], f"{what} keyframe")
-        assert_exact(ep.next_key_start, g["next_key_start"], f"{what} next_key_start")
-        assert_exact(ep.t_star, g["t_star"], f"{what} t_star")
-        assert_exact(ep.segments, g["segments"].reshape(-1, 2), f"{what} segments")
-        if math.isnan(float(g["threshold"])):
-            assert math.isnan(ep.threshold)
-        else:
-            assert_close(np.asarray(ep.threshold), g["threshold"], f"{what} threshold")
+    assert_store_matches_golden(store, golden, "so101")
 
 
 def test_so101_defaults_find_what_the_golden_used() -> None:
