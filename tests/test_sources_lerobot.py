@@ -137,6 +137,15 @@ def test_damaged_parquet(fx: dict[str, Path], tmp_path: Path) -> None:
     refused(root, tmp_path / "o.zarr", "episode_000002.parquet", "episode_2", "parquet")
 
 
+def test_episode_metadata_without_its_columns(fx: dict[str, Path], tmp_path: Path) -> None:
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "nolength")
+    (meta,) = sorted((root / "meta" / "episodes").rglob("*.parquet"))
+    table = pq.read_table(meta)
+    pq.write_table(table.drop_columns(["length"]), meta)
+    line = refused(root, tmp_path / "o.zarr", meta.name, "lacks the episode columns", "length")
+    assert "Traceback" not in line
+
+
 def test_unknown_codebase_version(fx: dict[str, Path], tmp_path: Path) -> None:
     root = shutil.copytree(fx["lerobot_v21"], tmp_path / "old")
     info = json.loads((root / "meta" / "info.json").read_text())

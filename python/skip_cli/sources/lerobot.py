@@ -142,7 +142,6 @@ class LeRobotSource(Source):
         return sorted(out, key=lambda e: e.index)
 
     def _v3_episodes(self) -> list[Episode]:
-        import pyarrow.parquet as pq
 
         folder = self._root / V3_EPISODES
         files = self._glob(folder, "chunk-*/file-*.parquet")
@@ -161,7 +160,7 @@ class LeRobotSource(Source):
         out = []
         for meta in files:
             try:
-                table = pq.read_table(meta, columns=columns, **self._parquet())
+                table = self._read_parquet(meta, columns)
             except (OSError, ValueError) as e:
                 if "No match for" in str(e) or "not in schema" in str(e).lower():
                     raise SourceError(
@@ -237,6 +236,20 @@ class LeRobotSource(Source):
         """pyarrow's ``filesystem=`` for a URL (a local file needs none)."""
         return {} if self._fs is None else {"filesystem": self._fs}
 
+    def _read_parquet(self, path: Any, columns: list[str]) -> Any:
+        """The ``columns`` of a parquet file as a table; a column the file lacks raises
+        ``ValueError`` ("not in schema"). A local file is read by ``ParquetFile``, which
+        spares ``pyarrow.dataset`` (about 0.1 s of imports) that ``read_table`` needs."""
+        import pyarrow.parquet as pq
+
+        if self._fs is not None:
+            return pq.read_table(path, columns=columns, filesystem=self._fs)
+        with pq.ParquetFile(path) as f:
+            missing = sorted(set(columns) - set(f.schema_arrow.names))
+            if missing:
+                raise ValueError(f"columns {missing} not in schema")
+            return f.read(columns=columns)
+
     # -- episodes ----------------------------------------------------------------------
 
     def episodes(self) -> list[str]:
@@ -286,7 +299,7 @@ class LeRobotSource(Source):
         if self._episodes[episode].start is not None:
             wanted.add("index")
         try:
-            table = pq.read_table(path, columns=sorted(wanted & names), **self._parquet())
+            table = self._read_parquet(path, sorted(wanted & names))
         except (OSError, ValueError) as e:
             raise self.error(
                 f"cannot read as parquet (truncated or damaged?): {e}", episode=episode
