@@ -99,6 +99,8 @@ class LeRobotSource(Source):
         self._names = [f"episode_{e.index}" for e in episodes]
         self._features: dict[str, Any] = dict(self._info.get("features") or {})
         self._tables: dict[Path, tuple[set[str], Any]] = {}
+        self._whole: dict[tuple[Path, str], Array | None] = {}
+        """Whole columns of the current data file as arrays (None: converted per episode)."""
         self._offsets: dict[Path, int] = {}
 
     # -- metadata ----------------------------------------------------------------------
@@ -284,6 +286,7 @@ class LeRobotSource(Source):
         cached = self._tables.get(path)
         if cached is None:
             self._tables.clear()
+            self._whole.clear()
             try:
                 names = set(pq.read_schema(path, **self._parquet()).names)
             except (OSError, ValueError) as e:
@@ -295,15 +298,22 @@ class LeRobotSource(Source):
         names, table = cached
         if key is None or key not in names or (table is not None and key in table.column_names):
             return names, table
-        wanted = {key} | (set() if table is None else set(table.column_names))
+        have = set() if table is None else set(table.column_names)
+        wanted = {key}
         if self._episodes[episode].start is not None:
             wanted.add("index")
         try:
-            table = self._read_parquet(path, sorted(wanted & names))
+            # Only the columns not read yet: a file's columns are each decoded once.
+            more = self._read_parquet(path, sorted((wanted - have) & names))
         except (OSError, ValueError) as e:
             raise self.error(
                 f"cannot read as parquet (truncated or damaged?): {e}", episode=episode
             ) from None
+        if table is None:
+            table = more
+        else:
+            for name in more.column_names:
+                table = table.append_column(name, more.column(name))
         self._tables[path] = (names, table)
         return names, table
 
@@ -364,8 +374,42 @@ class LeRobotSource(Source):
         if column_name not in names:
             return None
         start, stop = self._rows(episode, table)
+        whole = self._whole_column(episode, table, column_name)
+        if whole is not None:
+            return whole[start:stop]
         column = table.column(column_name).slice(start, stop - start)
         return self._to_numpy(column, episode, key)
+
+    def _whole_column(self, episode: int, table: Any, column_name: str) -> Array | None:
+        """The data file's whole column as one array, converted once for all the episodes it
+        holds; None where it holds nulls, lists of different lengths or non-numbers (each
+        episode is then converted, and checked, on its own)."""
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        cache = (self._episodes[episode].file, column_name)
+        if cache in self._whole:
+            return self._whole[cache]
+        column = table.column(column_name)
+        kind = column.type
+        out: Array | None = None
+        rows = len(column)
+        is_list = pa.types.is_list(kind) or pa.types.is_large_list(kind)
+        if column.null_count == 0 and (pa.types.is_fixed_size_list(kind) or is_list):
+            if is_list:
+                lengths = pc.list_value_length(column).to_numpy(zero_copy_only=False)
+                width = int(lengths[0]) if rows else 0
+                same = not rows or bool((lengths == width).all())
+            else:
+                width, same = int(kind.list_size), True
+            values = pc.list_flatten(column)
+            if same and _numeric(values.type) and values.null_count == 0:
+                flat = values.to_numpy(zero_copy_only=False)
+                out = np.ascontiguousarray(flat.reshape(rows, width))
+        elif column.null_count == 0 and _numeric(kind):
+            out = np.asarray(column.to_numpy(zero_copy_only=False))
+        self._whole[cache] = out
+        return out
 
     def _to_numpy(self, column: Any, episode: int, key: str) -> Array:
         """A (T,) or (T, d) array from a scalar or (fixed-size) list column."""
@@ -407,6 +451,7 @@ class LeRobotSource(Source):
 
     def close(self) -> None:
         self._tables = {}
+        self._whole = {}
         self._offsets = {}
 
 
