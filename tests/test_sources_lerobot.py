@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -144,6 +145,61 @@ def test_episode_metadata_without_its_columns(fx: dict[str, Path], tmp_path: Pat
     pq.write_table(table.drop_columns(["length"]), meta)
     line = refused(root, tmp_path / "o.zarr", meta.name, "lacks the episode columns", "length")
     assert "Traceback" not in line
+
+
+def _rewrite_column(path: Path, name: str, rows: list[Any]) -> None:
+    """Replace one column of a parquet file by a variable-length list column of ``rows``."""
+    import pyarrow as pa
+
+    table = pq.read_table(path)
+    column = pa.array(rows, type=pa.list_(pa.float32()))
+    pq.write_table(table.set_column(table.column_names.index(name), name, column), path)
+
+
+def test_variable_length_lists_of_one_width_read_as_fixed(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    # A list<float> column whose rows all have one length reads as the fixed-size one.
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "lists")
+    for path in sorted((root / "data").rglob("*.parquet")):
+        rows = pq.read_table(path).column("action").to_pylist()
+        _rewrite_column(path, "action", rows)
+        assert str(pq.read_schema(path).field("action").type).startswith("list<")
+    got = annotate(root, tmp_path / "lists.zarr")
+    want = annotate(fx["lerobot_v30"], tmp_path / "fixed.zarr")
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a.ratio, b.ratio)
+        np.testing.assert_array_equal(a.key, b.key)
+        np.testing.assert_array_equal(a.t_star, b.t_star)
+
+
+def test_rows_of_different_list_lengths_name_the_episode(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "ragged")
+    path = sorted((root / "data").rglob("*.parquet"))[0]
+    table = pq.read_table(path)
+    rows = table.column("action").to_pylist()
+    episodes = table.column("episode_index").to_pylist()
+    episode = episodes[-1]  # the file's last episode: the ones before it read as usual
+    bad = episodes.index(episode) + 3  # its fourth frame
+    rows[bad] = rows[bad][:-1]
+    _rewrite_column(path, "action", rows)
+    line = refused(
+        root, tmp_path / "o.zarr", f"episode_{episode}", "key action", "different lengths"
+    )
+    assert "at frame 3" in line
+
+
+def test_a_null_action_is_a_non_finite_value(fx: dict[str, Path], tmp_path: Path) -> None:
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "null")
+    path = sorted((root / "data").rglob("*.parquet"))[0]
+    table = pq.read_table(path)
+    rows = table.column("action").to_pylist()
+    episode = table.column("episode_index").to_pylist()[-1]
+    rows[table.column("episode_index").to_pylist().index(episode) + 5][2] = None
+    _rewrite_column(path, "action", rows)
+    refused(root, tmp_path / "o.zarr", f"episode_{episode}", "action", "non-finite", "frame 5")
 
 
 def test_unknown_codebase_version(fx: dict[str, Path], tmp_path: Path) -> None:
