@@ -159,6 +159,7 @@ def test_binary_like_many_is_binary_like_part_by_part() -> None:
     want = [binary_like(p) for p in parts]
     assert got.tolist() == want
     assert want[:9] == [True, False, False, False, True, False, True, False, False]
+    assert want[9:] == [False, True, True, False, False]
 
 
 @pytest.mark.parametrize("starts", [[0, 5, 3], [0, 101], [-1, 4]])

@@ -32,13 +32,6 @@ from skip_cli.selectors import Columns, Selector
 
 Array = np.ndarray[Any, Any]
 
-BINARY_RANGE_MIN = 1e-6
-"""A column whose max - min is at most this is constant, not a gripper (SPEC section 1)."""
-BINARY_BAND = 0.05
-"""Values within this fraction of the range from the min or the max count as an end value."""
-BINARY_SHARE = 0.95
-"""The share of end values that makes a column binary-like."""
-
 FINGER_JOINT_KEYS = re.compile(r"^(robot\d+_)?gripper_(qpos|pos)$")
 """Gripper keys whose two columns are the finger joints of one gripper (robomimic
 ``robot0_gripper_qpos``, Isaac Lab ``gripper_pos``): reduced to their mean absolute value."""
@@ -228,25 +221,15 @@ class SignalsBlock:
 
 
 def binary_like(column: Array) -> bool:
-    """SPEC section 1: range above 1e-6 and >= 95% of values within 5% of it from an end."""
-    col = np.asarray(column, dtype=np.float64).reshape(-1)
-    if col.size == 0:
-        return False
-    lo = float(col.min())
-    hi = float(col.max())
-    span = hi - lo
-    # NaN or Inf make the span non-finite: such a column is no gripper.
-    if not (span > BINARY_RANGE_MIN and math.isfinite(span)):
-        return False
-    band = BINARY_BAND * span
-    near = np.count_nonzero((col - lo <= band) | (hi - col <= band))
-    return bool(near / col.size >= BINARY_SHARE)
+    """SPEC section 1: range above 1e-6 and >= 95% of values within 5% of it from an end (a
+    column holding NaN or Inf is no gripper). The core's rule, as :func:`binary_like_many`."""
+    return bool(binary_like_many(column, np.zeros(1, dtype=np.int64))[0])
 
 
 def binary_like_many(column: Array, starts: Array) -> Array:
     """:func:`binary_like` of each part ``column[starts[i] : starts[i + 1]]`` (the last part
-    runs to the end) of a 1-D column, as a boolean array: the same rule and the same float
-    operations, in the core (no GIL, one pass per part)."""
+    runs to the end) of a 1-D column, as a boolean array, in the core
+    (``msk_core::keyframes::binary_like``: no GIL, one pass per part)."""
     from skip_cli import _msk
 
     col = np.ascontiguousarray(np.asarray(column).reshape(-1), dtype=np.float64)
