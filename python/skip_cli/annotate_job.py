@@ -378,21 +378,6 @@ class ResultBatch(Sequence[EpisodeResult]):
         return self._one(i)
 
 
-def _block_signals(block: SignalsBlock, i: int) -> EpisodeSignals:
-    """Episode ``i`` of ``block`` as :meth:`Source.read` gives it."""
-    a = int(block.ends[i - 1]) if i > 0 else 0
-    b = int(block.ends[i])
-    mask = block.gripper_episodes
-    uses = block.gripper is not None and (mask is None or bool(mask[i]))
-    return EpisodeSignals(
-        name=block.names[i],
-        actions=block.actions[a:b],
-        positions=None if block.positions is None else block.positions[a:b],
-        gripper=block.gripper[a:b] if uses and block.gripper is not None else None,
-        keys=dict(block.keys[i]),
-    )
-
-
 @dataclass(frozen=True)
 class PreparedBlock:
     """Consecutive episodes read as one block and ready for the core."""
@@ -443,7 +428,7 @@ def label_block(source: Source, prep: PreparedBlock, job: Job) -> ResultBatch:
         )
     except DataError:
         for i, task in enumerate(prep.tasks):
-            sig = _block_signals(block, i)
+            sig = block.episode(i)
             spectrum = sig.spectrum_actions(job.selection.dims)
             label(source, Prepared(task, sig, spectrum, None), job)
         raise

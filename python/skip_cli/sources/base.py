@@ -172,6 +172,20 @@ class SignalsBlock:
             return self.actions
         return self.actions[:, dims.resolve(self.actions.shape[1])]
 
+    def episode(self, i: int) -> EpisodeSignals:
+        """Episode ``i`` of the block (views of its rows), as :meth:`Source.read` gives it."""
+        a = int(self.ends[i - 1]) if i > 0 else 0
+        b = int(self.ends[i])
+        mask = self.gripper_episodes
+        uses = mask is None or bool(mask[i])
+        return EpisodeSignals(
+            name=self.names[i],
+            actions=self.actions[a:b],
+            positions=None if self.positions is None else self.positions[a:b],
+            gripper=self.gripper[a:b] if uses and self.gripper is not None else None,
+            keys=dict(self.keys[i]),
+        )
+
     @staticmethod
     def of(signals: Sequence[EpisodeSignals]) -> SignalsBlock | None:
         """The block of ``signals`` (copied end to end), or None where the episodes do not

@@ -337,22 +337,7 @@ class ZarrSource(Source):
         block = self._read_block(episodes, sel)
         if block is None:
             return None
-        out = []
-        bounds = [0, *block.ends.tolist()]
-        mask = block.gripper_episodes
-        for i, name in enumerate(block.names):
-            a, b = bounds[i], bounds[i + 1]
-            uses = block.gripper is not None and (mask is None or bool(mask[i]))
-            out.append(
-                EpisodeSignals(
-                    name=name,
-                    actions=block.actions[a:b],
-                    positions=None if block.positions is None else block.positions[a:b],
-                    gripper=block.gripper[a:b] if uses and block.gripper is not None else None,
-                    keys=dict(block.keys[i]),
-                )
-            )
-        return out
+        return [block.episode(i) for i in range(len(block.names))]
 
     def _read_block(self, episodes: Sequence[int], sel: KeySelection) -> SignalsBlock | None:
         """The block of consecutive ``episodes``, checked at once (dtype, shape, columns,
