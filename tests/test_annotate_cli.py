@@ -19,6 +19,7 @@ from typer.testing import CliRunner, Result
 import skip_cli
 from fixtures.make_fixtures import make_fixtures
 from skip_cli import labels
+from skip_cli._core import KEYWORDS
 from skip_cli.commands.annotate import app
 from tests.conftest import REPO, assert_exact
 
@@ -502,7 +503,7 @@ def test_the_per_episode_function_is_what_the_store_holds(
         source=str(fx["act"]),
         format="act",
         selection=KeySelection.parse(gripper="action[6,13]"),
-        params={k: lab.params[k] for k in CORE_KEYS},
+        params={k: lab.params[k] for k in KEYWORDS},
     )
     assert job.params["q"] == 0.6
     with open_source(fx["act"]) as src:
@@ -520,22 +521,6 @@ def test_the_per_episode_function_is_what_the_store_holds(
             ):
                 assert_exact(getattr(r, field), getattr(ep, field), f"{ep.name} {field}")
             assert r.keys == {"actions": "action", "eef": None, "gripper": "action[6,13]"}
-
-
-CORE_KEYS = (
-    "window",
-    "q",
-    "min_len",
-    "bend_cutoff",
-    "bend_q",
-    "bend_expand",
-    "keyframe_radius",
-    "exclude_head",
-    "stop_frac",
-    "use_bend",
-    "use_keyframes",
-    "labeler",
-)
 
 
 def test_default_workers_choose_processes_only_for_large_datasets() -> None:
