@@ -80,6 +80,33 @@ def test_annotate_many_keeps_order_and_equals_annotate() -> None:
         np.testing.assert_array_equal(got.segments, one.segments)
 
 
+def test_annotate_many_takes_any_array_like_as_annotate_does() -> None:
+    """Native arrays go to the core as they are; anything else (lists, ints, F order, big
+    endian, 1-D, a generator, list episodes) is converted first: the labels are the same."""
+    base = [demo(t=60 + 7 * i, seed=10 + i) for i in range(8)]
+    a0, p0, g0 = base[0]
+    variants: list[object] = [
+        (a0.astype(np.float32), p0.astype(np.float32), g0.astype(np.float32)),
+        (np.asfortranarray(a0), p0, g0.reshape(-1, 1)),
+        (a0.astype(">f8"), p0, g0),
+        (a0.tolist(), p0.tolist(), g0.tolist()),
+        [a0, p0, (g0 > 0).astype(np.int64)],
+        (a0[:, 0].copy(), None, None),
+        (a0[::1, ::2], p0[:, :2], None),
+    ]
+    eps = base + variants
+    expected = [skip_cli.annotate(*ep) for ep in eps]  # type: ignore[misc]
+    for got_all in (skip_cli.annotate_many(eps), skip_cli.annotate_many(iter(eps))):
+        assert len(got_all) == len(eps)
+        for one, got in zip(expected, got_all, strict=True):
+            for name in ("ratio", "bend", "keyframe", "key", "t_star", "segments"):
+                np.testing.assert_array_equal(getattr(got, name), getattr(one, name))
+    with pytest.raises(DataError, match=r"episode 2: expected \(actions, positions, gripper\)"):
+        skip_cli.annotate_many([base[0], base[1], (a0, p0)])
+    with pytest.raises(DataError, match="numeric"):
+        skip_cli.annotate_many([base[0], (np.array(["a", "b"]), None, None)])
+
+
 def test_annotate_many_external_masks() -> None:
     eps = [demo(t=40, seed=i) for i in range(3)]
     masks = [np.zeros(40, dtype=bool) for _ in eps]

@@ -211,22 +211,27 @@ def annotate_many(
         window, q, min_len, bend_cutoff, bend_q, bend_expand, keyframe_radius,
         exclude_head, stop_frac, use_bend, use_keyframes, labeler,
     )  # fmt: skip
-    eps = []
+    eps = list(episodes)
+    masks = None if external is None else [_mask(m) for m in external]
+    try:
+        # The fast path: tuples of C-contiguous native f32/f64 arrays, taken as they are.
+        raw = _msk.annotate_many(eps, params, masks)
+    except _msk.NotNative:
+        raw = _msk.annotate_many(_episode_signals(eps), params, masks)
+    return [_labels(t) for t in raw]
+
+
+def _episode_signals(episodes: Sequence[Any]) -> list[tuple[Any, Any, Any]]:
+    """Every episode as a tuple of :func:`_signal` arrays; names the first bad one."""
+    out = []
     for i, ep in enumerate(episodes):
         if len(ep) != 3:
             raise DataError(
                 f"episode {i}: expected (actions, positions, gripper), got {len(ep)} items"
             )
         a, p, g = ep
-        eps.append(
-            (
-                _signal("actions", a),
-                _optional("positions", p),
-                _optional("gripper", g),
-            )
-        )
-    masks = None if external is None else [_mask(m) for m in external]
-    return [_labels(t) for t in _msk.annotate_many(eps, params, masks)]
+        out.append((_signal("actions", a), _optional("positions", p), _optional("gripper", g)))
+    return out
 
 
 def high_ratio(actions: Any, *, window: int = 16) -> FloatArray:

@@ -7,6 +7,7 @@ import numpy.typing as npt
 
 __all__ = [
     "DataError",
+    "NotNative",
     "ParameterError",
     "SkipError",
     "__version__",
@@ -24,6 +25,7 @@ __version__: str
 class SkipError(ValueError): ...
 class ParameterError(SkipError): ...
 class DataError(SkipError): ...
+class NotNative(TypeError): ...
 
 class _Params(TypedDict):
     window: int
@@ -59,7 +61,7 @@ def annotate(
     external: _F64 | None = None,
 ) -> _Labels: ...
 def annotate_many(
-    episodes: list[tuple[npt.NDArray[Any], npt.NDArray[Any] | None, npt.NDArray[Any] | None]],
+    episodes: list[Any],
     params: _Params,
     external: list[_F64] | None = None,
 ) -> list[_Labels]: ...

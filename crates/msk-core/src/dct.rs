@@ -211,13 +211,26 @@ fn high_block<M: MulAdd, const FOLD: usize, const L: usize>(
             }
         }
     }
+    // The squares summed in pairs, then as a tree: a short dependency chain.
     let out = &mut high[t0..t0 + L];
     for l in 0..L {
-        let mut e = out[l];
-        for a in &acc {
-            e = M::madd(a[l], a[l], e);
+        let mut part = [0.0_f64; FOLD];
+        for (p, pair) in part.iter_mut().zip(acc.chunks(2)) {
+            *p = match pair {
+                [a, b] => M::madd(b[l], b[l], a[l] * a[l]),
+                [a] => a[l] * a[l],
+                _ => 0.0,
+            };
         }
-        out[l] = e;
+        let mut n = FOLD.div_ceil(2);
+        while n > 1 {
+            let half = n.div_ceil(2);
+            for i in 0..n / 2 {
+                part[i] += part[i + half];
+            }
+            n = half;
+        }
+        out[l] += part[0];
     }
 }
 

@@ -110,6 +110,7 @@ pub struct Workspace {
     vel: Vec<f64>,
     buf: Vec<f64>,
     speed: Vec<f64>,
+    mask: Vec<bool>,
 }
 
 impl Workspace {
@@ -121,22 +122,22 @@ impl Workspace {
             vel: Vec::new(),
             buf: Vec::new(),
             speed: Vec::new(),
+            mask: Vec::new(),
         }
     }
 
-    /// Step 4 over velocity columns already in `self.vel`.
-    fn ratio(&mut self, t_len: usize) -> Vec<f64> {
-        let mut ratio = vec![0.0; t_len];
-        high_ratio_from_velocity(&self.basis, &self.vel, t_len, &mut ratio, &mut self.scratch);
-        ratio
+    /// Step 4 over velocity columns already in `self.vel`, into `ratio` (length T).
+    fn ratio_into(&mut self, ratio: &mut [f64]) {
+        let t_len = ratio.len();
+        high_ratio_from_velocity(&self.basis, &self.vel, t_len, ratio, &mut self.scratch);
     }
 
-    /// Step 7 before dilation; uses positions for speed where given, else the velocities in
-    /// `self.vel`.
-    fn keyframes(&mut self, ep: &Episode<'_>, params: &Params, t_len: usize) -> Vec<bool> {
-        let mut kf = vec![false; t_len];
+    /// Step 7 before dilation, ORed into `kf` (length T, all false); uses positions for
+    /// speed where given, else the velocities in `self.vel`.
+    fn keyframes_into(&mut self, ep: &Episode<'_>, params: &Params, kf: &mut [bool]) {
+        let t_len = kf.len();
         if let Some(g) = &ep.gripper {
-            gripper_changes(g, &mut kf, &mut self.scratch.col);
+            gripper_changes(g, kf, &mut self.scratch.col);
         }
         if let Some(p) = &ep.positions {
             let mut diffs = std::mem::take(&mut self.buf);
@@ -146,14 +147,14 @@ impl Workspace {
         } else {
             speeds(&self.vel, t_len, &mut self.speed);
         }
-        stop_entries(&self.speed, params.stop_frac, &mut kf, &mut self.buf);
+        stop_entries(&self.speed, params.stop_frac, kf, &mut self.buf);
         if let Some(last) = kf.last_mut() {
             *last = true;
         }
-        kf
     }
 
     /// Labels one episode; `params` must have been validated with this workspace's window.
+    /// Allocates only the vectors it returns.
     pub fn annotate(&mut self, ep: &Episode<'_>, params: &Params) -> Result<EpisodeLabels> {
         validate_episode(ep, params.labeler)?;
         let t_len = ep.actions.rows();
@@ -169,31 +170,32 @@ impl Workspace {
         if t_len == 0 {
             return Ok(out);
         }
-        let mut key = vec![false; t_len];
+        let mut key = std::mem::take(&mut out.key);
         match params.labeler {
             Labeler::Msk => {
-                out.ratio = self.ratio(t_len);
+                self.ratio_into(&mut out.ratio);
                 out.threshold = quantile(&out.ratio, params.q, &mut self.buf);
-                let mut spectral: Vec<bool> =
-                    out.ratio.iter().map(|&r| r > out.threshold).collect();
-                drop_short_runs(&mut spectral, params.min_len);
-                key.copy_from_slice(&spectral);
+                for (k, &r) in key.iter_mut().zip(&out.ratio) {
+                    *k = r > out.threshold;
+                }
+                drop_short_runs(&mut key, params.min_len);
                 if params.use_bend {
                     if let Some(p) = &ep.positions {
                         bend_score(p, params.window, &mut out.bend, &mut self.scratch);
                         let cut = quantile(&out.bend, params.bend_q, &mut self.buf)
                             .max(params.bend_cutoff);
-                        let bent: Vec<bool> = out.bend.iter().map(|&b| b > cut).collect();
-                        dilate_into(&bent, params.bend_expand, &mut key);
+                        self.mask.clear();
+                        self.mask.extend(out.bend.iter().map(|&b| b > cut));
+                        dilate_into(&self.mask, params.bend_expand, &mut key);
                     }
                 }
                 if params.use_keyframes {
-                    out.keyframe = self.keyframes(ep, params, t_len);
+                    self.keyframes_into(ep, params, &mut out.keyframe);
                     dilate_into(&out.keyframe, params.keyframe_radius, &mut key);
                 }
             }
             Labeler::Keyframes => {
-                out.keyframe = self.keyframes(ep, params, t_len);
+                self.keyframes_into(ep, params, &mut out.keyframe);
                 dilate_into(&out.keyframe, params.keyframe_radius, &mut key);
             }
             Labeler::Velocity | Labeler::LowVelocity => {
@@ -266,7 +268,9 @@ pub fn high_ratio(actions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
     actions.check_finite("actions")?;
     let mut ws = Workspace::new(window);
     velocities(actions, &mut ws.vel, &mut ws.scratch.col);
-    Ok(ws.ratio(actions.rows()))
+    let mut ratio = vec![0.0; actions.rows()];
+    ws.ratio_into(&mut ratio);
+    Ok(ratio)
 }
 
 /// Step 6 alone: the bend score of every frame.

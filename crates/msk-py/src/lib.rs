@@ -8,11 +8,11 @@
 use msk_core::{EpisodeLabels, Labeler, MskError, Params, Signal};
 use numpy::ndarray::Array3;
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
-    PyUntypedArrayMethods,
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1,
+    PyReadonlyArrayDyn, PyUntypedArrayMethods,
 };
 use pyo3::create_exception;
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
@@ -57,39 +57,69 @@ impl From<PyMskError> for PyErr {
 
 type MskResult<T> = Result<T, PyMskError>;
 
-/// A (T, d) array of f32 or f64, borrowed read-only.
+create_exception!(
+    _msk,
+    NotNative,
+    PyTypeError,
+    "An input the fast path of annotate_many does not take as it is (not a 3-tuple, or not a \
+     C-contiguous native float32/float64 array of 1 or 2 dims); the Python layer converts it \
+     and calls again."
+);
+
+/// A (T, d) or (T,) array of f32 or f64, C-contiguous and native-endian, borrowed read-only.
 enum Array<'py> {
-    F32(PyReadonlyArray2<'py, f32>),
-    F64(PyReadonlyArray2<'py, f64>),
+    F32(PyReadonlyArrayDyn<'py, f32>),
+    F64(PyReadonlyArrayDyn<'py, f64>),
 }
 
 impl<'py> Array<'py> {
+    /// `obj` as it is, or None where it is not such an array.
+    fn native(obj: &Bound<'py, PyAny>) -> Option<Self> {
+        let a = if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'py, f64>>() {
+            Self::F64(a)
+        } else {
+            Self::F32(obj.extract::<PyReadonlyArrayDyn<'py, f32>>().ok()?)
+        };
+        let (ndim, c_order) = match &a {
+            Self::F32(x) => (x.ndim(), x.is_c_contiguous()),
+            Self::F64(x) => (x.ndim(), x.is_c_contiguous()),
+        };
+        ((1..=2).contains(&ndim) && c_order).then_some(a)
+    }
+
     fn extract(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<Self> {
-        if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f64>>() {
-            return Ok(Self::F64(a));
-        }
-        if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f32>>() {
-            return Ok(Self::F32(a));
-        }
-        Err(DataError::new_err(format!(
-            "{name} must be a 2-D float32 or float64 array"
-        )))
+        Self::native(obj).ok_or_else(|| {
+            DataError::new_err(format!(
+                "{name} must be a C-contiguous native-endian float32 or float64 array of \
+                 shape (T,) or (T, d)"
+            ))
+        })
     }
 
     fn signal(&self, name: &'static str) -> PyResult<Signal<'_>> {
-        let not_contiguous =
-            || DataError::new_err(format!("{name} must be a C-contiguous native-endian array"));
-        let (data, shape) = match self {
-            Self::F32(a) => (
-                msk_core::Data::F32(a.as_slice().map_err(|_| not_contiguous())?),
-                a.shape(),
-            ),
-            Self::F64(a) => (
-                msk_core::Data::F64(a.as_slice().map_err(|_| not_contiguous())?),
-                a.shape(),
-            ),
+        fn parts<'a, T: numpy::Element>(
+            name: &str,
+            a: &'a PyReadonlyArrayDyn<'_, T>,
+        ) -> PyResult<(&'a [T], usize, usize)> {
+            let shape = a.shape();
+            let rows = shape.first().copied().unwrap_or(0);
+            let cols = shape.get(1).copied().unwrap_or(1);
+            let data = a
+                .as_slice()
+                .map_err(|_| DataError::new_err(format!("{name} must be a C-contiguous array")))?;
+            Ok((data, rows, cols))
+        }
+        let (data, rows, cols) = match self {
+            Self::F32(a) => {
+                let (x, r, c) = parts(name, a)?;
+                (msk_core::Data::F32(x), r, c)
+            }
+            Self::F64(a) => {
+                let (x, r, c) = parts(name, a)?;
+                (msk_core::Data::F64(x), r, c)
+            }
         };
-        Ok(Signal::new(name, data, shape[0], shape[1]).map_err(PyMskError)?)
+        Ok(Signal::new(name, data, rows, cols).map_err(PyMskError)?)
     }
 }
 
@@ -207,12 +237,13 @@ fn annotate<'py>(
 }
 
 /// Labels many `(actions, positions | None, gripper | None)` episodes on all cores; results
-/// in input order.
+/// in input order. Raises `NotNative` where an episode is not such a tuple of arrays that
+/// [`Array::native`] takes as they are.
 #[pyfunction]
 #[pyo3(signature = (episodes, params, external=None))]
 fn annotate_many<'py>(
     py: Python<'py>,
-    episodes: Vec<Bound<'py, PyTuple>>,
+    episodes: Vec<Bound<'py, PyAny>>,
     params: RawParams,
     external: Option<Vec<PyReadonlyArray1<'py, f64>>>,
 ) -> PyResult<Vec<LabelsTuple<'py>>> {
@@ -226,12 +257,23 @@ fn annotate_many<'py>(
             .into());
         }
     }
+    let not_native = || NotNative::new_err("episode not taken as it is");
+    let native = |obj: Bound<'py, PyAny>| -> PyResult<Option<Array<'py>>> {
+        if obj.is_none() {
+            Ok(None)
+        } else {
+            Array::native(&obj).map(Some).ok_or_else(not_native)
+        }
+    };
     let mut arrays = Vec::with_capacity(episodes.len());
     for ep in &episodes {
-        let a = Array::extract("actions", &ep.get_item(0)?)?;
-        let p = optional("positions", Some(&ep.get_item(1)?))?;
-        let g = optional("gripper", Some(&ep.get_item(2)?))?;
-        arrays.push((a, p, g));
+        let ep = ep
+            .cast::<PyTuple>()
+            .ok()
+            .filter(|t| t.len() == 3)
+            .ok_or_else(not_native)?;
+        let a = native(ep.get_item(0)?)?.ok_or_else(not_native)?;
+        arrays.push((a, native(ep.get_item(1)?)?, native(ep.get_item(2)?)?));
     }
     let mut eps = Vec::with_capacity(arrays.len());
     for (i, (a, p, g)) in arrays.iter().enumerate() {
@@ -425,6 +467,7 @@ fn _msk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SkipError", m.py().get_type::<SkipError>())?;
     m.add("ParameterError", m.py().get_type::<ParameterError>())?;
     m.add("DataError", m.py().get_type::<DataError>())?;
+    m.add("NotNative", m.py().get_type::<NotNative>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(annotate, m)?)?;
     m.add_function(wrap_pyfunction!(annotate_many, m)?)?;
