@@ -404,6 +404,21 @@ fn binary_like_many<'py>(
     Ok(out.into_pyarray(py))
 }
 
+/// One per-frame signal of `x` (named `name`) by `f` over windows of `window` frames.
+fn per_frame<'py>(
+    py: Python<'py>,
+    name: &'static str,
+    x: &Bound<'py, PyAny>,
+    window: i64,
+    f: fn(&Signal<'_>, usize) -> msk_core::Result<Vec<f64>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let w = msk_core::params::window(window).map_err(PyMskError)?;
+    let a = Array::extract(name, x)?;
+    let s = a.signal(name)?;
+    let out = py.detach(|| f(&s, w)).map_err(PyMskError)?;
+    Ok(out.into_pyarray(py))
+}
+
 /// The high-frequency ratio r of every frame (SPEC section 2, step 4).
 #[pyfunction]
 #[pyo3(signature = (actions, window))]
@@ -412,13 +427,7 @@ fn high_ratio<'py>(
     actions: &Bound<'py, PyAny>,
     window: i64,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let w = msk_core::params::window(window).map_err(PyMskError)?;
-    let a = Array::extract("actions", actions)?;
-    let s = a.signal("actions")?;
-    let r = py
-        .detach(|| msk_core::high_ratio(&s, w))
-        .map_err(PyMskError)?;
-    Ok(r.into_pyarray(py))
+    per_frame(py, "actions", actions, window, msk_core::high_ratio)
 }
 
 /// The bend score b of every frame (SPEC section 2, step 6).
@@ -429,11 +438,7 @@ fn bend_score<'py>(
     positions: &Bound<'py, PyAny>,
     window: i64,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let w = msk_core::params::window(window).map_err(PyMskError)?;
-    let p = Array::extract("positions", positions)?;
-    let s = p.signal("positions")?;
-    let b = py.detach(|| msk_core::bend(&s, w)).map_err(PyMskError)?;
-    Ok(b.into_pyarray(py))
+    per_frame(py, "positions", positions, window, msk_core::bend)
 }
 
 type ChunksTuple<'py> = (Bound<'py, PyArray3<f64>>, Bound<'py, PyArray2<bool>>);
