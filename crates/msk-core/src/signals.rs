@@ -50,11 +50,11 @@ const LANES: usize = 4;
 fn deviation_block<M: MulAdd, const D: usize, const L: usize>(
     pad: &[f64],
     plen: usize,
-    w: usize,
+    fracs: &[f64],
     t0: usize,
     dev: &mut [f64],
 ) {
-    let last = (w - 1) as f64;
+    let w = fracs.len();
     let mut p0 = [[0.0_f64; L]; D];
     let mut chord = [[0.0_f64; L]; D];
     for (c, col) in pad.chunks_exact(plen).take(D).enumerate() {
@@ -67,8 +67,7 @@ fn deviation_block<M: MulAdd, const D: usize, const L: usize>(
     }
     let mut acc = [0.0_f64; L];
     // The two ends lie on the chord (SPEC step 6: they deviate by 0).
-    for n in 1..w - 1 {
-        let f = n as f64 / last;
+    for (n, &f) in fracs.iter().enumerate().take(w - 1).skip(1) {
         let mut sq = [0.0_f64; L];
         for (c, col) in pad.chunks_exact(plen).take(D).enumerate() {
             let pn = &col[t0 + n..t0 + n + L];
@@ -93,19 +92,22 @@ fn deviation_fixed<M: MulAdd, const D: usize>(
     dev: &mut [f64],
 ) {
     let plen = t_len + w - 1;
+    // n / (W - 1) of every n, divided once instead of once per block.
+    let last = (w - 1) as f64;
+    let fracs: Vec<f64> = (0..w).map(|n| n as f64 / last).collect();
     let mut t0 = 0;
     if M::WIDE {
         while t0 + 2 * LANES <= t_len {
-            deviation_block::<M, D, { 2 * LANES }>(pad, plen, w, t0, dev);
+            deviation_block::<M, D, { 2 * LANES }>(pad, plen, &fracs, t0, dev);
             t0 += 2 * LANES;
         }
     }
     while t0 + LANES <= t_len {
-        deviation_block::<M, D, LANES>(pad, plen, w, t0, dev);
+        deviation_block::<M, D, LANES>(pad, plen, &fracs, t0, dev);
         t0 += LANES;
     }
     for t in t0..t_len {
-        deviation_block::<M, D, 1>(pad, plen, w, t, dev);
+        deviation_block::<M, D, 1>(pad, plen, &fracs, t, dev);
     }
 }
 
