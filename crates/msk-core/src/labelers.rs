@@ -231,10 +231,60 @@ impl Workspace {
     }
 }
 
+/// A workspace whose buffers hold more than this many values is not kept for the next call.
+const KEEP_VALUES: usize = 1 << 19;
+
+impl Workspace {
+    /// Values the buffers hold room for.
+    fn capacity(&self) -> usize {
+        let s = &self.scratch;
+        [
+            &s.pad,
+            &s.sum,
+            &s.diff,
+            &s.acc,
+            &s.sq,
+            &s.col,
+            &self.vel,
+            &self.buf,
+            &self.speed,
+        ]
+        .iter()
+        .map(|v| v.capacity())
+        .sum()
+    }
+}
+
+thread_local! {
+    /// The last workspace of this thread, so that a call per episode neither recomputes the
+    /// basis nor grows the buffers again.
+    static WORKSPACE: std::cell::RefCell<Option<Workspace>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` with this thread's workspace for windows of `w` frames (a fresh one the first
+/// time, after another window, or after one that grew past [`KEEP_VALUES`]).
+fn with_workspace<R>(w: usize, f: impl FnOnce(&mut Workspace) -> R) -> R {
+    WORKSPACE.with(|cell| {
+        let Ok(mut slot) = cell.try_borrow_mut() else {
+            return f(&mut Workspace::new(w));
+        };
+        if slot.as_ref().is_some_and(|ws| ws.basis.window() != w) {
+            *slot = None;
+        }
+        let ws = slot.get_or_insert_with(|| Workspace::new(w));
+        let out = f(ws);
+        if ws.capacity() > KEEP_VALUES {
+            *slot = None;
+        }
+        out
+    })
+}
+
 /// Labels one episode (SPEC sections 2-4).
 pub fn annotate(ep: &Episode<'_>, params: &Params) -> Result<EpisodeLabels> {
     params.validate()?;
-    Workspace::new(params.window).annotate(ep, params)
+    with_workspace(params.window, |ws| ws.annotate(ep, params))
 }
 
 /// Labels many episodes on all of Rayon's threads; results in input order. The first
@@ -266,11 +316,12 @@ pub fn high_ratio(actions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
         return Err(MskError::Window(window as i64));
     }
     actions.check_finite("actions")?;
-    let mut ws = Workspace::new(window);
-    velocities(actions, &mut ws.vel, &mut ws.scratch.col);
-    let mut ratio = vec![0.0; actions.rows()];
-    ws.ratio_into(&mut ratio);
-    Ok(ratio)
+    Ok(with_workspace(window, |ws| {
+        velocities(actions, &mut ws.vel, &mut ws.scratch.col);
+        let mut ratio = vec![0.0; actions.rows()];
+        ws.ratio_into(&mut ratio);
+        ratio
+    }))
 }
 
 /// Step 6 alone: the bend score of every frame.

@@ -268,3 +268,51 @@ fn empty_signals_transpose_to_nothing() {
         assert!(s.to_columns().is_empty());
     }
 }
+
+/// `annotate` and `high_ratio` keep one workspace per thread between calls: calls that
+/// change the window, follow an episode too long to keep, or follow an error give what a
+/// fresh workspace gives.
+#[test]
+fn kept_workspace_gives_fresh_results() {
+    fn sig(x: &[f64]) -> Signal<'_> {
+        Signal::new("actions", x, x.len() / 4, 4).unwrap()
+    }
+    let mut rng = Rng::new(11);
+    let short = rng.walk(90, 4);
+    let long = rng.walk(200_000, 4);
+    let bad = vec![f64::NAN; 4 * 30];
+    let fresh = |x: &[f64], w: usize| {
+        let p = Params {
+            window: w,
+            ..Params::default()
+        };
+        msk_core::Workspace::new(w)
+            .annotate(&Episode::new(sig(x)), &p)
+            .unwrap()
+    };
+    let want: Vec<_> = [16, 8, 16].iter().map(|&w| fresh(&short, w)).collect();
+    for (x, w) in [
+        (&long, 16),
+        (&short, 16),
+        (&bad, 16),
+        (&short, 8),
+        (&short, 16),
+    ] {
+        let p = Params {
+            window: w,
+            ..Params::default()
+        };
+        let got = annotate(&Episode::new(sig(x)), &p);
+        if x.len() == short.len() {
+            let got = got.unwrap();
+            let i = usize::from(w == 8);
+            assert_eq!(got, want[i], "window {w}");
+            assert_eq!(msk_core::high_ratio(&sig(x), w).unwrap(), want[i].ratio);
+        } else if x[0].is_nan() {
+            assert!(got.is_err());
+        } else {
+            assert_eq!(got.unwrap(), fresh(x, w));
+        }
+    }
+    assert_eq!(want[0], want[2]);
+}
