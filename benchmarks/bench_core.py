@@ -17,8 +17,8 @@ pauses, hand jitter on top, and a binary gripper command in the last dim; eef po
     (``numpy_msk.high_ratio_direct``: every window's full DCT-II by one matrix product, no
     folding, no Parseval; ``numpy.quantile`` for the thresholds), for scale.
 
-Each figure is the best of ``--repeat`` runs (the median is printed beside it). The targets of
-issue 2 are (a) >= 20x and (b) >= 100x. Before timing, the NumPy and Rust labels of every
+Each figure is the best of ``--repeat`` runs (the median is printed beside it). The project's
+targets are (a) >= 20x and (b) >= 100x. Before timing, the NumPy and Rust labels of every
 episode are compared, so that the two sides are known to compute the same thing.
 
 Notes on this machine: ``OPENBLAS_CORETYPE`` may be set in the environment (it picks
