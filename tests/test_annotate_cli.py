@@ -36,6 +36,11 @@ def ok(*args: object) -> Result:
     return result
 
 
+def label(source: object, out: object, *args: object) -> Result:
+    """:func:`ok` of ``skip-annotate SOURCE --out OUT --workers 1 --quiet ARGS...``."""
+    return ok(source, "--out", out, "--workers", 1, "--quiet", *args)
+
+
 @pytest.fixture(scope="module")
 def fx(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return make_fixtures(tmp_path_factory.mktemp("fixtures"))
@@ -113,7 +118,7 @@ def assert_store_equals(store: Path, episodes: list[tuple[str, Arrays]], **param
 
 def test_robomimic(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(fx["robomimic"], "--out", out, "--workers", 1, "--quiet")
+    label(fx["robomimic"], out)
     episodes = hdf5_episodes(fx["robomimic"], "actions", "obs/robot0_eef_pos")
     assert [n for n, _ in episodes] == ["demo_0", "demo_1", "demo_2", "demo_10"]
     assert all(arrays["g"] is not None for _, arrays in episodes)
@@ -128,13 +133,9 @@ def test_robomimic(fx: dict[str, Path], tmp_path: Path) -> None:
 
 def test_robosuite_v0_through_selectors(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(
+    label(
         fx["robosuite_v0"],
-        "--out",
         out,
-        "--workers",
-        1,
-        "--quiet",
         "--actions",
         "joint_velocities",
         "--gripper",
@@ -158,7 +159,7 @@ def test_robosuite_v0_through_selectors(fx: dict[str, Path], tmp_path: Path) -> 
 
 def test_act_folder(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(fx["act"], "--out", out, "--workers", 1, "--quiet")
+    label(fx["act"], out)
     episodes = act_episodes(fx["act"])
     assert [n for n, _ in episodes] == ["episode_0", "episode_1", "episode_2", "episode_10"]
     assert_store_equals(out, episodes)
@@ -169,7 +170,7 @@ def test_act_folder(fx: dict[str, Path], tmp_path: Path) -> None:
 
 def test_act_bimanual_grippers_stay_separate(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(fx["act"], "--out", out, "--workers", 1, "--quiet", "--gripper", "action[6,13]")
+    label(fx["act"], out, "--gripper", "action[6,13]")
     episodes = [(n, {**arr, "g": arr["a"][:, [6, 13]]}) for n, arr in act_episodes(fx["act"])]
     assert_store_equals(out, episodes)
     # The two grippers change at different frames: one column would miss keyframes.
@@ -181,7 +182,7 @@ def test_act_bimanual_grippers_stay_separate(fx: dict[str, Path], tmp_path: Path
 @pytest.mark.parametrize("name", ["pusht_v2", "umi_v3", "umi_zip"])
 def test_zarr_stores(name: str, fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(fx[name], "--out", out, "--workers", 1, "--quiet")
+    label(fx[name], out)
     path = fx[name]
     store: Any = zarr.storage.ZipStore(str(path), mode="r") if path.is_file() else str(path)
     episodes = zarr_episodes(store, eef=name != "pusht_v2")
@@ -196,13 +197,9 @@ def test_zarr_stores(name: str, fx: dict[str, Path], tmp_path: Path) -> None:
 
 def test_finger_joint_gripper_is_reduced(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(
+    label(
         fx["robomimic"],
-        "--out",
         out,
-        "--workers",
-        1,
-        "--quiet",
         "--gripper",
         "obs/robot0_gripper_qpos",
     )
@@ -220,7 +217,7 @@ def test_finger_joint_gripper_is_reduced(fx: dict[str, Path], tmp_path: Path) ->
 
 def test_dims_select_spectrum_columns_only(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(fx["robomimic"], "--out", out, "--workers", 1, "--quiet", "--dims", "0:3")
+    label(fx["robomimic"], out, "--dims", "0:3")
     episodes = hdf5_episodes(fx["robomimic"], "actions", "obs/robot0_eef_pos")
     # The gripper fallback still reads the last column of the full actions.
     assert_store_equals(out, [(n, {**arr, "a": arr["a"][:, :3]}) for n, arr in episodes])
@@ -229,13 +226,9 @@ def test_dims_select_spectrum_columns_only(fx: dict[str, Path], tmp_path: Path) 
 
 def test_parameters_reach_the_core(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(
+    label(
         fx["robomimic"],
-        "--out",
         out,
-        "--workers",
-        1,
-        "--quiet",
         "--window",
         8,
         "--q",
@@ -279,7 +272,7 @@ def test_parameters_reach_the_core(fx: dict[str, Path], tmp_path: Path) -> None:
 @pytest.mark.parametrize("labeler", ["keyframes", "velocity", "low-velocity", "random-stride"])
 def test_other_labelers(labeler: str, fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(fx["robomimic"], "--out", out, "--workers", 1, "--quiet", "--labeler", labeler)
+    label(fx["robomimic"], out, "--labeler", labeler)
     assert_store_equals(
         out, hdf5_episodes(fx["robomimic"], "actions", "obs/robot0_eef_pos"), labeler=labeler
     )
@@ -298,13 +291,9 @@ def test_external_masks_npz_and_npy(fx: dict[str, Path], tmp_path: Path) -> None
     zarr.create_array(str(tmp_path / "masks.zarr"), data=np.concatenate(list(masks.values())))
     for kind in ("npz", "npy", "zarr"):
         out = tmp_path / f"{kind}.zarr"
-        ok(
+        label(
             fx["robomimic"],
-            "--out",
             out,
-            "--workers",
-            1,
-            "--quiet",
             "--labeler",
             "external",
             "--external",
@@ -331,19 +320,15 @@ def test_episodes_and_filter_key(fx: dict[str, Path], tmp_path: Path) -> None:
     }
     for i, (option, want) in enumerate(cases.items()):
         out = tmp_path / f"{i}.zarr"
-        ok(fx["robomimic"], "--out", out, "--workers", 1, "--quiet", *option)
+        label(fx["robomimic"], out, *option)
         lab = labels.open(out)
         assert lab.names == want, option
         key = "episodes" if option[0] == "--episodes" else "filter_key"
         assert lab.params[key] == option[1]
     out = tmp_path / "both.zarr"
-    ok(
+    label(
         fx["robomimic"],
-        "--out",
         out,
-        "--workers",
-        1,
-        "--quiet",
         "--filter-key",
         "train",
         "--episodes",
@@ -352,7 +337,7 @@ def test_episodes_and_filter_key(fx: dict[str, Path], tmp_path: Path) -> None:
     assert labels.open(out).names == ["demo_0"]
     episodes = dict(hdf5_episodes(fx["robomimic"], "actions", "obs/robot0_eef_pos"))
     out = tmp_path / "sub.zarr"
-    ok(fx["robomimic"], "--out", out, "--workers", 1, "--quiet", "--episodes", "demo_2,demo_10")
+    label(fx["robomimic"], out, "--episodes", "demo_2,demo_10")
     assert_store_equals(out, [(n, episodes[n]) for n in ("demo_2", "demo_10")])
 
 
@@ -393,8 +378,8 @@ def test_summary_table_and_quiet(fx: dict[str, Path], tmp_path: Path) -> None:
 
 def test_overwrite_replaces_and_leaves_nothing_aside(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
-    ok(fx["robomimic"], "--out", out, "--workers", 1, "--quiet")
-    ok(fx["act"], "--out", out, "--workers", 1, "--quiet", "--overwrite")
+    label(fx["robomimic"], out)
+    label(fx["act"], out, "--overwrite")
     assert labels.open(out).source["format"] == "act"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["labels.zarr"]
 
@@ -404,7 +389,7 @@ def test_stale_partial_is_replaced(fx: dict[str, Path], tmp_path: Path) -> None:
     stale = tmp_path / "labels.zarr.partial"
     stale.mkdir()
     (stale / "junk").write_text("left by a killed run")
-    ok(fx["robomimic"], "--out", out, "--workers", 1, "--quiet")
+    label(fx["robomimic"], out)
     assert not stale.exists()
     assert len(labels.open(out)) == 4
 
@@ -425,7 +410,7 @@ def test_two_worker_processes_give_identical_labels(fx: dict[str, Path], tmp_pat
     """The spawned process pool (a subprocess, as users run it) equals one in-process worker."""
     one = tmp_path / "one.zarr"
     two = tmp_path / "two.zarr"
-    ok(fx["umi_v3"], "--out", one, "--workers", 1, "--quiet")
+    label(fx["umi_v3"], one)
     env = {**os.environ, "PYTHONPATH": str(REPO / "python")}
     proc = subprocess.run(
         [
@@ -497,7 +482,7 @@ def test_the_per_episode_function_is_what_the_store_holds(
     from skip_cli.sources import KeySelection, open_source
 
     out = tmp_path / "labels.zarr"
-    ok(fx["act"], "--out", out, "--workers", 1, "--quiet", "--gripper", "action[6,13]", "--q", 0.6)
+    label(fx["act"], out, "--gripper", "action[6,13]", "--q", 0.6)
     lab = labels.open(out)
     job = Job(
         source=str(fx["act"]),
