@@ -376,12 +376,13 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
-def write_json_durably(path: Path, value: Any) -> None:
-    """Write ``value`` as JSON to ``path`` by write, fsync, rename, fsync of the folder."""
-    tmp = path.with_name(f"{path.name}.{uuid.uuid4().hex}.tmp")
+def write_text_durably(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` by write, fsync, rename of a file beside it, fsync of the
+    folder: a reader sees the old file or the new one, never a part."""
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
     try:
-        with tmp.open("w") as f:
-            json.dump(strict_json(value), f, indent=1)
+        with tmp.open("w", encoding="utf-8") as f:
+            f.write(text)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -389,6 +390,11 @@ def write_json_durably(path: Path, value: Any) -> None:
         tmp.unlink(missing_ok=True)
         raise
     _fsync(path.parent)
+
+
+def write_json_durably(path: Path, value: Any) -> None:
+    """Write ``value`` as JSON to ``path`` with :func:`write_text_durably`."""
+    write_text_durably(path, json.dumps(strict_json(value), indent=1))
 
 
 MANIFEST = "skip-resume.json"
