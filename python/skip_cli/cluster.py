@@ -17,12 +17,13 @@ from __future__ import annotations
 import logging
 import threading
 from collections import deque
-from collections.abc import Generator, Iterator, Sequence
+from collections.abc import Generator, Sequence
 from typing import Any
 
 from skip_cli.annotate_job import (
     EpisodeResult,
     Job,
+    Results,
     Task,
     WorkerError,
     batch_size,
@@ -82,7 +83,7 @@ def _quiet() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
-class ClusterResults:
+class ClusterResults(Results):
     """The ordered results of :func:`run`, as :class:`skip_cli.annotate_job.Results`:
     iterate once (or through :meth:`batches`), then (or on error) :meth:`close`."""
 
@@ -93,7 +94,7 @@ class ClusterResults:
         size = batch_size(len(tasks), self.workers)
         self._batches = [tasks[i : i + size] for i in range(0, len(tasks), size)]
         self._job = job
-        self._it = self._drain()
+        super().__init__(self._drain(), None)
 
     def _drain(self) -> Generator[Sequence[EpisodeResult], None, None]:
         from distributed import KilledWorker
@@ -123,27 +124,14 @@ class ClusterResults:
             for fut in pending:
                 fut.cancel()
 
-    def __iter__(self) -> Iterator[EpisodeResult]:
-        for batch in self._it:
-            yield from batch
-
-    def batches(self) -> Iterator[Sequence[EpisodeResult]]:
-        return self._it
-
     def close(self) -> None:
         """Cancel what is queued, disconnect, and stop a local cluster."""
-        self._it.close()
+        super().close()
         try:
             self._client.close()
         finally:
             if self._cluster is not None:
                 self._cluster.close()
-
-    def __enter__(self) -> ClusterResults:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
