@@ -124,6 +124,12 @@ def test_annotate_many_external_masks() -> None:
     [
         ({"window": 1}, "window must be at least 2, got 1"),
         ({"window": -3}, "window must be at least 2, got -3"),
+        ({"window": 4097}, "window must be at most 4096, got 4097"),
+        ({"window": 2**70}, f"window must be at most 4096, got {2**70}"),
+        ({"window": float("nan")}, "window must be an integer, got nan"),
+        ({"window": float("inf")}, "window must be an integer, got inf"),
+        ({"min_len": -(2**70)}, "min_len must be non-negative"),
+        ({"q": "x"}, "q must be a number, got 'x'"),
         ({"q": 1.2}, r"q must lie in \[0, 1\], got 1.2"),
         ({"bend_q": -0.1}, r"bend_q must lie in \[0, 1\]"),
         ({"min_len": -1}, "min_len must be non-negative, got -1"),
@@ -138,6 +144,31 @@ def test_parameter_errors(kwargs: dict[str, object], message: str) -> None:
     with pytest.raises(ParameterError, match=message) as info:
         skip_cli.annotate(a, p, g, **kwargs)  # type: ignore[arg-type]
     assert isinstance(info.value, ValueError) and isinstance(info.value, SkipError)
+
+
+def test_counts_past_int64_act_as_any_count_past_the_episode() -> None:
+    a, p, g = demo()
+    huge = skip_cli.annotate(a, p, g, min_len=2**70, keyframe_radius=2**70, bend_expand=2**70)
+    big = skip_cli.annotate(a, p, g, min_len=10**6, keyframe_radius=10**6, bend_expand=10**6)
+    np.testing.assert_array_equal(huge.key, big.key)
+
+
+def test_window_limit_is_the_cores() -> None:
+    assert skip_cli._msk.MAX_WINDOW == 4096
+    a, _, _ = demo(t=50)
+    assert len(skip_cli.high_ratio(a, window=4096)) == 50  # T < W is valid
+    for call in (skip_cli.high_ratio, skip_cli.bend_score):
+        with pytest.raises(ParameterError, match="window must be at most 4096, got 4097"):
+            call(a[:, :3], window=4097)
+
+
+def test_relabel_chunks_too_large_or_huge_horizon() -> None:
+    a, _, _ = demo(t=20)
+    ts = np.arange(1, 21)
+    with pytest.raises(ParameterError, match="do not fit in memory"):
+        skip_cli.relabel_chunks(a, ts, 2**62)
+    with pytest.raises(ParameterError, match=r"horizon must be below 2\*\*63"):
+        skip_cli.relabel_chunks(a, ts, 2**70)
 
 
 def test_data_errors() -> None:

@@ -174,6 +174,9 @@ def test_corrupt_chunk_in_a_zarr_store(codec: str, tmp_path: Path) -> None:
     ("args", "names"),
     [
         (("--window", "1"), ("window", "at least 2")),
+        (("--window", "100000"), ("window", "at most 4096", "100000")),
+        (("--window", "99999999999999999999"), ("window", "at most 4096")),
+        (("--min-len", "-99999999999999999999"), ("min_len", "non-negative")),
         (("--q", "1.5"), ("q", "[0, 1]")),
         (("--bend-q", "-0.1"), ("bend_q",)),
         (("--exclude-head", "1"), ("exclude_head",)),

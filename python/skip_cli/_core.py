@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from skip_cli import _msk
-from skip_cli.exceptions import DataError
+from skip_cli.exceptions import DataError, ParameterError
 
 KEYWORDS = (
     "window",
@@ -91,6 +91,37 @@ def _mask(x: Any) -> FloatArray:
     return np.ascontiguousarray(arr.reshape(-1), dtype=np.float64)
 
 
+_I64 = 2**63
+
+
+def _int(name: str, value: Any) -> int:
+    """An integer parameter the core can take (a signed 64-bit value)."""
+    try:
+        v = int(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"{name} must be an integer, got {value!r}") from None
+    if -_I64 <= v < _I64:
+        return v
+    if v < 0:
+        raise ParameterError(f"{name} must be non-negative, got {v}")
+    if name in _FRAME_COUNTS:
+        return _I64 - 1  # a count this large acts as any count past the episode's length
+    if name == "window":
+        raise ParameterError(f"window must be at most {_msk.MAX_WINDOW}, got {v}")
+    raise ParameterError(f"{name} must be below 2**63, got {v}")
+
+
+_FRAME_COUNTS = frozenset({"min_len", "bend_expand", "keyframe_radius"})
+"""The integer parameters that only compare with frame counts: past 2**63 they act alike."""
+
+
+def _float(name: str, value: Any) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"{name} must be a number, got {value!r}") from None
+
+
 def _params(
     window: int,
     q: float,
@@ -106,15 +137,15 @@ def _params(
     labeler: str,
 ) -> _msk._Params:
     return {
-        "window": int(window),
-        "q": float(q),
-        "min_len": int(min_len),
-        "bend_cutoff": float(bend_cutoff),
-        "bend_q": float(bend_q),
-        "bend_expand": int(bend_expand),
-        "keyframe_radius": int(keyframe_radius),
-        "exclude_head": float(exclude_head),
-        "stop_frac": float(stop_frac),
+        "window": _int("window", window),
+        "q": _float("q", q),
+        "min_len": _int("min_len", min_len),
+        "bend_cutoff": _float("bend_cutoff", bend_cutoff),
+        "bend_q": _float("bend_q", bend_q),
+        "bend_expand": _int("bend_expand", bend_expand),
+        "keyframe_radius": _int("keyframe_radius", keyframe_radius),
+        "exclude_head": _float("exclude_head", exclude_head),
+        "stop_frac": _float("stop_frac", stop_frac),
         "use_bend": bool(use_bend),
         "use_keyframes": bool(use_keyframes),
         "labeler": str(labeler),
@@ -236,16 +267,16 @@ def _episode_signals(episodes: Sequence[Any]) -> list[tuple[Any, Any, Any]]:
 
 def high_ratio(actions: Any, *, window: int = 16) -> FloatArray:
     """The high-frequency ratio r[t] of SPEC step 4 for (T, d) or (T,) actions."""
-    return _msk.high_ratio(_signal("actions", actions), int(window))
+    return _msk.high_ratio(_signal("actions", actions), _int("window", window))
 
 
 def bend_score(positions: Any, *, window: int = 16) -> FloatArray:
     """The bend score b[t] of SPEC step 6 for (T, m) positions."""
-    return _msk.bend_score(_signal("positions", positions), int(window))
+    return _msk.bend_score(_signal("positions", positions), _int("window", window))
 
 
 def relabel_chunks(actions: Any, t_star: Any, horizon: int) -> tuple[FloatArray, BoolArray]:
     """Chunk targets (T, H, d) and masks (T, H): ``target[t, h] = actions[t_star[t] + h]``
     where that frame exists (SPEC section 4)."""
     ts = np.ascontiguousarray(np.asarray(t_star).reshape(-1), dtype=np.int64)
-    return _msk.relabel_chunks(_signal("actions", actions), ts, int(horizon))
+    return _msk.relabel_chunks(_signal("actions", actions), ts, _int("horizon", horizon))

@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "MAX_WINDOW",
     "DataError",
     "NotNative",
     "ParameterError",
@@ -21,6 +22,7 @@ __all__ = [
 ]
 
 __version__: str
+MAX_WINDOW: int
 
 class SkipError(ValueError): ...
 class ParameterError(SkipError): ...

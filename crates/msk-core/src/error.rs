@@ -6,6 +6,18 @@ pub enum MskError {
     /// A window shorter than two frames has no spectrum.
     #[error("window must be at least 2, got {0}")]
     Window(i64),
+    /// Chunk targets of T x H x d values that cannot be allocated.
+    #[error(
+        "chunk targets of {frames} frames x horizon {horizon} x {dims} dims do not fit in memory"
+    )]
+    ChunksTooLarge {
+        frames: usize,
+        horizon: usize,
+        dims: usize,
+    },
+    /// A window past [`crate::params::MAX_WINDOW`].
+    #[error("window must be at most {max}, got {0}", max = crate::params::MAX_WINDOW)]
+    WindowTooLarge(i64),
     /// A quantile level outside [0, 1].
     #[error("{name} must lie in [0, 1], got {value}")]
     Quantile { name: &'static str, value: f64 },
@@ -85,6 +97,8 @@ impl MskError {
     pub fn is_parameter_error(&self) -> bool {
         match self {
             Self::Window(_)
+            | Self::WindowTooLarge(_)
+            | Self::ChunksTooLarge { .. }
             | Self::Quantile { .. }
             | Self::Negative { .. }
             | Self::BadReal { .. }

@@ -312,9 +312,7 @@ pub fn annotate_many(episodes: &[Episode<'_>], params: &Params) -> Result<Vec<Ep
 
 /// Step 4 alone: the high-frequency ratio of every frame.
 pub fn high_ratio(actions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
-    if window < 2 {
-        return Err(MskError::Window(window as i64));
-    }
+    crate::params::check_window(window)?;
     actions.check_finite("actions")?;
     Ok(with_workspace(window, |ws| {
         velocities(actions, &mut ws.vel, &mut ws.scratch.col);
@@ -326,9 +324,7 @@ pub fn high_ratio(actions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
 
 /// Step 6 alone: the bend score of every frame.
 pub fn bend(positions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
-    if window < 2 {
-        return Err(MskError::Window(window as i64));
-    }
+    crate::params::check_window(window)?;
     positions.check_finite("positions")?;
     let mut out = Vec::new();
     bend_score(positions, window, &mut out, &mut Scratch::default());

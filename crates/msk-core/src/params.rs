@@ -117,12 +117,23 @@ pub fn count(name: &'static str, value: i64) -> Result<usize> {
     usize::try_from(value).map_err(|_| MskError::Negative { name, value })
 }
 
-/// A window size from a signed caller value, refusing W < 2.
+/// The largest window taken. SPEC section 2 allows any W >= 2; past this the folded basis
+/// alone needs (W/2)^2 values (32 MiB here, 20 GB at W = 100,000) and an episode costs
+/// seconds, so a larger W is refused with one line rather than left to exhaust memory.
+pub const MAX_WINDOW: usize = 4096;
+
+/// A window size from a signed caller value, refusing W < 2 and W > [`MAX_WINDOW`].
 pub fn window(value: i64) -> Result<usize> {
     match usize::try_from(value) {
+        Ok(w) if w > MAX_WINDOW => Err(MskError::WindowTooLarge(value)),
         Ok(w) if w >= 2 => Ok(w),
         _ => Err(MskError::Window(value)),
     }
+}
+
+/// [`window`]'s rule for a window already held as a size.
+pub fn check_window(w: usize) -> Result<()> {
+    window(i64::try_from(w).unwrap_or(i64::MAX)).map(|_| ())
 }
 
 fn level(name: &'static str, value: f64) -> Result<()> {
@@ -144,9 +155,7 @@ fn non_negative(name: &'static str, value: f64) -> Result<()> {
 impl Params {
     /// Checks every parameter; `Ok` means the pipeline cannot fail on them.
     pub fn validate(&self) -> Result<()> {
-        if self.window < 2 {
-            return Err(MskError::Window(self.window as i64));
-        }
+        check_window(self.window)?;
         level("q", self.q)?;
         level("bend_q", self.bend_q)?;
         non_negative("bend_cutoff", self.bend_cutoff)?;

@@ -26,8 +26,19 @@ pub fn relabel_chunks(actions: &Signal<'_>, t_star: &[i64], horizon: usize) -> R
     if let Some((frame, &value)) = t_star.iter().enumerate().find(|(_, &s)| s < 0) {
         return Err(MskError::TStar { frame, value });
     }
-    let mut targets = vec![0.0; t_len * horizon * d];
-    let mut mask = vec![false; t_len * horizon];
+    let too_large = || MskError::ChunksTooLarge {
+        frames: t_len,
+        horizon,
+        dims: d,
+    };
+    let cells = t_len.checked_mul(horizon).ok_or_else(too_large)?;
+    let values = cells.checked_mul(d).ok_or_else(too_large)?;
+    let mut targets = Vec::new();
+    targets.try_reserve_exact(values).map_err(|_| too_large())?;
+    targets.resize(values, 0.0);
+    let mut mask = Vec::new();
+    mask.try_reserve_exact(cells).map_err(|_| too_large())?;
+    mask.resize(cells, false);
     let mut row = vec![0.0; d];
     let chunk = horizon * d;
     for ((&start, tgt), m) in t_star

@@ -21,6 +21,13 @@ fn bad_parameters() {
     let cases = [
         (Params { window: 1, ..d }, MskError::Window(1)),
         (
+            Params {
+                window: 100_000,
+                ..d
+            },
+            MskError::WindowTooLarge(100_000),
+        ),
+        (
             Params { q: 1.5, ..d },
             MskError::Quantile {
                 name: "q",
@@ -106,9 +113,23 @@ fn negative_counts_and_small_windows() {
     assert_eq!(window(1), Err(MskError::Window(1)));
     assert_eq!(window(-4), Err(MskError::Window(-4)));
     assert_eq!(window(2), Ok(2));
+    assert_eq!(window(4096), Ok(4096));
+    assert_eq!(window(4097), Err(MskError::WindowTooLarge(4097)));
+    assert_eq!(window(i64::MAX), Err(MskError::WindowTooLarge(i64::MAX)));
+    assert_eq!(
+        MskError::WindowTooLarge(4097).to_string(),
+        "window must be at most 4096, got 4097"
+    );
+    assert!(MskError::WindowTooLarge(4097).is_parameter_error());
     let a = actions();
     let s = Signal::new("actions", &a[..], 30, 2).unwrap();
     assert_eq!(high_ratio(&s, 1), Err(MskError::Window(1)));
+    assert_eq!(high_ratio(&s, 5000), Err(MskError::WindowTooLarge(5000)));
+    let p = Signal::new("positions", &a[..], 20, 3).unwrap();
+    assert_eq!(
+        msk_core::bend(&p, 5000),
+        Err(MskError::WindowTooLarge(5000))
+    );
 }
 
 #[test]
@@ -289,4 +310,18 @@ fn relabel_errors() {
             value: -2
         }
     );
+    // A horizon whose chunks cannot exist is an error, not an overflow or an abort.
+    let ts: Vec<i64> = (1..=30).collect();
+    for horizon in [usize::MAX / 4, 1 << 58] {
+        let got = relabel_chunks(&s, &ts, horizon).unwrap_err();
+        assert_eq!(
+            got,
+            MskError::ChunksTooLarge {
+                frames: 30,
+                horizon,
+                dims: 2
+            }
+        );
+        assert!(got.is_parameter_error());
+    }
 }
