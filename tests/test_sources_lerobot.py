@@ -202,6 +202,27 @@ def test_a_null_action_is_a_non_finite_value(fx: dict[str, Path], tmp_path: Path
     refused(root, tmp_path / "o.zarr", f"episode_{episode}", "action", "non-finite", "frame 5")
 
 
+@pytest.mark.parametrize("name", ["lerobot_v21", "lerobot_v30"])
+@pytest.mark.parametrize("fixed", [True, False])
+def test_a_null_action_row_is_one_line(
+    name: str, fixed: bool, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """A whole null row (not a null inside a row) in a fixed-size or variable list column."""
+    import pyarrow as pa
+
+    root = shutil.copytree(fx[name], tmp_path / "null_row")
+    path = sorted((root / "data").rglob("*.parquet"))[-1]
+    table = pq.read_table(path)
+    kind = table.schema.field("action").type
+    rows = table.column("action").to_pylist()
+    episode = table.column("episode_index").to_pylist()[-1]
+    rows[table.column("episode_index").to_pylist().index(episode) + 3] = None
+    column = pa.array(rows, type=kind if fixed else pa.list_(pa.float32()))
+    pq.write_table(table.set_column(table.column_names.index("action"), "action", column), path)
+    line = refused(root, tmp_path / "o.zarr", f"episode_{episode}", "key action", "null")
+    assert "at frame 3" in line
+
+
 def test_unknown_codebase_version(fx: dict[str, Path], tmp_path: Path) -> None:
     root = shutil.copytree(fx["lerobot_v21"], tmp_path / "old")
     info = json.loads((root / "meta" / "info.json").read_text())

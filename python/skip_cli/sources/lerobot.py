@@ -423,6 +423,13 @@ class LeRobotSource(Source):
             or pa.types.is_list(kind)
             or pa.types.is_large_list(kind)
         ):
+            if column.null_count:
+                missing = pc.is_null(column).to_numpy(zero_copy_only=False)
+                raise self.error(
+                    f"has no value (null) at frame {int(np.argmax(missing))}",
+                    episode=episode,
+                    key=key,
+                )
             if pa.types.is_fixed_size_list(kind):
                 width = int(kind.list_size)
             else:
