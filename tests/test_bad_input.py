@@ -73,11 +73,26 @@ def test_missing_file(tmp_path: Path) -> None:
         ("empty", ("bad.hdf5", "episode demo_1", "key actions", "empty")),
         ("rank3", ("bad.hdf5", "episode demo_1", "key actions", "rank 3")),
         ("strings", ("bad.hdf5", "episode demo_1", "key actions", "numbers")),
+        ("corrupt_chunk", ("bad.hdf5", "episode demo_1", "key actions", "cannot read")),
     ],
 )
 def test_broken_hdf5(kind: str, names: tuple[str, ...], tmp_path: Path) -> None:
     bad = make_bad(tmp_path / "bad.hdf5", kind)
     refused(bad, out=tmp_path / "o.zarr", names=names)
+
+
+def test_corrupt_chunk_in_an_act_folder(fx: dict[str, Path], tmp_path: Path) -> None:
+    folder = shutil.copytree(fx["act"], tmp_path / "act")
+    path = sorted(folder.glob("*.hdf5"))[1]
+    with h5py.File(path, "r+") as f:
+        action = f["action"][()]
+        del f["action"]
+        f.create_dataset("action", data=action, chunks=(8, action.shape[1]), compression="gzip")
+        info = f["action"].id.get_chunk_info(2)
+    with path.open("r+b") as out:
+        out.seek(info.byte_offset + info.size // 2)
+        out.write(b"\xff" * min(16, info.size // 2))
+    refused(folder, out=tmp_path / "o.zarr", names=(path.name, "key action", "cannot read"))
 
 
 def test_file_with_no_actions_real(tmp_path: Path) -> None:

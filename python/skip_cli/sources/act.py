@@ -96,7 +96,12 @@ class ActSource(FilePerEpisode):
 
     def read_array(self, episode: int, key: str) -> Array | None:
         dsid = self._dataset(episode, key)
-        return None if dsid is None else load(dsid, self._fd)
+        if dsid is None:
+            return None
+        try:
+            return load(dsid, self._fd)
+        except OSError as e:  # a chunk that does not decode (damaged file or filter)
+            raise self.error(f"cannot read the array ({e})", episode=episode, key=key) from None
 
     def keys(self, episode: int) -> list[str]:
         return list_arrays(self._handle(episode))

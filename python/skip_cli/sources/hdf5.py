@@ -111,13 +111,14 @@ def load(dsid: Any, fd: int | None = None) -> Array:
     return out
 
 
-def _read_into(dsid: Any, out: Array, fd: int | None) -> bool:
+def _read_into(dsid: Any, out: Array, fd: int | None) -> None:
     """Read a whole numeric dataset into the C-contiguous ``out`` (of its dtype and shape),
-    as :func:`load` does: one ``preadv`` where the storage is contiguous, else HDF5."""
+    as :func:`load` does: one ``preadv`` where the storage is contiguous, else HDF5 (which
+    raises ``OSError`` for a chunk that does not decode)."""
     import h5py
 
     if not out.size:
-        return True
+        return
     if fd is not None:
         offset = dsid.get_offset()
         if (
@@ -125,9 +126,8 @@ def _read_into(dsid: Any, out: Array, fd: int | None) -> bool:
             and dsid.get_storage_size() == out.nbytes
             and os.preadv(fd, [out.data], offset) == out.nbytes
         ):
-            return True
+            return
     dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
-    return True
 
 
 def _checked(block: Array, sel: Selector) -> Array | None:
@@ -255,7 +255,10 @@ class Hdf5Source(Source):
         if dsid is None:
             return None
         self._cache.pop((episode, key), None)
-        return load(dsid, self._fd)
+        try:
+            return load(dsid, self._fd)
+        except OSError as e:  # a chunk that does not decode (damaged file or filter)
+            raise self.error(f"cannot read the array ({e})", episode=episode, key=key) from None
 
     def keys(self, episode: int) -> list[str]:
         return list_arrays(self._file["data"][self._names[episode]])
@@ -347,7 +350,9 @@ class Hdf5Source(Source):
             block = np.empty((bounds[-1], width), dtype=dtype)
             for j, dsid in enumerate(found):
                 part = block[bounds[j] : bounds[j + 1]]
-                if not _read_into(dsid, part.reshape(rows[j], *shape_tail), self._fd):
+                try:
+                    _read_into(dsid, part.reshape(rows[j], *shape_tail), self._fd)
+                except OSError:  # the episode's own read names it in the error
                     return None
             taken = _checked(block, what_sel)
             if taken is None:
