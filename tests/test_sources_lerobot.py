@@ -147,6 +147,92 @@ def test_episode_metadata_without_its_columns(fx: dict[str, Path], tmp_path: Pat
     assert "Traceback" not in line
 
 
+def _edit_v30_metadata(root: Path, **columns: list[int]) -> Path:
+    """Replace int64 columns of the v3.0 episode metadata; returns its file."""
+    import pyarrow as pa
+
+    (meta,) = sorted((root / "meta" / "episodes").rglob("*.parquet"))
+    table = pq.read_table(meta)
+    for name, values in columns.items():
+        i = table.column_names.index(name)
+        table = table.set_column(i, name, pa.array(values, type=pa.int64()))
+    pq.write_table(table, meta)
+    return meta
+
+
+def test_v30_length_that_disagrees_with_its_index_range(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "longer")
+    lengths = pq.read_table(next((root / "meta" / "episodes").rglob("*.parquet")))["length"]
+    first = lengths.to_pylist()
+    meta = _edit_v30_metadata(root, length=[first[0] + 5, *first[1:]])
+    refused(root, tmp_path / "o.zarr", meta.name, "key length", f"length {first[0] + 5}")
+
+
+def test_v30_episode_spanning_another_episodes_rows(fx: dict[str, Path], tmp_path: Path) -> None:
+    # Lengths and ranges agree, the file's rows are all listed and the global index runs on:
+    # only the rows' own episode_index shows that episode 0 takes 5 frames of episode 1
+    # (the two share a data file).
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "overlap")
+    table = pq.read_table(next((root / "meta" / "episodes").rglob("*.parquet")))
+    length = table["length"].to_pylist()
+    start = table["dataset_from_index"].to_pylist()
+    end = table["dataset_to_index"].to_pylist()
+    _edit_v30_metadata(
+        root,
+        length=[length[0] + 5, length[1] - 5, *length[2:]],
+        dataset_from_index=[start[0], start[1] + 5, *start[2:]],
+        dataset_to_index=[end[0] + 5, *end[1:]],
+    )
+    line = refused(root, tmp_path / "o.zarr", "episode_0", "key episode_index", "episode_index 1")
+    assert f"frame {length[0]}" in line
+
+
+def test_v30_episodes_that_leave_rows_of_their_file_out(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "shorter")
+    table = pq.read_table(next((root / "meta" / "episodes").rglob("*.parquet")))
+    length = table["length"].to_pylist()
+    end = table["dataset_to_index"].to_pylist()
+    _edit_v30_metadata(
+        root, length=[length[0] - 5, *length[1:]], dataset_to_index=[end[0] - 5, *end[1:]]
+    )
+    refused(root, tmp_path / "o.zarr", "file-000.parquet", "episode_0", "frames in all")
+
+
+def test_v30_episode_listed_twice(fx: dict[str, Path], tmp_path: Path) -> None:
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "twice")
+    table = pq.read_table(next((root / "meta" / "episodes").rglob("*.parquet")))
+    index = table["episode_index"].to_pylist()
+    _edit_v30_metadata(root, episode_index=[index[0], index[0], *index[2:]])
+    refused(root, tmp_path / "o.zarr", "key episode_index", f"episode_index {index[0]}", "twice")
+
+
+def test_v21_rows_of_another_episode(fx: dict[str, Path], tmp_path: Path) -> None:
+    import pyarrow as pa
+
+    root = shutil.copytree(fx["lerobot_v21"], tmp_path / "moved")
+    path = root / "data" / "chunk-000" / "episode_000001.parquet"
+    table = pq.read_table(path)
+    i = table.column_names.index("episode_index")
+    wrong = pa.array(np.full(table.num_rows, 5, dtype=np.int64))
+    pq.write_table(table.set_column(i, "episode_index", wrong), path)
+    refused(root, tmp_path / "o.zarr", "episode_1", "key episode_index", "frame 0", "index 5")
+
+
+def test_v21_episode_listed_twice(fx: dict[str, Path], tmp_path: Path) -> None:
+    root = shutil.copytree(fx["lerobot_v21"], tmp_path / "twice")
+    listing = root / "meta" / "episodes.jsonl"
+    lines = listing.read_text().splitlines()
+    listing.write_text("\n".join([*lines, lines[1]]) + "\n")
+    info = json.loads((root / "meta" / "info.json").read_text())
+    info["total_episodes"] = len(lines) + 1
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    refused(root, tmp_path / "o.zarr", "episodes.jsonl", "episode_index 1", "twice")
+
+
 def _rewrite_column(path: Path, name: str, rows: list[Any]) -> None:
     """Replace one column of a parquet file by a variable-length list column of ``rows``."""
     import pyarrow as pa

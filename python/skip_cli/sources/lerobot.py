@@ -19,6 +19,7 @@ it is binary-like. Metadata that lists episodes whose files are missing is an in
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 from dataclasses import dataclass
@@ -102,6 +103,8 @@ class LeRobotSource(Source):
         self._whole: dict[tuple[Path, str], Array | None] = {}
         """Whole columns of the current data file as arrays (None: converted per episode)."""
         self._offsets: dict[Path, int] = {}
+        self._rows_checked: set[int] = set()
+        """Episodes whose rows' episode_index has been checked against the metadata."""
 
     # -- metadata ----------------------------------------------------------------------
 
@@ -144,6 +147,7 @@ class LeRobotSource(Source):
         return sorted(out, key=lambda e: e.index)
 
     def _v3_episodes(self) -> list[Episode]:
+        import pyarrow.parquet as pq
 
         folder = self._root / V3_EPISODES
         files = self._glob(folder, "chunk-*/file-*.parquet")
@@ -162,7 +166,9 @@ class LeRobotSource(Source):
         out = []
         for meta in files:
             try:
-                table = self._read_parquet(meta, columns)
+                names = set(pq.read_schema(meta, **self._parquet()).names)
+                wanted = [*columns, "dataset_to_index"] if "dataset_to_index" in names else columns
+                table = self._read_parquet(meta, wanted)
             except (OSError, ValueError) as e:
                 if "No match for" in str(e) or "not in schema" in str(e).lower():
                     raise SourceError(
@@ -170,7 +176,19 @@ class LeRobotSource(Source):
                     ) from None
                 raise _unreadable(meta, e) from None
             cols = {c: table.column(c).to_pylist() for c in columns}
-            for index, length, chunk, file, start in zip(*cols.values(), strict=True):
+            ends = (
+                table.column("dataset_to_index").to_pylist()
+                if "dataset_to_index" in table.column_names
+                else [None] * table.num_rows
+            )
+            for index, length, chunk, file, start, end in zip(*cols.values(), ends, strict=True):
+                if end is not None and int(end) - int(start) != int(length):
+                    raise SourceError(
+                        f"episode {index}: length {length} but dataset_from_index {start} and "
+                        f"dataset_to_index {end} span {int(end) - int(start)} rows",
+                        file=str(meta),
+                        key="length",
+                    )
                 try:
                     rel = template.format(chunk_index=chunk, file_index=file)
                 except (KeyError, IndexError, ValueError) as e:
@@ -190,7 +208,16 @@ class LeRobotSource(Source):
         return sorted(out, key=lambda e: e.index)
 
     def _check_complete(self, episodes: list[Episode]) -> None:
-        """Every listed episode's data file exists, and info.json agrees on the count."""
+        """Every episode is listed once, its data file exists, and info.json agrees on the
+        count."""
+        for before, after in itertools.pairwise(episodes):
+            if before.index == after.index:
+                listing = V3_EPISODES if self.version.startswith("v3") else V2_EPISODES
+                raise SourceError(
+                    f"episode_index {after.index} is listed twice",
+                    file=str(self._root / listing),
+                    key="episode_index",
+                )
         missing = sorted({e.file for e in episodes if not self._is_file(e.file)})
         if missing:
             have = len({e.file for e in episodes}) - len(missing)
@@ -299,7 +326,7 @@ class LeRobotSource(Source):
         if key is None or key not in names or (table is not None and key in table.column_names):
             return names, table
         have = set() if table is None else set(table.column_names)
-        wanted = {key}
+        wanted = {key} | ({"episode_index"} & names)
         if self._episodes[episode].start is not None:
             wanted.add("index")
         try:
@@ -318,7 +345,28 @@ class LeRobotSource(Source):
         return names, table
 
     def _rows(self, episode: int, table: Any) -> tuple[int, int]:
-        """The episode's rows ``[start, stop)`` in its data file's table."""
+        """The episode's rows ``[start, stop)`` in its data file's table, checked against
+        the rows' own ``episode_index`` where the file has that column."""
+        start, stop = self._row_range(episode, table)
+        if episode not in self._rows_checked and "episode_index" in table.column_names:
+            index = self._episodes[episode].index
+            held = np.asarray(
+                table.column("episode_index").slice(start, stop - start).to_numpy(), dtype=object
+            )
+            wrong = np.flatnonzero(held != index)
+            if wrong.size:
+                t = int(wrong[0])
+                raise self.error(
+                    f"frame {t} is a row of episode_index {held[t]}, but the metadata places "
+                    f"episode {index} at these rows",
+                    episode=episode,
+                    key="episode_index",
+                )
+            self._rows_checked.add(episode)
+        return start, stop
+
+    def _row_range(self, episode: int, table: Any) -> tuple[int, int]:
+        """The episode's rows ``[start, stop)`` as the metadata places them."""
         ep = self._episodes[episode]
         if ep.start is None:
             if table.num_rows != ep.length:
@@ -333,6 +381,13 @@ class LeRobotSource(Source):
             )
         first = self._offsets.get(ep.file)
         if first is None:
+            listed = sum(e.length for e in self._episodes if e.file == ep.file)
+            if table.num_rows != listed:
+                raise self.error(
+                    f"holds {table.num_rows} rows but the metadata's episodes in it have "
+                    f"{listed} frames in all",
+                    episode=episode,
+                )
             column = table.column("index")
             first = int(column[0].as_py()) if len(column) else 0
             self._offsets[ep.file] = first
@@ -460,6 +515,7 @@ class LeRobotSource(Source):
         self._tables = {}
         self._whole = {}
         self._offsets = {}
+        self._rows_checked = set()
 
 
 def _numeric(kind: Any) -> bool:
