@@ -267,20 +267,39 @@ def test_folder_file_lacking_a_selected_topic_names_the_file(tmp_path: Path) -> 
     refused(folder, tmp_path / "o2.zarr", names=("run_2.mcap", "/action", "fixture.Action"))
 
 
-def test_messages_of_varying_width_are_refused(tmp_path: Path) -> None:
+def _json_actions(path: Path, messages: list[str]) -> Path:
+    """An MCAP file whose JSON /action topic holds ``messages`` (raw JSON texts)."""
     from mcap.writer import Writer
 
-    path = tmp_path / "ragged.mcap"
     with path.open("wb") as f:
         writer = Writer(f)
         writer.start()
         schema = writer.register_schema("fixture.Action", "jsonschema", b"{}")
         channel = writer.register_channel("/action", "json", schema)
-        for k, data in enumerate(([0.0, 1.0], [0.5, 1.0], [0.5, 1.0, 2.0])):
-            writer.add_message(channel, k, json.dumps({"data": data}).encode(), k)
+        for k, text in enumerate(messages):
+            writer.add_message(channel, k, text.encode(), k)
         writer.finish()  # type: ignore[no-untyped-call]
+    return path
+
+
+def test_messages_of_varying_width_are_refused(tmp_path: Path) -> None:
+    rows = ([0.0, 1.0], [0.5, 1.0], [0.5, 1.0, 2.0])
+    path = _json_actions(tmp_path / "ragged.mcap", [json.dumps({"data": r}) for r in rows])
     refused(path, tmp_path / "o.zarr", names=("ragged.mcap", "/action", "2 at message 0",
                                                "3 at message 2"))  # fmt: skip
+
+
+def test_a_json_integer_past_the_float_range_is_one_line(tmp_path: Path) -> None:
+    big = "1" + "0" * 400
+    path = _json_actions(
+        tmp_path / "big.mcap", ['{"data": [0.0, 1.0]}', f'{{"data": [5.0, {big}]}}']
+    )
+    refused(path, tmp_path / "o.zarr", names=("big.mcap", "/action", "cannot read as numbers"))
+
+
+def test_a_topic_without_messages_is_an_empty_episode(tmp_path: Path) -> None:
+    path = _json_actions(tmp_path / "silent.mcap", [])
+    refused(path, tmp_path / "o.zarr", names=("silent.mcap", "/action", "empty (no frames)"))
 
 
 # -- the real Labelbox recordings -----------------------------------------------------------

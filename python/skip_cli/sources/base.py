@@ -363,10 +363,6 @@ class Source(ABC):
         )
         actions, raw_width = self._take(episode, actions_sel, "actions")
         frames = actions.shape[0]
-        if frames == 0:
-            raise self.error(
-                "the episode is empty (no frames)", episode=episode, key=str(actions_sel)
-            )
         if sel.dims is not None:
             try:
                 sel.dims.resolve(actions.shape[1])
@@ -478,6 +474,9 @@ class Source(ABC):
                 key=str(sel),
             )
         rows, width = arr.shape
+        if rows == 0 and frames is None:  # the actions: before their columns, which may be
+            # unknown without a frame (an MCAP topic with no messages)
+            raise self.error("the episode is empty (no frames)", episode=episode, key=str(sel))
         if sel.columns is not None:
             try:
                 arr = sel.take(arr)

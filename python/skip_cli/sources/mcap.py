@@ -642,7 +642,7 @@ class McapSource(FilePerEpisode):
             )
         try:
             return np.asarray(rows, dtype=np.float64)
-        except (TypeError, ValueError) as e:
+        except (TypeError, ValueError, OverflowError) as e:  # OverflowError: a JSON int > 1e308
             raise self.error(f"cannot read as numbers: {e}", episode=episode, key=key) from None
 
     def _decoder(self, episode: int, info: Topic, key: str) -> Callable[[bytes], Any]:
