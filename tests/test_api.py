@@ -128,6 +128,8 @@ def test_annotate_many_external_masks() -> None:
         ({"window": 2**70}, f"window must be at most 4096, got {2**70}"),
         ({"window": float("nan")}, "window must be an integer, got nan"),
         ({"window": float("inf")}, "window must be an integer, got inf"),
+        ({"window": 2.7}, "window must be an integer, got 2.7"),
+        ({"min_len": "three"}, "min_len must be an integer, got 'three'"),
         ({"min_len": -(2**70)}, "min_len must be non-negative"),
         ({"q": "x"}, "q must be a number, got 'x'"),
         ({"q": 1.2}, r"q must lie in \[0, 1\], got 1.2"),
@@ -191,6 +193,11 @@ def test_data_errors() -> None:
         skip_cli.annotate(a, labeler="external", external=[0, 1, 0])
     with pytest.raises(DataError, match="external mask holds 2 at frame 0"):
         skip_cli.annotate(a, labeler="external", external=np.full(120, 2))
+    for shape in ((2, 60), (120, 1, 1), (1, 120)):
+        with pytest.raises(DataError, match=r"external mask must have shape \(T,\)"):
+            skip_cli.annotate(a, labeler="external", external=np.zeros(shape))
+    column = skip_cli.annotate(a, labeler="external", external=np.ones((120, 1)))
+    assert column.key[30:].all()
     with pytest.raises(DataError, match="needs a mask"):
         skip_cli.annotate(a, labeler="external")
     with pytest.raises(DataError, match="episode 1: actions holds a non-finite"):

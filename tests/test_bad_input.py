@@ -235,6 +235,10 @@ def _masks(fx: dict[str, Path]) -> dict[str, np.ndarray]:
             lambda m: {k: v for k, v in m.items() if k != "demo_10"},
             ("masks.npz", "episode demo_10", "no mask"),
         ),
+        (
+            lambda m: {**m, "demo_2": m["demo_2"][None, :]},
+            ("masks.npz", "episode demo_2", "shape (T,)", "(1, 110)"),
+        ),
     ],
 )
 def test_external_npz_of_wrong_length_or_values(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
@@ -85,9 +86,12 @@ def _optional(name: str, x: Any) -> npt.NDArray[Any] | None:
 
 
 def _mask(x: Any) -> FloatArray:
+    """The external mask as float64 (T,): one entry per frame, shape (T,) or (T, 1)."""
     arr = np.asarray(x)
     if arr.dtype.kind not in "fiub":
         raise DataError(f"external mask must be numeric or boolean, got dtype {arr.dtype}")
+    if not (arr.ndim == 1 or (arr.ndim == 2 and arr.shape[1] == 1)):
+        raise DataError(f"external mask must have shape (T,), got {arr.shape}")
     return np.ascontiguousarray(arr.reshape(-1), dtype=np.float64)
 
 
@@ -97,9 +101,15 @@ _I64 = 2**63
 def _int(name: str, value: Any) -> int:
     """An integer parameter the core can take (a signed 64-bit value)."""
     try:
-        v = int(value)
-    except (TypeError, ValueError, OverflowError):
-        raise ParameterError(f"{name} must be an integer, got {value!r}") from None
+        v = operator.index(value)  # int, numpy integers, bool
+    except TypeError:
+        try:
+            f = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{name} must be an integer, got {value!r}") from None
+        if not f.is_integer():  # 2.7, inf and nan are not counts
+            raise ParameterError(f"{name} must be an integer, got {value!r}") from None
+        v = int(f)
     if -_I64 <= v < _I64:
         return v
     if v < 0:
