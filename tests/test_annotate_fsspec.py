@@ -111,4 +111,4 @@ def test_output_inside_a_file_url_source_is_refused(sources: dict[str, Path]) ->
     url = sources["zarr"].resolve().as_uri()
     done = skip_annotate(url, "--out", sources["zarr"] / "labels.zarr")
     assert done.returncode == 2, done.stderr
-    assert "must not be the source or lie inside it" in done.stderr
+    assert "must not be an input" in done.stderr

@@ -308,7 +308,27 @@ def test_existing_output_without_overwrite(fx: dict[str, Path], tmp_path: Path) 
 def test_output_inside_the_source_is_refused(fx: dict[str, Path], tmp_path: Path) -> None:
     store = tmp_path / "umi.zarr"
     shutil.copytree(fx["umi_v3"], store)
-    refused(store, out=store / "labels.zarr", names=("inside",))
+    refused(store, out=store / "labels.zarr", names=("must not be an input",))
+
+
+def test_output_holding_the_source_or_the_masks_is_refused(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """An output that would replace the source's folder, or the masks file, is refused even
+    with --overwrite, and both stay as they were."""
+    folder = tmp_path / "data"
+    folder.mkdir()
+    source = Path(shutil.copy(fx["robomimic"], folder / "demos.hdf5"))
+    masks = folder / "masks.npz"
+    np.savez(masks, **_masks(fx))
+    before = {p: fingerprint(p) for p in (source, masks)}
+    for out, extra in ((folder, []), (masks, ["--labeler", "external", "--external", masks])):
+        argv = [source, "--out", out, "--overwrite", "--workers", "1", *extra]
+        result = CliRunner().invoke(app, [str(a) for a in argv])
+        assert result.exit_code == 2, result.output + result.stderr
+        line = result.stderr.strip()
+        assert "\n" not in line and "must not be an input" in line and str(out) in line, line
+    assert {p: fingerprint(p) for p in before} == before
 
 
 def test_error_in_a_worker_process_leaves_nothing(tmp_path: Path) -> None:

@@ -503,3 +503,17 @@ def test_validation_split_is_by_episodes() -> None:
     assert split_episodes(50, 0.1, seed=1) != (train_eps, val_eps)
     assert split_episodes(4, 0.1, seed=0)[1] != [] and split_episodes(1, 0.5, seed=0) == ([0], [])
     assert split_episodes(4, 0.0, seed=0) == ([0, 1, 2, 3], [])
+
+
+def test_an_input_is_never_the_output(fx: dict[str, Path], tmp_path: Path) -> None:
+    """Not the labels, not their source, not a folder holding one: even with --overwrite."""
+    source = shutil.copy(fx["robomimic"], tmp_path / "demos.hdf5")
+    store = annotate(Path(source), tmp_path / "labels.zarr")
+    before = {p: p.stat().st_mtime_ns for p in (Path(source), store / "zarr.json")}
+    for out in (Path(source), store, tmp_path):
+        refused("--labels", store, "--epochs", 1, *TINY, "--out", out, "--overwrite",
+                names=(str(out), "must not be an input"))  # fmt: skip
+    moved = shutil.copy(source, tmp_path / "moved.hdf5")
+    refused("--labels", store, "--source", moved, "--epochs", 1, *TINY, "--out", moved,
+            "--overwrite", names=("must not be an input",))  # fmt: skip
+    assert {p: p.stat().st_mtime_ns for p in before} == before

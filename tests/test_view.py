@@ -825,3 +825,13 @@ def test_default_spawns_the_native_viewer(
             os.kill(viewer, signal.SIGTERM)
     assert colour_share(shot, view.KEY_COLOUR) > 1e-3, "the key colour is on screen"
     assert colour_share(shot, view.SKIP_COLOUR) > 1e-4, "the skip colour is on screen"
+
+
+def test_save_never_replaces_an_input(fx: dict[str, Path], tmp_path: Path) -> None:
+    source = Path(shutil.copy(fx["robomimic"], tmp_path / "demos.hdf5"))
+    store = annotate(source, tmp_path / "labels.zarr")
+    before = source.read_bytes()
+    for out in (source, store, store / "x.rrd", tmp_path):
+        refused("demo_0", "--labels", store, "--save", out, "--overwrite",
+                says="must not be an input")  # fmt: skip
+    assert source.read_bytes() == before and (store / "zarr.json").exists()

@@ -806,8 +806,27 @@ class LabelsWriter:
             _remove(self.partial)
 
 
-def check_output(out: Path, *, overwrite: bool) -> None:
-    """Refuse an existing ``out`` unless ``overwrite`` (SPEC section 6)."""
+def check_output(
+    out: Path, *, overwrite: bool, inputs: Sequence[str | os.PathLike[str]] = ()
+) -> None:
+    """Refuse an ``out`` that is one of the command's ``inputs``, lies inside one or holds
+    one (inputs are never modified, not even with ``--overwrite``), and an existing ``out``
+    unless ``overwrite`` (SPEC section 6). ``inputs`` may be fsspec URLs."""
+    from skip_cli.sources.remote import is_url, local_path
+
+    dst = out.resolve()
+    for given in inputs:
+        source = str(given)
+        if is_url(source):
+            local = local_path(source)
+            if local is None:
+                continue  # another filesystem: a local output cannot touch it
+            source = local
+        src = Path(source).resolve()
+        if dst == src or src in dst.parents or dst in src.parents:
+            raise OutputError(
+                f"{out}: the output must not be an input ({given}), lie inside one or hold one"
+            )
     if (out.exists() or out.is_symlink()) and not overwrite:
         raise OutputError(f"{out}: the output exists; pass --overwrite to replace it")
 

@@ -214,8 +214,8 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         parse_local(opts.scheduler)
     selection = KeySelection.parse(opts.actions, opts.eef, opts.gripper, opts.dims)
     dims = None if selection.dims is None else str(selection.dims)
-    _check_out_of_source(opts.source, opts.out)
-    check_output(opts.out, overwrite=opts.overwrite)
+    inputs = [opts.source] if opts.external is None else [opts.source, opts.external]
+    check_output(opts.out, overwrite=opts.overwrite, inputs=inputs)
     ext = None if opts.external is None else External.from_path(opts.external)
 
     src = open_source(opts.source)
@@ -402,21 +402,6 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
             "differ); run without --resume to start again"
         )
     return manifest
-
-
-def _check_out_of_source(source: str, out: Path) -> None:
-    from skip_cli.exceptions import ParameterError
-    from skip_cli.sources.remote import is_url, local_path
-
-    if is_url(source):
-        local = local_path(source)
-        if local is None:
-            return  # another filesystem: the output, a local path, cannot lie inside it
-        source = local
-    src = Path(source).resolve()
-    dst = out.resolve()
-    if dst == src or src in dst.parents:
-        raise ParameterError(f"{out}: the output must not be the source or lie inside it")
 
 
 def _positions(src: Source, opts: Options) -> list[int]:

@@ -8,7 +8,9 @@ default), a ``.rrd`` file (``--save``), the web viewer (``--web``) or a running 
 
 from __future__ import annotations
 
+import os
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -172,7 +174,10 @@ def check_usage(opts: Options) -> None:
             "to write a recording, or --web to serve the web viewer"
         )
     if opts.save is not None:
-        check_output(opts.save, overwrite=opts.overwrite)
+        inputs: list[str | os.PathLike[str]] = [opts.labels]
+        if opts.source is not None:
+            inputs.append(opts.source)
+        check_output(opts.save, overwrite=opts.overwrite, inputs=inputs)
 
 
 def require_rerun() -> None:
@@ -201,6 +206,7 @@ def chosen_episodes(labels: Labels, opts: Options) -> list[int]:
 
 def run_view(opts: Options) -> None:
     """The whole command: check, read, then save, serve or send the recordings."""
+    from skip_cli.labels import check_output
     from skip_cli.labels import open as open_labels
     from skip_cli.sources import open_source
     from skip_cli.view import (
@@ -215,6 +221,8 @@ def run_view(opts: Options) -> None:
     labels = open_labels(opts.labels)
     positions = chosen_episodes(labels, opts)
     source_path = Path(opts.source) if opts.source is not None else labels.source_path()
+    if opts.save is not None:
+        check_output(opts.save, overwrite=opts.overwrite, inputs=(opts.labels, source_path))
     for message in labels.check_source(source_path, strict=opts.strict):
         warn(message)
     selection = selection_from_keys(labels.keys)
@@ -229,7 +237,13 @@ def run_view(opts: Options) -> None:
         blueprint = blueprint_for(episodes)
         if opts.mode == "save":
             assert opts.save is not None
-            save_rrd(episodes, blueprint, opts.save, overwrite=opts.overwrite)
+            save_rrd(
+                episodes,
+                blueprint,
+                opts.save,
+                overwrite=opts.overwrite,
+                inputs=(opts.labels, source_path),
+            )
             frames = sum(ep.frames for ep in episodes)
             count = f"{len(episodes)} episode{'s' if len(episodes) > 1 else ''}"
             print(f"{COMMAND}: wrote {opts.save} ({count}, {frames} frames)")
@@ -240,11 +254,15 @@ def run_view(opts: Options) -> None:
 
 
 def save_rrd(
-    episodes: list[EpisodeData], blueprint: rrb.Blueprint, out: Path, *, overwrite: bool
+    episodes: list[EpisodeData],
+    blueprint: rrb.Blueprint,
+    out: Path,
+    *,
+    overwrite: bool,
+    inputs: Sequence[str | os.PathLike[str]] = (),
 ) -> None:
     """Write one recording per episode into ``out`` (with the blueprint), by way of a
     temporary sibling renamed into place (SPEC section 6)."""
-    import os
     import shutil
     import uuid
 
@@ -265,7 +283,7 @@ def save_rrd(
                 _save_one(ep, blueprint if k == 0 else None, part)
                 parts.append(part)
             merge_rrd(parts, partial)
-        check_output(out, overwrite=overwrite)
+        check_output(out, overwrite=overwrite, inputs=inputs)
         os.replace(partial, out)
     finally:
         if parts_dir.exists():

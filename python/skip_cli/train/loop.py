@@ -24,7 +24,7 @@ import os
 import shutil
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -187,9 +187,11 @@ class _Bar:
             self._progress.stop()
 
 
-def _publish(partial: Path, out: Path, *, overwrite: bool) -> None:
+def _publish(
+    partial: Path, out: Path, *, overwrite: bool, inputs: Sequence[str | os.PathLike[str]]
+) -> None:
     """Rename the finished ``partial`` folder to ``out`` (moving an old one aside first)."""
-    check_output(out, overwrite=overwrite)
+    check_output(out, overwrite=overwrite, inputs=inputs)
     aside = None
     if out.exists() or out.is_symlink():
         # os.replace cannot replace a non-empty folder: move the old one aside first.
@@ -224,12 +226,20 @@ def train(
     opts = options or TrainOptions()
     opts.check()
     out_path = Path(out)
-    check_output(out_path, overwrite=overwrite)
+    given: list[str | os.PathLike[str]] = [] if source is None else [source]
+    if isinstance(labels, Demonstrations | Labels):
+        given.append(labels.labels if isinstance(labels, Demonstrations) else labels.path)
+    else:
+        given.append(labels)
+    check_output(out_path, overwrite=overwrite, inputs=given)
     device = resolve_device(opts.device)
     if isinstance(labels, Demonstrations):
         demos = labels
     else:
         demos = read_demonstrations(labels, source, obs=opts.obs, strict=strict)
+    read_path = str(demos.source.get("path") or "")
+    inputs: list[str | os.PathLike[str]] = [demos.labels, *([read_path] if read_path else [])]
+    check_output(out_path, overwrite=overwrite, inputs=inputs)
     train_eps, val_eps = split_episodes(len(demos), opts.val_fraction, opts.seed)
     train_ds = SkipChunkDataset(
         demos, horizon=opts.horizon, dense=opts.dense, stride=opts.stride, episodes=train_eps
@@ -378,7 +388,7 @@ def train(
         )
         for name, value in ((METRICS_FILE, metrics), (CONFIG_FILE, config)):
             (partial / name).write_text(json.dumps(strict_json(value), indent=2) + "\n")
-        _publish(partial, out_path, overwrite=overwrite)
+        _publish(partial, out_path, overwrite=overwrite, inputs=inputs)
     except OSError as e:
         shutil.rmtree(partial, ignore_errors=True)
         raise OutputError(f"{out_path}: cannot write the output: {e}") from None
