@@ -136,6 +136,24 @@ def test_resume_refuses_other_parameters(source: Path, tmp_path: Path) -> None:
     assert not out.exists()
 
 
+def test_resume_refuses_a_run_killed_before_the_source_was_hashed(
+    source: Path, tmp_path: Path
+) -> None:
+    """The SHA-256 is computed beside the labeling; a run killed before it was recorded
+    cannot show the source is unchanged, so its partial store is not resumed."""
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(source, "--out", out, kill="2").returncode == -signal.SIGKILL
+    path = labels.partial_path(out) / MANIFEST
+    manifest = json.loads(path.read_text())
+    manifest["source"]["sha256"] = None  # as a kill during a long hash leaves it
+    path.write_text(json.dumps(manifest))
+    refused = skip_annotate(source, "--out", out, "--resume")
+    assert refused.returncode == 2
+    lines = refused.stderr.strip().splitlines()
+    assert len(lines) == 1 and "SHA-256 was recorded" in lines[0], lines
+    assert not out.exists() and json.loads(path.read_text()) == manifest
+
+
 def test_resume_refuses_another_source(source: Path, tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
     other = make_robomimic_many(tmp_path / "many.hdf5", EPISODES, seed=7)

@@ -394,7 +394,15 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
     recorded = manifest.get("source") or {}
     mine = run_id["source"]
     same = all(recorded.get(k) == mine[k] for k in ("path", "format", "size"))
-    if same and recorded.get("sha256") is not None:
+    kept = int((manifest.get("done") or {}).get("episodes") or 0)
+    if same and recorded.get("sha256") is None and kept:
+        # Killed while the source was still being hashed: nothing shows it is unchanged.
+        raise OutputError(
+            f"{partial}: the interrupted run stopped before the source's SHA-256 was "
+            "recorded, so an unchanged source cannot be confirmed; run without --resume "
+            "to start again"
+        )
+    if same and kept:
         same = recorded["sha256"] == digest.result()
     if not same:
         raise OutputError(
