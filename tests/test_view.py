@@ -438,6 +438,16 @@ def test_several_episodes_are_one_recording_each(robomimic_labels: Path, tmp_pat
     assert not list(tmp_path.glob(".two.rrd*")), "no temporary parts are left behind"
 
 
+def test_ranges_and_lists_select_as_episodes_does(robomimic_labels: Path, tmp_path: Path) -> None:
+    """SPEC section 5: ``skip-view EPISODE`` takes what ``--episodes`` takes (A:B, lists)."""
+    names = [name for name, _ in ROBOMIMIC_DEMOS]
+    out = tmp_path / "range.rrd"
+    ok("1:3", "--labels", robomimic_labels, "--save", out)
+    assert set(recordings(out)) == set(names[1:3])
+    ok("0,demo_10", "--labels", robomimic_labels, "--save", out, "--overwrite")
+    assert set(recordings(out)) == {names[0], "demo_10"}
+
+
 def test_all_episodes(robomimic_labels: Path, tmp_path: Path) -> None:
     out = tmp_path / "all.rrd"
     ok("--all", "--labels", robomimic_labels, "--save", out)

@@ -198,9 +198,10 @@ def chosen_episodes(labels: Labels, opts: Options) -> list[int]:
         return list(range(len(labels)))
     out: list[int] = []
     for which in opts.episodes:
-        i = labels.index(which.strip())
-        if i not in out:
-            out.append(i)
+        # Each argument as --episodes takes it: a name, N, episode_N, A:B or a comma list.
+        for i in labels.select(which.strip()):
+            if i not in out:
+                out.append(i)
     return out
 
 
