@@ -476,6 +476,14 @@ def test_unknown_episode(robomimic_labels: Path, tmp_path: Path) -> None:
     assert not out.exists()
 
 
+def test_save_where_nothing_can_be_written(robomimic_labels: Path, tmp_path: Path) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    out = blocker / "x.rrd"
+    refused("demo_0", "--labels", robomimic_labels, "--save", out, says="cannot write")
+    assert blocker.read_text() == "not a folder"
+
+
 def test_labels_that_do_not_exist(tmp_path: Path) -> None:
     missing = tmp_path / "nowhere.zarr"
     refused("demo_0", "--labels", missing, "--save", tmp_path / "x.rrd", says=str(missing))

@@ -267,12 +267,17 @@ def save_rrd(
     import shutil
     import uuid
 
+    from skip_cli.exceptions import DataError
     from skip_cli.labels import check_output
 
     tag = uuid.uuid4().hex[:8]
     partial = out.with_name(f".{out.name}.{tag}.partial")
     parts_dir = out.with_name(f".{out.name}.{tag}.parts")
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        partial.touch()  # rerun's own error for an unwritable place comes with a log line
+    except OSError as e:
+        raise DataError(f"{out}: cannot write the recording ({e.strerror or e})") from None
     try:
         if len(episodes) == 1:
             _save_one(episodes[0], blueprint, partial)
@@ -294,10 +299,14 @@ def save_rrd(
 
 
 def _save_one(ep: EpisodeData, blueprint: rrb.Blueprint | None, path: Path) -> None:
+    from skip_cli.exceptions import DataError
     from skip_cli.view import log_episode, new_recording
 
     rec = new_recording()
-    rec.save(path, default_blueprint=blueprint)
+    try:
+        rec.save(path, default_blueprint=blueprint)
+    except RuntimeError as e:  # rerun's own error for a file it cannot create
+        raise DataError(f"{path.parent}: cannot write a recording there ({e})") from None
     log_episode(rec, ep)
     rec.flush()
     rec.disconnect()
