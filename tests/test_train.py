@@ -517,3 +517,37 @@ def test_an_input_is_never_the_output(fx: dict[str, Path], tmp_path: Path) -> No
     refused("--labels", store, "--source", moved, "--epochs", 1, *TINY, "--out", moved,
             "--overwrite", names=("must not be an input",))  # fmt: skip
     assert {p: p.stat().st_mtime_ns for p in before} == before
+
+
+def _demos(path: Path, lengths: list[int]) -> Path:
+    """A robomimic-layout HDF5 with episodes of ``lengths`` frames."""
+    rng = np.random.default_rng(3)
+    with h5py.File(path, "w") as f:
+        for i, frames in enumerate(lengths):
+            a = np.cumsum(rng.normal(scale=0.05, size=(frames, 7)), axis=0)
+            f.create_dataset(f"data/demo_{i}/actions", data=a)
+            f.create_dataset(f"data/demo_{i}/obs/robot0_eef_pos", data=a[:, :3])
+    return path
+
+
+def test_no_sample_in_the_training_split_says_why(tmp_path: Path) -> None:
+    single = annotate(_demos(tmp_path / "single.hdf5", [1, 1, 1]), tmp_path / "single.zarr")
+    refused("--labels", single, *TINY, "--epochs", 1, "--horizon", 2, "--out", tmp_path / "a",
+            names=("single.zarr", "no training samples", "single frame"))  # fmt: skip
+    short = annotate(_demos(tmp_path / "short.hdf5", [40, 50]), tmp_path / "short.zarr")
+    args = ("--epochs", 1, "--horizon", 2, "--dense", "--stride", 1000, "--out", tmp_path / "b")
+    refused("--labels", short, *TINY, *args, names=("--stride 1000", "more than 1000 frames"))
+
+
+def test_validation_episodes_without_samples_train_without_validation(tmp_path: Path) -> None:
+    from skip_cli.train import split_episodes
+
+    store = annotate(_demos(tmp_path / "mixed.hdf5", [1, 100]), tmp_path / "mixed.zarr")
+    seed = next(s for s in range(100) if split_episodes(2, 0.5, s)[1] == [0])
+    out = tmp_path / "policy"
+    result = ok("--labels", store, *TINY, "--steps", 3, "--horizon", 4, "--val-fraction", 0.5,
+                "--seed", seed, "--out", out)  # fmt: skip
+    assert "validation episodes (demo_0) hold no sample" in result.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["val_samples"] == 0 and metrics["train_samples"] == 99
+    assert all(e["val_loss"] is None for e in metrics["epochs"])

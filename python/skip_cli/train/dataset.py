@@ -445,6 +445,7 @@ class SkipChunkDataset(Dataset[Sample]):
         episodes: Sequence[int | str] | None = None,
         normalizer: Normalizer | None = None,
         strict: bool = False,
+        allow_empty: bool = False,
     ) -> None:
         if isinstance(labels, Demonstrations):
             if source is not None or obs is not None or strict:
@@ -473,9 +474,9 @@ class SkipChunkDataset(Dataset[Sample]):
                 f"{self.normalizer.action_mean.shape[0]}-d actions, the data has "
                 f"{demos.obs_dim} and {demos.action_dim}"
             )
-        self._build()
+        self._build(allow_empty=allow_empty)
 
-    def _build(self) -> None:
+    def _build(self, *, allow_empty: bool = False) -> None:
         demos, k, h = self.demonstrations, self.stride, self.horizon
         obs_parts: list[Array] = []
         action_parts: list[Array] = []
@@ -510,9 +511,16 @@ class SkipChunkDataset(Dataset[Sample]):
         """Per sample, the position of its episode in the labels."""
         self.sample_frame: Array = np.concatenate(sample_frame)
         """Per sample, the episode-local frame of its observation."""
-        if len(self.sample_frame) == 0:
+        if len(self.sample_frame) == 0 and not allow_empty:
+            lengths = [len(demos.t_star[e]) for e in self.episodes]
+            why = (
+                "every episode has a single frame"
+                if max(lengths, default=0) <= 1
+                else f"with --stride {self.stride}, an episode needs more than {self.stride} frames"
+            )
             raise SourceError(
-                "no training samples: every episode has a single frame",
+                f"no training samples: no episode of the training split has a frame with a "
+                f"target ({why})",
                 file=str(demos.labels),
             )
         # NumPy arrays are the store; batches on CPU are gathered with np.take, which on a

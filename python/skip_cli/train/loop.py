@@ -24,6 +24,7 @@ import os
 import shutil
 import time
 import uuid
+import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
@@ -252,10 +253,19 @@ def train(
             stride=opts.stride,
             episodes=val_eps,
             normalizer=train_ds.normalizer,
+            allow_empty=True,
         )
         if val_eps
         else None
     )
+    if val_ds is not None and len(val_ds) == 0:
+        # Validation episodes too short for a target: train without a validation loss.
+        warnings.warn(
+            f"the validation episodes ({', '.join(val_ds.episode_names)}) hold no sample; "
+            "training without a validation loss",
+            stacklevel=2,
+        )
+        val_ds = None
     train_ds.to(device)
     if val_ds is not None:
         val_ds.to(device)
