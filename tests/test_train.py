@@ -551,3 +551,11 @@ def test_validation_episodes_without_samples_train_without_validation(tmp_path: 
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["val_samples"] == 0 and metrics["train_samples"] == 99
     assert all(e["val_loss"] is None for e in metrics["epochs"])
+
+
+def test_a_model_too_large_for_memory_is_one_line(fx: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "huge"
+    refused("--labels", fx["rm_labels"], "--hidden", 10_000_000, "--layers", 2, "--device",
+            "cpu", "--epochs", 1, "--out", out,
+            names=("does not fit in memory", "--hidden 10000000"))  # fmt: skip
+    assert not out.exists()

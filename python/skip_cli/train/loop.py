@@ -129,6 +129,22 @@ def split_episodes(count: int, val_fraction: float, seed: int) -> tuple[list[int
 
 
 @contextmanager
+def _memory_is_a_parameter(opts: TrainOptions, horizon: int) -> Iterator[None]:
+    """torch's allocation failure (a model or batch too large) as one ParameterError."""
+    try:
+        yield
+    except (MemoryError, RuntimeError) as e:
+        text = str(e)
+        if not (isinstance(e, MemoryError) or "alloc" in text.lower() or "out of memory" in text):
+            raise
+        first = text.strip().splitlines()[0] if text.strip() else type(e).__name__
+        raise ParameterError(
+            f"the model does not fit in memory (--hidden {opts.hidden}, --layers {opts.layers}, "
+            f"horizon {horizon}, --batch-size {opts.batch_size}): {first}"
+        ) from None
+
+
+@contextmanager
 def _seeded(seed: int, device: torch.device) -> Iterator[None]:
     """Seed torch's global generators for the run and restore the caller's state after."""
     devices = [device.index or 0] if device.type == "cuda" else []
@@ -279,7 +295,7 @@ def train(
         total_steps = epochs * per_epoch
 
     history: list[dict[str, Any]] = []
-    with _seeded(opts.seed, device):
+    with _seeded(opts.seed, device), _memory_is_a_parameter(opts, train_ds.horizon):
         model = MLPPolicy(
             train_ds.obs_dim,
             train_ds.action_dim,
