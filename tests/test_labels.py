@@ -236,6 +236,77 @@ def test_open_refuses_what_is_not_labels(fx: dict[str, Path], tmp_path: Path) ->
         labels.open(fx["umi_v3"])
 
 
+def _edit_attrs(root: Path, edit: Any) -> None:
+    import zarr
+
+    group = zarr.open_group(str(root), mode="r+")
+    attrs = dict(group.attrs.asdict())
+    edit(attrs)
+    group.attrs.clear()
+    group.attrs.update(attrs)
+
+
+def _edit_array(root: Path, name: str, edit: Any) -> None:
+    import zarr
+
+    edit(zarr.open_array(str(root / name), mode="r+"))
+
+
+def _set(name: str, values: Any) -> Any:
+    def edit(arr: Any) -> None:
+        arr[...] = values(arr[...])
+
+    return lambda root: _edit_array(root, name, edit)
+
+
+HAND_EDITS: dict[str, tuple[Any, str]] = {
+    "no horizon": (lambda r: _edit_attrs(r, lambda a: a.pop("horizon")), "'horizon'"),
+    "horizon text": (lambda r: _edit_attrs(r, lambda a: a.update(horizon="big")), "'horizon'"),
+    "negative horizon": (lambda r: _edit_attrs(r, lambda a: a.update(horizon=-2)), "negative"),
+    "no keys": (lambda r: _edit_attrs(r, lambda a: a.pop("keys")), "'keys'"),
+    "keys null": (lambda r: _edit_attrs(r, lambda a: a.update(keys=None)), "'keys'"),
+    "no labeler": (lambda r: _edit_attrs(r, lambda a: a.pop("labeler")), "'labeler'"),
+    "no source": (lambda r: _edit_attrs(r, lambda a: a.pop("source")), "'source'"),
+    "no stats": (lambda r: _edit_attrs(r, lambda a: a.pop("stats")), "'stats'"),
+    "names short": (
+        lambda r: _edit_array(r, "episodes/name", lambda a: a.resize((a.shape[0] - 1,))),
+        "episodes/name has 3 entries",
+    ),
+    "ends decreasing": (_set("episodes/ends", lambda v: v[::-1].copy()), "non-decreasing"),
+    "ends negative": (_set("episodes/ends", lambda v: v - v[1]), "non-negative"),
+    "key short": (
+        lambda r: _edit_array(r, "key", lambda a: a.resize((a.shape[0] - 10,))),
+        "key has shape",
+    ),
+    "segment ends past the bounds": (
+        _set("segments/ends", lambda v: v + 1000),
+        "segments/bounds has shape",
+    ),
+    "t_star gone": (lambda r: shutil.rmtree(r / "t_star"), "'t_star' is missing"),
+}
+
+
+@pytest.mark.parametrize("edit", sorted(HAND_EDITS))
+def test_a_store_edited_by_hand_is_refused_on_open(edit: str, store: Path, tmp_path: Path) -> None:
+    change, says = HAND_EDITS[edit]
+    broken = Path(shutil.copytree(store, tmp_path / "broken.zarr"))
+    change(broken)
+    with pytest.raises(SourceError, match="damaged labels store") as info:
+        labels.open(broken)
+    assert says in str(info.value), str(info.value)
+    assert str(broken) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_chunk_that_does_not_decode_is_one_error(store: Path, tmp_path: Path) -> None:
+    broken = Path(shutil.copytree(store, tmp_path / "broken.zarr"))
+    (broken / "t_star" / "c" / "0").write_bytes(b"not zstd at all" * 8)
+    lab = labels.open(broken)  # the index arrays are intact
+    for read in (lambda: lab.episode(0), lambda: lab.array("t_star")):
+        with pytest.raises(SourceError, match="cannot read t_star") as info:
+            read()
+        assert str(broken) in str(info.value)
+
+
 def _random_episode(rng: np.random.Generator, frames: int) -> skip_cli.EpisodeLabels:
     return skip_cli.annotate(
         np.cumsum(rng.normal(size=(frames, 3)), axis=0), rng.normal(size=(frames, 3))

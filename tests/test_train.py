@@ -559,3 +559,22 @@ def test_a_model_too_large_for_memory_is_one_line(fx: dict[str, Path], tmp_path:
             "cpu", "--epochs", 1, "--out", out,
             names=("does not fit in memory", "--hidden 10000000"))  # fmt: skip
     assert not out.exists()
+
+
+def test_damaged_labels_are_one_line(fx: dict[str, Path], tmp_path: Path) -> None:
+    import zarr
+
+    corrupt = Path(shutil.copytree(fx["rm_labels"], tmp_path / "corrupt.zarr"))
+    (corrupt / "t_star" / "c" / "0").write_bytes(b"garbage" * 9)
+    refused("--labels", corrupt, *TINY, "--epochs", 1, "--out", tmp_path / "a",
+            names=("corrupt.zarr", "cannot read t_star"))  # fmt: skip
+    beyond = Path(shutil.copytree(fx["rm_labels"], tmp_path / "beyond.zarr"))
+    t_star = zarr.open_array(str(beyond / "t_star"), mode="r+")
+    t_star[3] = 10**6
+    refused("--labels", beyond, *TINY, "--epochs", 1, "--out", tmp_path / "b",
+            names=("beyond.zarr", "t_star[3] = 1000000 lies outside"))  # fmt: skip
+    short = Path(shutil.copytree(fx["rm_labels"], tmp_path / "short.zarr"))
+    key = zarr.open_array(str(short / "key"), mode="r+")
+    key.resize((key.shape[0] - 10,))
+    refused("--labels", short, *TINY, "--epochs", 1, "--out", tmp_path / "c",
+            names=("short.zarr", "damaged labels store", "key has shape"))  # fmt: skip

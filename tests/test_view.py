@@ -853,3 +853,16 @@ def test_save_never_replaces_an_input(fx: dict[str, Path], tmp_path: Path) -> No
         refused("demo_0", "--labels", store, "--save", out, "--overwrite",
                 says="must not be an input")  # fmt: skip
     assert source.read_bytes() == before and (store / "zarr.json").exists()
+
+
+def test_damaged_labels_are_one_line(robomimic_labels: Path, tmp_path: Path) -> None:
+    import zarr
+
+    short = Path(shutil.copytree(robomimic_labels, tmp_path / "short.zarr"))
+    key = zarr.open_array(str(short / "key"), mode="r+")
+    key.resize((key.shape[0] - 10,))
+    refused("demo_0", "--labels", short, "--save", tmp_path / "a.rrd", says="key has shape")
+    corrupt = Path(shutil.copytree(robomimic_labels, tmp_path / "corrupt.zarr"))
+    (corrupt / "t_star" / "c" / "0").write_bytes(b"garbage" * 9)
+    refused("demo_0", "--labels", corrupt, "--save", tmp_path / "b.rrd", says="cannot read t_star")
+    assert not (tmp_path / "a.rrd").exists() and not (tmp_path / "b.rrd").exists()

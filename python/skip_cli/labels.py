@@ -886,8 +886,67 @@ class Labels:
             self.segment_ends = np.asarray(self._group["segments/ends"][...], dtype=np.int64)
         except KeyError as e:
             raise SourceError(f"the store lacks {e}", file=str(path)) from None
+        except (RuntimeError, ValueError, OSError) as e:  # a chunk that does not decode
+            raise SourceError(f"cannot read the episode index: {e}", file=str(path)) from None
+        self._check_structure()
         self.starts = np.concatenate([[0], self.ends[:-1]]).astype(np.int64)
         self._by_name = {name: i for i, name in enumerate(self.names)}
+
+    def _check_structure(self) -> None:
+        """The attributes and array shapes SPEC section 5 fixes, so that a store edited by
+        hand is refused here, in one line, rather than read wrongly."""
+
+        def bad(what: str, key: str | None = None) -> SourceError:
+            return SourceError(f"damaged labels store: {what}", file=str(self.path), key=key)
+
+        kinds: dict[str, type | tuple[type, ...]] = {
+            "labeler": str,
+            "params": dict,
+            "horizon": int,
+            "source": dict,
+            "keys": dict,
+            "stats": dict,
+            "created": str,
+        }
+        for name, kind in kinds.items():
+            value = self.attrs.get(name)
+            if not isinstance(value, kind) or isinstance(value, bool):
+                raise bad(f"the attribute {name!r} is missing or not a {_kind_name(kind)}", name)
+        if self.attrs["horizon"] < 0:
+            raise bad(f"horizon {self.attrs['horizon']} is negative", "horizon")
+        count = len(self.ends)
+        for name, arr in (
+            ("episodes/name", self.names),
+            ("episodes/threshold", self.thresholds),
+            ("segments/ends", self.segment_ends),
+        ):
+            if len(arr) != count:
+                raise bad(f"{name} has {len(arr)} entries, episodes/ends {count}", name)
+        for name, ends in (("episodes/ends", self.ends), ("segments/ends", self.segment_ends)):
+            if count and (ends[0] < 0 or bool((np.diff(ends) < 0).any())):
+                raise bad(f"{name} must be non-negative and non-decreasing", name)
+        frames = int(self.ends[-1]) if count else 0
+        segments = int(self.segment_ends[-1]) if count else 0
+        shapes: dict[str, tuple[int, ...]] = {name: (frames,) for name in FRAME_ARRAYS}
+        shapes["segments/bounds"] = (segments, 2)
+        for name, shape in shapes.items():
+            try:
+                held = tuple(self._group[name].shape)
+            except KeyError:
+                raise bad(f"the array {name!r} is missing", name) from None
+            if held != shape:
+                raise bad(f"{name} has shape {held}, the episodes need {shape}", name)
+
+    def _read(self, name: str, sel: Any = Ellipsis) -> np.ndarray[Any, Any]:
+        """``self._group[name][sel]``, a chunk that does not decode as a SourceError."""
+        try:
+            return np.asarray(self._group[name][sel])
+        except KeyError:
+            raise SourceError(f"no array {name!r} in the labels", file=str(self.path)) from None
+        except (RuntimeError, ValueError, OSError) as e:
+            raise SourceError(
+                f"cannot read {name} (a damaged chunk?): {e}", file=str(self.path), key=name
+            ) from None
 
     # attributes
     @property
@@ -967,35 +1026,39 @@ class Labels:
         start, stop = int(self.starts[i]), int(self.ends[i])
         seg_start = int(self.segment_ends[i - 1]) if i else 0
         seg_stop = int(self.segment_ends[i])
-        g = self._group
+        rows = slice(start, stop)
         return LabeledEpisode(
             name=self.names[i],
             index=i,
             start=start,
             stop=stop,
-            key=np.asarray(g["key"][start:stop], dtype=bool),
-            ratio=np.asarray(g["ratio"][start:stop], dtype=np.float32),
-            bend=np.asarray(g["bend"][start:stop], dtype=np.float32),
-            keyframe=np.asarray(g["keyframe"][start:stop], dtype=bool),
-            next_key_start=np.asarray(g["next_key_start"][start:stop], dtype=np.int64),
-            t_star=np.asarray(g["t_star"][start:stop], dtype=np.int64),
-            segments=np.asarray(g["segments/bounds"][seg_start:seg_stop], dtype=np.int64).reshape(
-                -1, 2
-            ),
+            key=self._read("key", rows).astype(bool, copy=False),
+            ratio=self._read("ratio", rows).astype(np.float32, copy=False),
+            bend=self._read("bend", rows).astype(np.float32, copy=False),
+            keyframe=self._read("keyframe", rows).astype(bool, copy=False),
+            next_key_start=self._read("next_key_start", rows).astype(np.int64, copy=False),
+            t_star=self._read("t_star", rows).astype(np.int64, copy=False),
+            segments=self._read("segments/bounds", slice(seg_start, seg_stop))
+            .astype(np.int64, copy=False)
+            .reshape(-1, 2),
             threshold=float(self.thresholds[i]),
         )
 
     def array(self, name: str) -> np.ndarray[Any, Any]:
         """A whole stored array by its path (``key``, ``episodes/ends``, ``segments/bounds``)."""
-        try:
-            return np.asarray(self._group[name][...])
-        except KeyError:
-            raise SourceError(f"no array {name!r} in the labels", file=str(self.path)) from None
+        return self._read(name)
 
     # the source
     def source_path(self) -> Path:
         """The recorded source path (as given at annotation time, so relative to the cwd)."""
-        return Path(str(self.source["path"]))
+        path = self.source.get("path")
+        if not isinstance(path, str) or not path:
+            raise SourceError(
+                "the labels record no source path; pass --source PATH",
+                file=str(self.path),
+                key="source",
+            )
+        return Path(path)
 
     def check_source(
         self, path: str | os.PathLike[str] | None = None, *, strict: bool = False
@@ -1050,6 +1113,12 @@ class Labels:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def _kind_name(kind: type | tuple[type, ...]) -> str:
+    names = {str: "string", dict: "mapping", int: "whole number"}
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    return " or ".join(names.get(k, k.__name__) for k in kinds)
 
 
 def open(path: str | os.PathLike[str]) -> Labels:

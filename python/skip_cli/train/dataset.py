@@ -284,7 +284,19 @@ def read_demonstrations(
             action_key = action_key or str(signals.keys.get("actions"))
             obs_list.append(np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0])
             actions_list.append(np.ascontiguousarray(signals.actions, dtype=np.float64))
-            t_star_list.append(t_star_all[start:stop])
+            t_star = t_star_all[start:stop]
+            # SPEC section 4: t < t_star[t] <= T (t + 1 inside segments, a start after t).
+            wrong = np.flatnonzero((t_star <= np.arange(frames)) | (t_star > frames))
+            if wrong.size:
+                t = int(wrong[0])
+                raise SourceError(
+                    f"t_star[{t}] = {int(t_star[t])} lies outside ({t}, {frames}]: a damaged "
+                    "labels store",
+                    file=str(lab.path),
+                    episode=name,
+                    key="t_star",
+                )
+            t_star_list.append(t_star)
     finally:
         src.close()
     return Demonstrations(
