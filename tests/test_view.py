@@ -866,3 +866,17 @@ def test_damaged_labels_are_one_line(robomimic_labels: Path, tmp_path: Path) -> 
     (corrupt / "t_star" / "c" / "0").write_bytes(b"garbage" * 9)
     refused("demo_0", "--labels", corrupt, "--save", tmp_path / "b.rrd", says="cannot read t_star")
     assert not (tmp_path / "a.rrd").exists() and not (tmp_path / "b.rrd").exists()
+
+
+def test_source_of_another_kind_is_one_line(
+    robomimic_labels: Path, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """HDF5 labels pointed at a zarr folder: one line (HDF5's own message has line breaks)."""
+    out = tmp_path / "x.rrd"
+    result = skip_view("demo_0", "--labels", robomimic_labels, "--source", fx["umi_v3"],
+                       "--save", out)  # fmt: skip
+    assert result.exit_code == 2 and "Traceback" not in result.stderr
+    errors = [line for line in result.stderr.splitlines() if ": error: " in line]
+    assert len(errors) == 1 and "is a folder, not an HDF5 file" in errors[0], result.stderr
+    assert result.stderr.rstrip("\n").splitlines()[-1] == errors[0]  # after the size warning
+    assert not out.exists()

@@ -37,6 +37,8 @@ def summary_table(title: str, rows: Iterable[tuple[str, str]]) -> None:
 
 
 def fail(command: str, message: str, code: int = 2) -> NoReturn:
-    """Print one clear error line on stderr and exit with ``code`` (2: usage or input)."""
-    print(f"{command}: error: {message}", file=sys.stderr)
+    """Print one clear error line on stderr and exit with ``code`` (2: usage or input).
+    A message that arrives with line breaks (HDF5's, for one) is folded onto one line."""
+    line = " ".join(part.strip() for part in message.splitlines() if part.strip())
+    print(f"{command}: error: {line}", file=sys.stderr)
     raise typer.Exit(code)

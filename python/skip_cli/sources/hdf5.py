@@ -56,6 +56,8 @@ def open_hdf5(path: str) -> Any:
     """``h5py.File(path, "r")``, or a :class:`SourceError` naming the file."""
     import h5py
 
+    if os.path.isdir(path):
+        raise SourceError("is a folder, not an HDF5 file", file=path)
     try:
         return h5py.File(path, "r")
     except FileNotFoundError:
