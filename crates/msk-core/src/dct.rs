@@ -125,9 +125,34 @@ pub(crate) fn pad_clamped(x: &[f64], w: usize, out: &mut Vec<f64>) {
     }
 }
 
-/// Adds the high-band energy of one padded column to `high` (length T).
+/// Frames per pass of the general kernel: its coefficients of every high k for this many
+/// frames are held at once, so memory stays bounded however long the episode.
+const GENERAL_BLOCK: usize = 1024;
+
+/// Adds the high-band energy of one padded column to `high` (length T), in blocks of
+/// [`GENERAL_BLOCK`] frames (each frame's operations, and so its bits, do not depend on the
+/// block).
 #[inline(always)]
 fn add_high_energy<M: MulAdd>(
+    hb: &HighBasis,
+    pad: &[f64],
+    high: &mut [f64],
+    sum: &mut Vec<f64>,
+    diff: &mut Vec<f64>,
+    acc: &mut Vec<f64>,
+) {
+    let w = hb.w;
+    let mut t0 = 0;
+    while t0 < high.len() {
+        let t1 = (t0 + GENERAL_BLOCK).min(high.len());
+        add_high_energy_block::<M>(hb, &pad[t0..t1 + w - 1], &mut high[t0..t1], sum, diff, acc);
+        t0 = t1;
+    }
+}
+
+/// [`add_high_energy`] of one block: `pad` holds the block's frames and the W - 1 after.
+#[inline(always)]
+fn add_high_energy_block<M: MulAdd>(
     hb: &HighBasis,
     pad: &[f64],
     high: &mut [f64],

@@ -97,6 +97,15 @@ fn fast_ratio_matches_naive_for_every_window_2_to_64() {
 }
 
 #[test]
+fn general_kernel_over_episodes_longer_than_its_block() {
+    // W = 20 and 24 take the general kernel, which runs in blocks of 1024 frames.
+    let mut rng = Rng::new(6);
+    for (t, w) in [(1024, 20), (1025, 20), (2500, 24), (3000, 9)] {
+        check_fast_against_naive(t, 2, w, &mut rng);
+    }
+}
+
+#[test]
 fn fast_ratio_matches_naive_when_episode_is_shorter_than_window() {
     let mut rng = Rng::new(4);
     for (t, w) in [
