@@ -551,6 +551,9 @@ def test_validation_episodes_without_samples_train_without_validation(tmp_path: 
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["val_samples"] == 0 and metrics["train_samples"] == 99
     assert all(e["val_loss"] is None for e in metrics["epochs"])
+    # The held-out episode is still named: it was left out of training.
+    config = json.loads((out / "config.json").read_text())
+    assert config["val_episodes"] == ["demo_0"] and metrics["val_episodes"] == 1
 
 
 def test_a_model_too_large_for_memory_is_one_line(fx: dict[str, Path], tmp_path: Path) -> None:

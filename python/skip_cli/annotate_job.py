@@ -28,7 +28,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Self, overload
+from typing import Any, TypeVar, overload
 
 import numpy as np
 
@@ -540,6 +540,9 @@ def auto_workers(frames: int, episodes: int, cores: int | None = None) -> int:
     return max(1, min(cores, episodes, frames // FRAMES_PER_PROCESS))
 
 
+_R = TypeVar("_R", bound="Results")
+
+
 class Results:
     """The ordered results of :func:`run`; iterate once (episode by episode, or batch by
     batch through :meth:`batches`), then (or on error) :meth:`close`."""
@@ -566,7 +569,7 @@ class Results:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
-    def __enter__(self) -> Self:
+    def __enter__(self: _R) -> _R:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -350,9 +350,8 @@ class LeRobotSource(Source):
         start, stop = self._row_range(episode, table)
         if episode not in self._rows_checked and "episode_index" in table.column_names:
             index = self._episodes[episode].index
-            held = np.asarray(
-                table.column("episode_index").slice(start, stop - start).to_numpy(), dtype=object
-            )
+            column = table.column("episode_index").slice(start, stop - start)
+            held = column.to_numpy()  # int64 (a null becomes a float NaN: never equal)
             wrong = np.flatnonzero(held != index)
             if wrong.size:
                 t = int(wrong[0])

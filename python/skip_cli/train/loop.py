@@ -386,7 +386,7 @@ def train(
         "labeler": demos.labeler,
         "source": demos.source,
         "train_episodes": train_ds.episode_names,
-        "val_episodes": [] if val_ds is None else val_ds.episode_names,
+        "val_episodes": [demos.names[e] for e in val_eps],
         "tool": tool,
         "torch": torch.__version__,
         "created": utc_now(),
