@@ -124,8 +124,7 @@ def test_annotate_many_external_masks() -> None:
     [
         ({"window": 1}, "window must be at least 2, got 1"),
         ({"window": -3}, "window must be at least 2, got -3"),
-        ({"window": 4097}, "window must be at most 4096, got 4097"),
-        ({"window": 2**70}, f"window must be at most 4096, got {2**70}"),
+        ({"window": 2**70}, f"window must be below 2\\*\\*63, got {2**70}"),
         ({"window": float("nan")}, "window must be an integer, got nan"),
         ({"window": float("inf")}, "window must be an integer, got inf"),
         ({"window": 2.7}, "window must be an integer, got 2.7"),
@@ -155,13 +154,33 @@ def test_counts_past_int64_act_as_any_count_past_the_episode() -> None:
     np.testing.assert_array_equal(huge.key, big.key)
 
 
-def test_window_limit_is_the_cores() -> None:
-    assert skip_cli._msk.MAX_WINDOW == 4096
-    a, _, _ = demo(t=50)
-    assert len(skip_cli.high_ratio(a, window=4096)) == 50  # T < W is valid
-    for call in (skip_cli.high_ratio, skip_cli.bend_score):
-        with pytest.raises(ParameterError, match="window must be at most 4096, got 4097"):
-            call(a[:, :3], window=4097)
+def _ratio_by_definition(a: np.ndarray, w: int) -> np.ndarray:
+    """SPEC steps 1-4 written out for one episode: each window built by clamping, its DCT-II
+    high half summed row by row (so that a long window needs no (W, W) matrix)."""
+    t_len = len(a)
+    v = np.vstack([np.zeros((1, a.shape[1])), np.diff(a, axis=0)])
+    n = np.arange(w)
+    windows = v[np.clip(np.arange(t_len)[:, None] - w // 2 + n, 0, t_len - 1)]  # (T, W, d)
+    total = (windows**2).sum(axis=(1, 2))
+    high = np.zeros(t_len)
+    for k in range((w + 1) // 2, w):
+        basis = np.sqrt(2.0 / w) * np.cos(np.pi * (2 * n + 1) * k / (2 * w))
+        high += (np.einsum("twd,w->td", windows, basis) ** 2).sum(axis=1)
+    ratio = np.where(total > 1e-12 * total.max(), high / np.where(total > 0, total, 1), 0.0)
+    return np.where(ratio <= 1e-12, 0.0, ratio)
+
+
+@pytest.mark.parametrize("w", [4097, 6000])
+def test_windows_past_the_table_follow_the_definition(w: int) -> None:
+    """SPEC section 2: any W >= 2 is valid; past 4096 the core takes kernels whose memory
+    does not grow with W."""
+    a, p, g = demo(t=40, d=2)
+    np.testing.assert_allclose(
+        skip_cli.high_ratio(a, window=w), _ratio_by_definition(a, w), rtol=1e-9, atol=1e-12
+    )
+    labels = skip_cli.annotate(a, p, g, window=w)
+    assert len(labels) == 40 and np.isfinite(labels.bend).all()
+    assert labels.key[np.flatnonzero(labels.keyframe)].all()
 
 
 def test_relabel_chunks_too_large_or_huge_horizon() -> None:

@@ -189,8 +189,7 @@ def test_corrupt_chunk_in_a_zarr_store(codec: str, tmp_path: Path) -> None:
     ("args", "names"),
     [
         (("--window", "1"), ("window", "at least 2")),
-        (("--window", "100000"), ("window", "at most 4096", "100000")),
-        (("--window", "99999999999999999999"), ("window", "at most 4096")),
+        (("--window", "99999999999999999999"), ("window", "below 2**63")),
         (("--min-len", "-99999999999999999999"), ("min_len", "non-negative")),
         (("--q", "1.5"), ("q", "[0, 1]")),
         (("--bend-q", "-0.1"), ("bend_q",)),

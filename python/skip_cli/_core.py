@@ -116,8 +116,6 @@ def _int(name: str, value: Any) -> int:
         raise ParameterError(f"{name} must be non-negative, got {v}")
     if name in _FRAME_COUNTS:
         return _I64 - 1  # a count this large acts as any count past the episode's length
-    if name == "window":
-        raise ParameterError(f"window must be at most {_msk.MAX_WINDOW}, got {v}")
     raise ParameterError(f"{name} must be below 2**63, got {v}")
 
 

@@ -6,7 +6,6 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
-    "MAX_WINDOW",
     "DataError",
     "NotNative",
     "ParameterError",
@@ -22,7 +21,6 @@ __all__ = [
 ]
 
 __version__: str
-MAX_WINDOW: int
 
 class SkipError(ValueError): ...
 class ParameterError(SkipError): ...

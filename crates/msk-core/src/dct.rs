@@ -60,6 +60,8 @@ pub fn first_high(w: usize) -> usize {
 /// `x_n - x_{W-1-n}` (k odd), n < W/2, plus the middle sample for odd W and even k.
 pub struct HighBasis {
     w: usize,
+    /// True for windows past [`TABLE_MAX_WINDOW`]: no table, [`energies_unfolded`] instead.
+    unfolded: bool,
     /// Row per high k, `fold` entries each: the basis at n = 0..fold.
     taps: Vec<f64>,
     /// The high k, in order.
@@ -69,8 +71,12 @@ pub struct HighBasis {
 }
 
 impl HighBasis {
-    /// The folded high half of the length-`w` basis (`w >= 2`).
+    /// The folded high half of the length-`w` basis (`w >= 2`); past
+    /// [`TABLE_MAX_WINDOW`] no table, the unfolded path.
     pub fn new(w: usize) -> Self {
+        if w > TABLE_MAX_WINDOW {
+            return Self::unfolded(w);
+        }
         let fold = w / 2;
         let ks: Vec<usize> = (first_high(w)..w).collect();
         let taps = ks
@@ -89,15 +95,123 @@ impl HighBasis {
             .collect();
         Self {
             w,
+            unfolded: false,
             taps,
             ks,
             middle,
         }
     }
 
+    /// The length-`w` basis without its table: [`energies_unfolded`], whatever the window
+    /// (what windows past [`TABLE_MAX_WINDOW`] get; public so that tests can run it on
+    /// short windows too).
+    pub fn unfolded(w: usize) -> Self {
+        Self {
+            w,
+            unfolded: true,
+            taps: Vec::new(),
+            ks: Vec::new(),
+            middle: Vec::new(),
+        }
+    }
+
     /// Window size.
     pub fn window(&self) -> usize {
         self.w
+    }
+}
+
+/// The longest window whose folded basis is tabulated: (W/2)^2 values, 32 MiB here. Longer
+/// windows take [`energies_unfolded`], whose memory does not grow with W.
+pub const TABLE_MAX_WINDOW: usize = 4096;
+
+/// `cos(pi * num / den)`, the argument reduced exactly (mod 2 den) first.
+fn cos_pi(num: u128, den: u128) -> f64 {
+    (PI * (num % (2 * den)) as f64 / den as f64).cos()
+}
+
+/// `sin(pi * num / den)`, the argument reduced exactly (mod 2 den) first.
+fn sin_pi(num: u128, den: u128) -> f64 {
+    (PI * (num % (2 * den)) as f64 / den as f64).sin()
+}
+
+/// High-band and total energy of every window, for any W, in memory that does not grow
+/// with W. The window of t holds at most T distinct samples: clamping repeats `v[0] = 0`
+/// (adding nothing) at the front and `v[T-1]` at the back, so `c_k(t)` is a sum over the
+/// samples `v[j]`, `0 < j < T-1`, inside the window, plus `v[T-1]` times the sum of the
+/// basis over the back block, `sum_{n=p}^{W-1} cos((2n+1) pi k / 2W) =
+/// -sin(pi k p / W) / (2 sin(pi k / 2W))` (as `sin(pi k) = 0`). Time O(W T min(T, W) d).
+pub fn energies_unfolded(
+    w: usize,
+    vel: &[f64],
+    t_len: usize,
+    high: &mut [f64],
+    total: &mut [f64],
+    s: &mut Scratch,
+) {
+    high.fill(0.0);
+    total.fill(0.0);
+    if t_len == 0 {
+        return;
+    }
+    let front = w / 2;
+    let last = t_len - 1;
+    // Window t: middle samples j in lo(t)..=hi(t); sample T-1 first at n = p(t), if < W.
+    let lo = |t: usize| t.saturating_sub(front).max(1);
+    let hi = |t: usize| (t + (w - 1 - front)).min(last.saturating_sub(1));
+    let p = |t: usize| last - t + front;
+    for col in vel.chunks_exact(t_len) {
+        let end = col[last] * col[last];
+        for (t, e) in total.iter_mut().enumerate() {
+            let mut sum = 0.0;
+            for &x in col.get(lo(t)..=hi(t)).unwrap_or(&[]) {
+                sum += x * x;
+            }
+            if p(t) < w {
+                sum += (w - p(t)) as f64 * end;
+            }
+            *e += sum;
+        }
+    }
+    // One k at a time: the basis at the n the middle samples take, d = j - t + (T - 1).
+    let table = &mut s.sum;
+    table.clear();
+    table.resize(2 * t_len - 1, 0.0);
+    let back = &mut s.diff;
+    back.clear();
+    back.resize(t_len, 0.0);
+    let (w2, w1) = (2 * w as u128, w as u128);
+    for k in first_high(w)..w {
+        let a = alpha(k, w);
+        let kk = k as u128;
+        for (d, b) in table.iter_mut().enumerate() {
+            *b = match (d + front).checked_sub(last) {
+                Some(n) if n < w => a * cos_pi((2 * n as u128 + 1) * kk, w2),
+                _ => 0.0,
+            };
+        }
+        let half = 2.0 * sin_pi(kk, w2);
+        for (t, b) in back.iter_mut().enumerate() {
+            *b = if p(t) < w {
+                -a * sin_pi(kk * p(t) as u128, w1) / half
+            } else {
+                0.0
+            };
+        }
+        for col in vel.chunks_exact(t_len) {
+            let end = col[last];
+            for (t, h) in high.iter_mut().enumerate() {
+                let mut c = end * back[t];
+                let (j0, j1) = (lo(t), hi(t));
+                if j0 <= j1 {
+                    let taps = &table[j0 + last - t..=j1 + last - t];
+                    for (&x, &b) in col[j0..=j1].iter().zip(taps) {
+                        c += x * b;
+                    }
+                }
+                *h += c * c;
+            }
+        }
     }
 }
 
@@ -387,7 +501,11 @@ pub fn high_ratio_from_velocity(
     }
     let mut total = std::mem::take(&mut s.col);
     total.resize(t_len, 0.0);
-    energies_dispatch(hb, vel, t_len, ratio, &mut total, s);
+    if hb.unfolded {
+        energies_unfolded(hb.w, vel, t_len, ratio, &mut total, s);
+    } else {
+        energies_dispatch(hb, vel, t_len, ratio, &mut total, s);
+    }
     let max_total = total.iter().copied().fold(0.0_f64, f64::max);
     let floor = 1e-12 * max_total;
     for (r, &tot) in ratio.iter_mut().zip(&total) {

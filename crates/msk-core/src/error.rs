@@ -15,9 +15,6 @@ pub enum MskError {
         horizon: usize,
         dims: usize,
     },
-    /// A window past [`crate::params::MAX_WINDOW`].
-    #[error("window must be at most {max}, got {0}", max = crate::params::MAX_WINDOW)]
-    WindowTooLarge(i64),
     /// A quantile level outside [0, 1].
     #[error("{name} must lie in [0, 1], got {value}")]
     Quantile { name: &'static str, value: f64 },
@@ -97,7 +94,6 @@ impl MskError {
     pub fn is_parameter_error(&self) -> bool {
         match self {
             Self::Window(_)
-            | Self::WindowTooLarge(_)
             | Self::ChunksTooLarge { .. }
             | Self::Quantile { .. }
             | Self::Negative { .. }

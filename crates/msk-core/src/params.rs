@@ -117,15 +117,10 @@ pub fn count(name: &'static str, value: i64) -> Result<usize> {
     usize::try_from(value).map_err(|_| MskError::Negative { name, value })
 }
 
-/// The largest window taken. SPEC section 2 allows any W >= 2; past this the folded basis
-/// alone needs (W/2)^2 values (32 MiB here, 20 GB at W = 100,000) and an episode costs
-/// seconds, so a larger W is refused with one line rather than left to exhaust memory.
-pub const MAX_WINDOW: usize = 4096;
-
-/// A window size from a signed caller value, refusing W < 2 and W > [`MAX_WINDOW`].
+/// A window size from a signed caller value, refusing W < 2 (SPEC section 2: any W >= 2 is
+/// valid; windows past [`crate::dct::TABLE_MAX_WINDOW`] take the unfolded kernels).
 pub fn window(value: i64) -> Result<usize> {
     match usize::try_from(value) {
-        Ok(w) if w > MAX_WINDOW => Err(MskError::WindowTooLarge(value)),
         Ok(w) if w >= 2 => Ok(w),
         _ => Err(MskError::Window(value)),
     }

@@ -1,6 +1,6 @@
 //! Per-frame signals of SPEC section 2: velocities (step 1), speeds, the bend score (step 6).
 
-use crate::dct::{pad_clamped, Scratch};
+use crate::dct::{pad_clamped, Scratch, TABLE_MAX_WINDOW};
 use crate::signal::Signal;
 use crate::simd::{dispatch, MulAdd};
 
@@ -181,6 +181,51 @@ fn bend_sums<M: MulAdd>(
     }
 }
 
+/// [`bend_sums`] for windows past [`TABLE_MAX_WINDOW`], from the unpadded position columns
+/// (`cols` columns of `t_len` values): the window's frames are found by clamping, so memory
+/// does not grow with W, and its path length is the sum of the steps between the distinct
+/// frames it holds (the clamped repeats step by 0).
+pub fn bend_sums_clamped(
+    cols: &[f64],
+    t_len: usize,
+    w: usize,
+    dev: &mut [f64],
+    path: &mut [f64],
+    step: &mut Vec<f64>,
+) {
+    let front = w / 2;
+    let last = (w - 1) as f64;
+    let frame = |t: usize, n: usize| (t + n).saturating_sub(front).min(t_len - 1);
+    step.clear();
+    step.resize(t_len, 0.0);
+    for col in cols.chunks_exact(t_len) {
+        for (s, x) in step[1..].iter_mut().zip(col.windows(2)) {
+            let d = x[1] - x[0];
+            *s += d * d;
+        }
+    }
+    for s in step.iter_mut() {
+        *s = s.sqrt();
+    }
+    for t in 0..t_len {
+        let (j0, j1) = (frame(t, 0), frame(t, w - 1));
+        path[t] = step.get(j0 + 1..=j1).map_or(0.0, |s| s.iter().sum());
+        let mut acc = 0.0;
+        // The two ends lie on the chord (SPEC step 6: they deviate by 0).
+        for n in 1..w - 1 {
+            let f = n as f64 / last;
+            let jn = frame(t, n);
+            let mut sq = 0.0;
+            for col in cols.chunks_exact(t_len) {
+                let d = col[jn] - (col[j0] + f * (col[j1] - col[j0]));
+                sq += d * d;
+            }
+            acc += sq.sqrt();
+        }
+        dev[t] = acc;
+    }
+}
+
 dispatch!(fn bend_sums_dispatch(
     pad: &[f64],
     t_len: usize,
@@ -193,6 +238,16 @@ dispatch!(fn bend_sums_dispatch(
 /// Step 6: `b[t]`, the mean distance of the window's positions from the chord between its
 /// ends over the mean step length, 0 where the window barely moves. Written into `out`.
 pub fn bend_score(p: &Signal<'_>, w: usize, out: &mut Vec<f64>, s: &mut Scratch) {
+    bend_score_as(p, w, out, s, w > TABLE_MAX_WINDOW);
+}
+
+/// [`bend_score`] by way of [`bend_sums_clamped`] whatever the window (what windows past
+/// [`TABLE_MAX_WINDOW`] get; public so that tests can run it on short windows too).
+pub fn bend_score_clamped(p: &Signal<'_>, w: usize, out: &mut Vec<f64>, s: &mut Scratch) {
+    bend_score_as(p, w, out, s, true);
+}
+
+fn bend_score_as(p: &Signal<'_>, w: usize, out: &mut Vec<f64>, s: &mut Scratch, long: bool) {
     let t_len = p.rows();
     out.clear();
     out.resize(t_len, 0.0);
@@ -204,12 +259,20 @@ pub fn bend_score(p: &Signal<'_>, w: usize, out: &mut Vec<f64>, s: &mut Scratch)
     s.col.resize(t_len, 0.0);
     for c in 0..p.cols() {
         p.column_into(c, &mut s.col);
-        pad_clamped(&s.col, w, &mut s.pad);
-        pads.extend_from_slice(&s.pad);
+        if long {
+            pads.extend_from_slice(&s.col);
+        } else {
+            pad_clamped(&s.col, w, &mut s.pad);
+            pads.extend_from_slice(&s.pad);
+        }
     }
     let mut path = std::mem::take(&mut s.sum);
     path.resize(t_len, 0.0);
-    bend_sums_dispatch(&pads, t_len, w, out, &mut path, &mut s.sq);
+    if long {
+        bend_sums_clamped(&pads, t_len, w, out, &mut path, &mut s.sq);
+    } else {
+        bend_sums_dispatch(&pads, t_len, w, out, &mut path, &mut s.sq);
+    }
     let max_path = path.iter().copied().fold(0.0_f64, f64::max);
     let floor = 1e-12 * (max_path / (w - 1) as f64);
     for (b, &l) in out.iter_mut().zip(&path) {

@@ -105,6 +105,50 @@ fn general_kernel_over_episodes_longer_than_its_block() {
     }
 }
 
+/// The unfolded path (windows past the table) against the naive sum, on windows short
+/// enough for the naive one, longer and shorter than the episode.
+#[test]
+fn unfolded_path_matches_naive() {
+    use msk_core::dct::{high_ratio_from_velocity, HighBasis, Scratch};
+    let mut rng = Rng::new(7);
+    let mut s = Scratch::default();
+    for (t, d, w) in [
+        (1, 2, 16),
+        (2, 2, 16),
+        (3, 1, 5),
+        (5, 3, 16),
+        (12, 2, 2),
+        (12, 2, 3),
+        (16, 2, 16),
+        (17, 2, 33),
+        (40, 3, 16),
+        (40, 3, 64),
+        (30, 2, 61),
+        (97, 2, 8),
+    ] {
+        let a = rng.walk(t, d);
+        let vel = DMatrix::from_fn(t, d, |i, c| {
+            if i == 0 {
+                0.0
+            } else {
+                a[i * d + c] - a[(i - 1) * d + c]
+            }
+        });
+        let cols: Vec<f64> = (0..d)
+            .flat_map(|c| vel.column(c).iter().copied().collect::<Vec<_>>())
+            .collect();
+        let mut got = vec![0.0; t];
+        high_ratio_from_velocity(&HighBasis::unfolded(w), &cols, t, &mut got, &mut s);
+        let want = high_ratio_naive(&vel, w);
+        for (i, (g, n)) in got.iter().zip(&want).enumerate() {
+            assert!(
+                (g - n).abs() <= 1e-12 + 1e-9 * n.abs(),
+                "T = {t}, W = {w}, t = {i}: unfolded {g} != naive {n}"
+            );
+        }
+    }
+}
+
 #[test]
 fn fast_ratio_matches_naive_when_episode_is_shorter_than_window() {
     let mut rng = Rng::new(4);

@@ -21,13 +21,6 @@ fn bad_parameters() {
     let cases = [
         (Params { window: 1, ..d }, MskError::Window(1)),
         (
-            Params {
-                window: 100_000,
-                ..d
-            },
-            MskError::WindowTooLarge(100_000),
-        ),
-        (
             Params { q: 1.5, ..d },
             MskError::Quantile {
                 name: "q",
@@ -113,23 +106,10 @@ fn negative_counts_and_small_windows() {
     assert_eq!(window(1), Err(MskError::Window(1)));
     assert_eq!(window(-4), Err(MskError::Window(-4)));
     assert_eq!(window(2), Ok(2));
-    assert_eq!(window(4096), Ok(4096));
-    assert_eq!(window(4097), Err(MskError::WindowTooLarge(4097)));
-    assert_eq!(window(i64::MAX), Err(MskError::WindowTooLarge(i64::MAX)));
-    assert_eq!(
-        MskError::WindowTooLarge(4097).to_string(),
-        "window must be at most 4096, got 4097"
-    );
-    assert!(MskError::WindowTooLarge(4097).is_parameter_error());
+    assert_eq!(window(100_000), Ok(100_000));
     let a = actions();
     let s = Signal::new("actions", &a[..], 30, 2).unwrap();
     assert_eq!(high_ratio(&s, 1), Err(MskError::Window(1)));
-    assert_eq!(high_ratio(&s, 5000), Err(MskError::WindowTooLarge(5000)));
-    let p = Signal::new("positions", &a[..], 20, 3).unwrap();
-    assert_eq!(
-        msk_core::bend(&p, 5000),
-        Err(MskError::WindowTooLarge(5000))
-    );
 }
 
 #[test]

@@ -278,3 +278,49 @@ fn binary_like_needs_a_range_and_values_at_its_ends() {
     inf[3] = f64::INFINITY;
     assert!(!binary_like(&inf));
 }
+
+/// The bend score of windows past the DCT table (frames found by clamping, no padding)
+/// equals the padded kernel's on windows both can run, longer and shorter than the episode.
+#[test]
+fn clamped_bend_equals_padded_bend() {
+    use msk_core::dct::Scratch;
+    use msk_core::signals::{bend_score, bend_score_clamped};
+    let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+    let mut noise = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    let mut s = Scratch::default();
+    for (t, m, w) in [
+        (1, 3, 16),
+        (2, 3, 16),
+        (5, 1, 3),
+        (30, 2, 2),
+        (30, 3, 16),
+        (30, 5, 61),
+        (100, 3, 8),
+        (12, 3, 40),
+    ] {
+        let mut x = vec![0.0; m];
+        let mut p = Vec::with_capacity(t * m);
+        for _ in 0..t {
+            for v in &mut x {
+                *v += noise();
+            }
+            p.extend_from_slice(&x);
+        }
+        let sig = Signal::new("positions", &p[..], t, m).unwrap();
+        let (mut padded, mut clamped) = (Vec::new(), Vec::new());
+        bend_score(&sig, w, &mut padded, &mut s);
+        bend_score_clamped(&sig, w, &mut clamped, &mut s);
+        assert_eq!(padded.len(), t);
+        for (i, (a, b)) in padded.iter().zip(&clamped).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-12 + 1e-9 * a.abs(),
+                "T = {t}, m = {m}, W = {w}, t = {i}: padded {a} != clamped {b}"
+            );
+        }
+    }
+}

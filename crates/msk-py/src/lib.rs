@@ -474,7 +474,6 @@ fn _msk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DataError", m.py().get_type::<DataError>())?;
     m.add("NotNative", m.py().get_type::<NotNative>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    m.add("MAX_WINDOW", msk_core::params::MAX_WINDOW)?;
     m.add_function(wrap_pyfunction!(annotate, m)?)?;
     m.add_function(wrap_pyfunction!(annotate_many, m)?)?;
     m.add_function(wrap_pyfunction!(annotate_block, m)?)?;

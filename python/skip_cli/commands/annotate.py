@@ -95,7 +95,7 @@ def annotate(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output labels store.")] = Path(
         "labels.zarr"
     ),
-    window: Annotated[int, typer.Option(help="DCT window size W (2 to 4096).")] = 16,
+    window: Annotated[int, typer.Option(help="DCT window size W (2 or more).")] = 16,
     q: Annotated[float, typer.Option("--q", help="Quantile of the spectral threshold.")] = 0.75,
     min_len: Annotated[int, typer.Option(help="Shortest spectral run kept, in frames.")] = 3,
     bend_cutoff: Annotated[float, typer.Option(help="Floor of the bend threshold.")] = 0.30,
