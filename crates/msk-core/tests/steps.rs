@@ -1,5 +1,7 @@
 //! Each step of the pipeline on hand-made cases.
 
+mod common;
+
 use msk_core::keyframes::{gripper_changes, stop_entries};
 use msk_core::segments::{
     dense_t_star, dilate_into, drop_short_runs, next_key_start, segments, t_star,
@@ -285,13 +287,7 @@ fn binary_like_needs_a_range_and_values_at_its_ends() {
 fn clamped_bend_equals_padded_bend() {
     use msk_core::dct::Scratch;
     use msk_core::signals::{bend_score, bend_score_clamped};
-    let mut state = 0x9E37_79B9_7F4A_7C15_u64;
-    let mut noise = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    };
+    let mut rng = common::Rng::new(8);
     let mut s = Scratch::default();
     for (t, m, w) in [
         (1, 3, 16),
@@ -303,14 +299,7 @@ fn clamped_bend_equals_padded_bend() {
         (100, 3, 8),
         (12, 3, 40),
     ] {
-        let mut x = vec![0.0; m];
-        let mut p = Vec::with_capacity(t * m);
-        for _ in 0..t {
-            for v in &mut x {
-                *v += noise();
-            }
-            p.extend_from_slice(&x);
-        }
+        let p = rng.walk(t, m);
         let sig = Signal::new("positions", &p[..], t, m).unwrap();
         let (mut padded, mut clamped) = (Vec::new(), Vec::new());
         bend_score(&sig, w, &mut padded, &mut s);
