@@ -348,12 +348,21 @@ class Source(ABC):
     def error(
         self, message: str, *, episode: int | None = None, key: str | None = None
     ) -> SourceError:
-        """A :class:`SourceError` naming this file and, where given, the episode and key."""
-        name = None if episode is None else self.episode_name(episode)
-        return SourceError(message, file=self.path, episode=name, key=key)
+        """A :class:`SourceError` naming the file (the episode's own, where given: see
+        :meth:`episode_file`) and, where given, the episode and key."""
+        if episode is None:
+            return SourceError(message, file=self.path, key=key)
+        return SourceError(
+            message, file=self.episode_file(episode), episode=self.episode_name(episode), key=key
+        )
 
     def episode_name(self, episode: int) -> str:
         return self.episodes()[episode]
+
+    def episode_file(self, episode: int) -> str:
+        """The file that holds the episode, as errors name it (the source itself, unless a
+        format keeps episodes in files of their own)."""
+        return self.path
 
     def read(self, episode: int, selection: KeySelection | None = None) -> EpisodeSignals:
         """The signals of the episode at position ``episode`` (SPEC sections 1 and 7)."""
@@ -529,10 +538,3 @@ class FilePerEpisode(Source):
     def episode_file(self, episode: int) -> str:
         """The path of the episode's file, as errors name it."""
         return str(self._files[episode])
-
-    def error(
-        self, message: str, *, episode: int | None = None, key: str | None = None
-    ) -> SourceError:
-        file = self.path if episode is None else self.episode_file(episode)
-        name = None if episode is None else self._names[episode]
-        return SourceError(message, file=file, episode=name, key=key)

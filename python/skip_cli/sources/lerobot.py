@@ -291,13 +291,6 @@ class LeRobotSource(Source):
         """The parquet file that holds the episode's rows, as errors name it."""
         return str(self._episodes[episode].file)
 
-    def error(
-        self, message: str, *, episode: int | None = None, key: str | None = None
-    ) -> SourceError:
-        file = self.path if episode is None else self.episode_file(episode)
-        name = None if episode is None else self._names[episode]
-        return SourceError(message, file=file, episode=name, key=key)
-
     def frames(self, episode: int, selection: KeySelection | None = None) -> int:
         return self._episodes[episode].length
 
