@@ -34,7 +34,7 @@ from skip_cli.options import (
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable, Sequence
 
-    from skip_cli.annotate_job import EpisodeResult, Job, Task
+    from skip_cli.annotate_job import EpisodeResult, Job, Results, Task
     from skip_cli.labels import LabelsWriter
     from skip_cli.sources.base import Source
 
@@ -287,20 +287,16 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             w.checkpoint()
 
         # The writer is opened when the first results arrive (zarr imports meanwhile).
-        if todo and opts.scheduler is not None:
-            from skip_cli import cluster
+        if todo:
+            stream: Results
+            if opts.scheduler is not None:
+                from skip_cli import cluster
 
-            with cluster.run(job, todo, scheduler=opts.scheduler) as on_cluster:
-                workers = on_cluster.workers
-                _consume(
-                    on_cluster.batches(),
-                    open_writer,
-                    total=len(todo),
-                    progress=_show_progress(opts),
-                    after_batch=checkpoint,
-                )
-        elif todo:
-            with run(job, todo, workers=min(workers, len(todo)), source=src) as results:
+                stream = cluster.run(job, todo, scheduler=opts.scheduler)
+                workers = stream.workers
+            else:
+                stream = run(job, todo, workers=min(workers, len(todo)), source=src)
+            with stream as results:
                 _consume(
                     results.batches(),
                     open_writer,
