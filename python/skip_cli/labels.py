@@ -899,19 +899,19 @@ class Labels:
         def bad(what: str, key: str | None = None) -> SourceError:
             return SourceError(f"damaged labels store: {what}", file=str(self.path), key=key)
 
-        kinds: dict[str, type | tuple[type, ...]] = {
-            "labeler": str,
-            "params": dict,
-            "horizon": int,
-            "source": dict,
-            "keys": dict,
-            "stats": dict,
-            "created": str,
+        kinds: dict[str, tuple[type, str]] = {
+            "labeler": (str, "string"),
+            "params": (dict, "mapping"),
+            "horizon": (int, "whole number"),
+            "source": (dict, "mapping"),
+            "keys": (dict, "mapping"),
+            "stats": (dict, "mapping"),
+            "created": (str, "string"),
         }
-        for name, kind in kinds.items():
+        for name, (kind, called) in kinds.items():
             value = self.attrs.get(name)
             if not isinstance(value, kind) or isinstance(value, bool):
-                raise bad(f"the attribute {name!r} is missing or not a {_kind_name(kind)}", name)
+                raise bad(f"the attribute {name!r} is missing or not a {called}", name)
         if self.attrs["horizon"] < 0:
             raise bad(f"horizon {self.attrs['horizon']} is negative", "horizon")
         count = len(self.ends)
@@ -1113,12 +1113,6 @@ class Labels:
         tb: TracebackType | None,
     ) -> None:
         self.close()
-
-
-def _kind_name(kind: type | tuple[type, ...]) -> str:
-    names = {str: "string", dict: "mapping", int: "whole number"}
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    return " or ".join(names.get(k, k.__name__) for k in kinds)
 
 
 def open(path: str | os.PathLike[str]) -> Labels:
