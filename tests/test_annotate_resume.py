@@ -204,6 +204,43 @@ def test_resume_refuses_external_masks_that_changed(source: Path, tmp_path: Path
         np.testing.assert_array_equal(got[name], array, err_msg=name)
 
 
+def _refused_once(refused: subprocess.CompletedProcess[str], what: str) -> str:
+    assert refused.returncode == 2, refused.stderr
+    lines = refused.stderr.strip().splitlines()
+    assert len(lines) == 1 and what in lines[0] and "without --resume" in lines[0], lines
+    return lines[0]
+
+
+def test_resume_refuses_a_partial_store_whose_chunks_were_removed_or_changed(
+    source: Path, tmp_path: Path
+) -> None:
+    """zarr stores no chunk of fill values, so a missing chunk file reads as zeros; the
+    manifest lists the chunk files each checkpoint made durable, and a resume checks them."""
+    out = tmp_path / "labels.zarr"
+    partial = labels.partial_path(out)
+    assert skip_annotate(source, "--out", out, kill="4").returncode == -signal.SIGKILL
+    manifest = json.loads((partial / MANIFEST).read_text())
+    chunks = manifest["chunks"]
+    # The first frame chunk is whole (its size recorded), the second the growing last one.
+    assert chunks["t_star/c/0"] > 0 and chunks["t_star/c/1"] == -1, chunks
+    assert {"episodes/ends/c/0", "segments/bounds/c/0/0"} <= set(chunks)
+    whole = partial / "t_star" / "c" / "0"
+    data = whole.read_bytes()
+    whole.unlink()
+    line = _refused_once(skip_annotate(source, "--out", out, "--resume"), "is missing")
+    assert str(whole) in line
+    whole.write_bytes(data[:-10])
+    _refused_once(skip_annotate(source, "--out", out, "--resume"), "has changed")
+    last = partial / "t_star" / "c" / "1"
+    last.unlink()
+    whole.write_bytes(data)
+    _refused_once(skip_annotate(source, "--out", out, "--resume"), "is missing")
+    # The growing last chunk is read back on resume: bytes that do not decode are refused.
+    last.write_bytes(b"not a zstd frame")
+    _refused_once(skip_annotate(source, "--out", out, "--resume"), "does not decode")
+    assert not out.exists() and (partial / MANIFEST).is_file()
+
+
 def test_resume_without_a_partial_run(source: Path, tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
     refused = skip_annotate(source, "--out", out, "--resume")

@@ -330,6 +330,10 @@ class _Column:
         root = getattr(store, "root", None)
         return None if root is None else Path(root) / self.array.store_path.path
 
+    def _chunk_key(self, i: int) -> str:
+        key: str = self.array.metadata.encode_chunk_key((i, *(0 for _ in self.tail)))
+        return key
+
     def sync(self, start: int) -> None:
         """fsync the metadata and the chunk files holding rows ``start`` onwards."""
         root = self._chunk_dir()
@@ -337,10 +341,27 @@ class _Column:
             return
         paths = [root / "zarr.json"]
         for i in range(start // self.chunk, -(-self.total // self.chunk)):
-            idx = (i,) if not self.tail else (i, *(0 for _ in self.tail))
-            paths.append(root / self.array.metadata.encode_chunk_key(idx))
+            paths.append(root / self._chunk_key(i))
         for path in {*paths, *(q.parent for q in paths)}:
             _fsync(path)
+
+    def stored(self) -> dict[str, int]:
+        """The chunk files holding the rows written so far, by path inside the store: the
+        size of each whole chunk (written once), -1 for a last, partial one (written again
+        as it grows). A chunk of fill values has no file and is not listed."""
+        root = self._chunk_dir()
+        if root is None:
+            return {}
+        whole = self.total // self.chunk
+        files = {}
+        for i in range(-(-self.total // self.chunk)):
+            rel = f"{self.array.store_path.path}/{self._chunk_key(i)}"
+            try:
+                size = (root / self._chunk_key(i)).stat().st_size
+            except FileNotFoundError:
+                continue
+            files[rel] = size if i < whole else -1
+        return files
 
     def restore(self, rows: int) -> None:
         """Resume at ``rows`` durable rows: drop what lies past them (chunk files, temporary
@@ -357,7 +378,14 @@ class _Column:
                     _remove(entry)
         base = rows // self.chunk * self.chunk
         if rows > base:
-            self.buffer[: rows - base] = np.asarray(self.array[base:rows])
+            try:
+                self.buffer[: rows - base] = np.asarray(self.array[base:rows])
+            except Exception as e:  # a chunk changed by hand: zarr's own decode errors
+                where = root / self._chunk_key(base // self.chunk) if root else self.array
+                raise OutputError(
+                    f"{where}: a chunk the interrupted run wrote does not decode "
+                    f"({type(e).__name__}); run without --resume to start again"
+                ) from None
         self.rows = base
         self.fill = rows - base
 
@@ -427,6 +455,26 @@ def read_manifest(out: str | os.PathLike[str]) -> dict[str, Any] | None:
     if not isinstance(value, dict) or value.get("schema") != MANIFEST_SCHEMA:
         return None
     return value
+
+
+def missing_chunk(out: str | os.PathLike[str], manifest: Mapping[str, Any]) -> str | None:
+    """What is wrong with the first chunk file the manifest records in ``<out>.partial``
+    (gone, or another size than when it was made durable), or None where all are there."""
+    partial = partial_path(out)
+    chunks = manifest.get("chunks")
+    for rel, size in (chunks if isinstance(chunks, dict) else {}).items():
+        path = partial / rel
+        try:
+            have = path.stat().st_size if path.is_file() else None
+        except OSError:
+            have = None
+        if have is None:
+            return f"{path}: a chunk the interrupted run wrote is missing"
+        if isinstance(size, int) and size >= 0 and have != size:
+            return (
+                f"{path}: a chunk the interrupted run wrote has changed ({have} bytes, was {size})"
+            )
+    return None
 
 
 _IN_FLIGHT = 2
@@ -568,6 +616,7 @@ class LabelsWriter:
             **self.run,
             "checkpoints": self._checkpoints,
             "done": self._durable(),
+            "chunks": {rel: size for c in columns for rel, size in c.stored().items()},
         }
         write_json_durably(self.partial / MANIFEST, manifest)
         self._last_checkpoint = time.monotonic()
@@ -1134,6 +1183,7 @@ __all__ = [
     "LabelsWriter",
     "OutputError",
     "check_output",
+    "missing_chunk",
     "open",
     "partial_path",
     "read_manifest",

@@ -375,7 +375,7 @@ def external_identity(path: str) -> dict[str, Any]:
 def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]:
     """The manifest of the interrupted run in ``<out>.partial``, checked against this
     command line and source (SPEC section 6); else an :class:`OutputError`."""
-    from skip_cli.labels import OutputError, partial_path, read_manifest
+    from skip_cli.labels import OutputError, missing_chunk, partial_path, read_manifest
 
     partial = partial_path(out)
     manifest = read_manifest(out)
@@ -405,6 +405,9 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
             f"{partial}: the interrupted run read another source (path, size or SHA-256 "
             "differ); run without --resume to start again"
         )
+    damaged = missing_chunk(out, manifest)
+    if damaged is not None:
+        raise OutputError(f"{damaged}; run without --resume to start again")
     return manifest
 
 
