@@ -67,6 +67,8 @@ def _run_cli(*args: str) -> tuple[int, str]:
         (["--demos", "-3"], "--demos must be positive"),
         (["--expert-speed", "0"], "--expert-speed must be in (0, 1]"),
         (["--seed", "-1"], "--seed must be >= 0"),
+        (["--tolerance", "inf"], "positive and finite"),
+        (["--max-travel", "inf"], "positive and finite"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], message: str) -> None:
@@ -87,6 +89,18 @@ def test_existing_output_needs_overwrite(tmp_path: Path) -> None:
     want = f"skip-bench demos: error: {out} exists; pass --overwrite to replace it"
     assert output.strip() == want
     assert out.read_bytes() == b"keep me"
+
+
+def test_an_output_nothing_can_be_written_to_is_refused_first(tmp_path: Path) -> None:
+    """Checked before the demonstrations are generated, so no work is lost."""
+    (tmp_path / "afile").write_text("keep")
+    code, output = _run_cli("demos", "--out", str(tmp_path / "afile" / "d.hdf5"))
+    assert code == 2
+    assert output.strip() == (
+        f"skip-bench demos: error: cannot write {tmp_path / 'afile' / 'd.hdf5'}: "
+        f"{tmp_path / 'afile'} is not a folder"
+    )
+    assert (tmp_path / "afile").read_text() == "keep"
 
 
 def test_help_shows_the_default_expert_speed() -> None:

@@ -208,6 +208,11 @@ def test_a_folder_of_something_else_is_refused(tmp_path: Path) -> None:
         (["--episodes", "0"], "--episodes"),
         (["--expert-speed", "1.5"], "--expert-speed"),
         (["--stride", "1"], "--stride"),
+        (["--limit-factor", "1e308"], "--limit-factor must be in (0, 1000]"),
+        # Each run seed's episode seeds stay in its own range.
+        (["--demos", "496"], "--demos must be at most 495"),
+        (["--episodes", "10001"], "--episodes must be at most 10000"),
+        (["--seeds", "1001"], "--seeds must be at most 1000"),
     ],
 )
 def test_bad_options_exit_2(args: list[str], message: str, tmp_path: Path) -> None:
@@ -215,6 +220,33 @@ def test_bad_options_exit_2(args: list[str], message: str, tmp_path: Path) -> No
     assert result.exit_code == 2
     assert message in result.output
     assert not (tmp_path / "o").exists()
+
+
+def test_an_output_under_a_file_is_one_line(tmp_path: Path) -> None:
+    (tmp_path / "afile").write_text("keep")
+    result = CliRunner().invoke(main, ["run", "--out", str(tmp_path / "afile" / "out")])
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "cannot write" in lines[0], lines
+    assert (tmp_path / "afile").read_text() == "keep"
+
+
+def test_the_report_leaves_out_seeds_past_the_configured_count(
+    tiny_run: tuple[Path, list[dict[str, Any]]], tmp_path: Path
+) -> None:
+    """A run resumed with fewer --seeds reports only those, in both tables."""
+    src, rows = tiny_run
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("run.json", "results.json"):
+        (out / name).write_text((src / name).read_text())
+    seeds = json.loads((src / "seeds.json").read_text())
+    (first,) = seeds.values()
+    seeds["pick-place-v3/1"] = {**first, "seed": 1, "step_limit": 987654}
+    (out / "seeds.json").write_text(json.dumps(seeds))
+    assert run_bench(TINY, out) == rows
+    report = (out / "results.md").read_text()
+    assert str(first["step_limit"]) in report and "987654" not in report
 
 
 def test_compression_counts_frames_per_decision() -> None:

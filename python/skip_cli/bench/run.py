@@ -63,6 +63,12 @@ DEMO_SEED_STRIDE = 1000
 EVAL_SEED_STRIDE = 10_000
 """Evaluation episodes of run seed s start at ``EVAL_SEED_START + EVAL_SEED_STRIDE * s``."""
 
+MAX_DEMOS = (DEMO_SEED_STRIDE - 10) // 2
+"""The most demonstrations per run seed: generating them tries up to ``2 * demos + 10``
+episode seeds, which must stay below the next run seed's first."""
+
+MAX_LIMIT_FACTOR = 1000.0
+
 DEFAULT_STEPS = 1000
 """Optimiser steps per policy. With batch 256 that is about 5 passes over pick-place's 50
 demonstrations (about 4,700 samples). Measured: the default run (pick-place-v3, 50 demos at
@@ -146,8 +152,22 @@ class BenchConfig:
             raise ValueError(f"--expert-speed must be in (0, 1], got {self.expert_speed}")
         if self.stride is not None and self.stride < 2:
             raise ValueError(f"--stride must be at least 2, got {self.stride}")
-        if not (math.isfinite(self.limit_factor) and self.limit_factor > 0):
-            raise ValueError(f"--limit-factor must be positive, got {self.limit_factor}")
+        if not (math.isfinite(self.limit_factor) and 0 < self.limit_factor <= MAX_LIMIT_FACTOR):
+            raise ValueError(
+                f"--limit-factor must be in (0, {MAX_LIMIT_FACTOR:g}], got {self.limit_factor:g}"
+            )
+        # Each run seed draws demonstrations and evaluation episodes from its own range of
+        # episode seeds; these bounds keep the ranges of different run seeds apart.
+        for name, value, most in (
+            ("demos", self.demos, MAX_DEMOS),
+            ("episodes", self.episodes, EVAL_SEED_STRIDE),
+            ("seeds", self.seeds, EVAL_SEED_START // DEMO_SEED_STRIDE),
+        ):
+            if value > most:
+                raise ValueError(
+                    f"--{name} must be at most {most} (the episode seeds of one run seed "
+                    f"would reach another's), got {value}"
+                )
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise ValueError(f"--lr must be positive, got {self.lr}")
 
@@ -532,8 +552,13 @@ def run_bench(
                 row = rollout_row(config, method, ctx, policy_dir, on_episode)
                 rows.append(row)
                 write_json_atomic(results, rows)
-    wanted = [r for r in rows if r["task"] in config.tasks and int(r["seed"]) < config.seeds]
-    write_report(wanted, out, config=config, seeds=seed_meta)
+
+    def wanted(task: str, seed: int) -> bool:
+        return task in config.tasks and seed < config.seeds
+
+    table = [r for r in rows if wanted(r["task"], int(r["seed"]))]
+    meta = {k: m for k, m in seed_meta.items() if wanted(m["task"], int(m["seed"]))}
+    write_report(table, out, config=config, seeds=meta)
     return rows
 
 

@@ -11,6 +11,8 @@ and ``DIR/sr_steps.png`` (``skip_cli.bench.run`` says how).
 from __future__ import annotations
 
 import json
+import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -91,12 +93,20 @@ def demos(
         fail(name, f"--expert-speed must be in (0, 1], got {expert_speed}")
     if seed < 0:
         fail(name, f"--seed must be >= 0, got {seed}")
-    if not (tolerance > 0 and max_travel > 0 and max_inner_steps >= 1):
-        fail(name, "--tolerance and --max-travel must be positive, --max-inner-steps >= 1")
+    finite = math.isfinite(tolerance) and math.isfinite(max_travel)
+    if not (finite and tolerance > 0 and max_travel > 0 and max_inner_steps >= 1):
+        fail(
+            name,
+            "--tolerance and --max-travel must be positive and finite, --max-inner-steps >= 1",
+        )
     if out.exists() and not overwrite:
         fail(name, f"{out} exists; pass --overwrite to replace it")
     if out.exists() and out.is_dir():
         fail(name, f"{out} is a directory")
+    # Before the demonstrations are generated: a place nothing can be written is one line.
+    problem = _unwritable(out.parent)
+    if problem is not None:
+        fail(name, f"cannot write {out}: {problem}")
 
     try:
         import h5py  # noqa: F401
@@ -117,6 +127,8 @@ def demos(
     try:
         demo_set = _generate(task, count, expert_speed, seed, settings, quiet=quiet or as_json)
         write_hdf5(demo_set, out, overwrite=overwrite)
+    except OSError as e:
+        fail(name, f"cannot write {out}: {e.strerror or e}")
     except RuntimeError as e:
         fail(name, str(e), code=1)
     except KeyboardInterrupt:
@@ -232,6 +244,9 @@ def run(
             f"{e.name or e} is not installed; install the extras: "
             "pip install 'skip-cli[bench,train]'",
         )
+    problem = _unwritable(out)
+    if problem is not None:
+        fail(name, f"cannot write {out}: {problem}")
     from skip_cli.bench.run import ConfigMismatchError, run_bench
     from skip_cli.exceptions import SkipError
 
@@ -252,10 +267,12 @@ def run(
     except RuntimeError as e:
         fail(name, str(e), code=1)
     except KeyboardInterrupt:
-        print(
-            f"{name}: interrupted; finished rows are in {out}/results.json, run again to resume",
-            file=sys.stderr,
+        kept = (
+            f"finished rows are in {out / 'results.json'}"
+            if (out / "results.json").is_file()
+            else "no row was finished yet"
         )
+        print(f"{name}: interrupted; {kept}, run again to resume", file=sys.stderr)
         raise typer.Exit(130) from None
     seconds = time.perf_counter() - started
     summary = {
@@ -271,6 +288,21 @@ def run(
     elif not quiet:
         print((out / "results.md").read_text(encoding="utf-8"))
         print(f"{len(rows)} rows in {out}/results.json; {seconds:.0f} s")
+
+
+def _unwritable(folder: Path) -> str | None:
+    """Why nothing can be written in ``folder`` (made where missing), or None: checked by
+    making the folder and a file in it, as the command will."""
+    if folder.exists() and not folder.is_dir():
+        return f"{folder} is not a folder"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".skip-bench-probe-{os.getpid()}"
+        probe.touch()
+        probe.unlink()
+    except OSError as e:
+        return e.strerror or str(e)
+    return None
 
 
 def _run_with_display(config: Any, out: Path) -> list[dict[str, Any]]:
