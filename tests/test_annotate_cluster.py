@@ -90,6 +90,7 @@ def test_bad_input_on_the_cluster_is_one_line_exit_2(tmp_path: Path) -> None:
         ("nonsense", "cannot connect"),
         ("local:0", "worker count"),
         ("local:two", "worker count"),
+        ("local:\u00b2", "worker count"),  # a digit to str.isdigit, not to int()
     ],
 )
 def test_bad_scheduler_is_one_line_exit_2(
@@ -112,3 +113,33 @@ def test_scheduler_and_workers_exclude_each_other(source: Path, tmp_path: Path) 
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1, done.stderr
     assert "exclude each other" in done.stderr
+
+
+def test_a_persistent_cluster_reads_the_file_now_at_the_path(tmp_path: Path) -> None:
+    """Workers outlive a run on a cluster of one's own: the next run on the same path, which
+    now holds another file, is labeled from that file, not from the one opened before."""
+    import logging
+    import os
+
+    import distributed
+
+    path = tmp_path / "source.hdf5"
+    make_robomimic_many(path, 4, seed=1)
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp://",
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.CRITICAL,
+    ) as cluster:
+        address = cluster.scheduler_address
+        first = skip_annotate(path, "--out", tmp_path / "first.zarr", "--scheduler", address)
+        assert first.returncode == 0, first.stderr
+        os.replace(make_robomimic_many(tmp_path / "other.hdf5", 6, seed=2), path)
+        again = skip_annotate(path, "--out", tmp_path / "again.zarr", "--scheduler", address)
+        assert again.returncode == 0, again.stderr
+    here = skip_annotate(path, "--out", tmp_path / "here.zarr", "--workers", "1")
+    assert here.returncode == 0, here.stderr
+    assert_same_store(tmp_path / "again.zarr", tmp_path / "here.zarr")

@@ -112,3 +112,47 @@ def test_output_inside_a_file_url_source_is_refused(sources: dict[str, Path]) ->
     done = skip_annotate(url, "--out", sources["zarr"] / "labels.zarr")
     assert done.returncode == 2, done.stderr
     assert "must not be an input" in done.stderr
+
+
+@pytest.mark.parametrize("name", ["zarr", "lerobot_v30"])
+def test_a_folder_on_another_filesystem_has_the_local_size_and_hash(
+    sources: dict[str, Path], name: str
+) -> None:
+    """Listed through fsspec (here its in-memory filesystem), not through the local path a
+    ``file://`` URL stands for."""
+    import fsspec
+
+    fs = fsspec.filesystem("memory")
+    root = f"/skip-cli-test/{name}"
+    fs.put(str(sources[name]), root, recursive=True)
+    try:
+        assert source_size(f"memory://{root}") == source_size(sources[name])
+        assert source_sha256(f"memory://{root}") == source_sha256(sources[name])
+    finally:
+        fs.rm(root, recursive=True)
+
+
+def test_a_linked_data_folder_counts_in_size_and_hash(
+    sources: dict[str, Path], tmp_path: Path
+) -> None:
+    """A dataset whose ``data/`` is a link to a folder elsewhere (a shared cache) has the
+    size and SHA-256 of the same dataset copied whole, by path and by URL alike."""
+    import shutil
+
+    real = sources["lerobot_v30"]
+    linked = tmp_path / "linked"
+    linked.mkdir()
+    for entry in real.iterdir():
+        if entry.name == "data":
+            shutil.copytree(entry, tmp_path / "elsewhere")
+            (linked / "data").symlink_to(tmp_path / "elsewhere", target_is_directory=True)
+        elif entry.is_dir():
+            shutil.copytree(entry, linked / entry.name)
+        else:
+            shutil.copy(entry, linked / entry.name)
+    (linked / "meta" / "loop").symlink_to(linked, target_is_directory=True)  # listed once
+    # The loop adds no file: the lines hashed are those of the real folder.
+    want = (source_size(real), source_sha256(real))
+    assert (source_size(linked), source_sha256(linked)) == want
+    url = linked.resolve().as_uri()
+    assert (source_size(url), source_sha256(url)) == want

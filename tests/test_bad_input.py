@@ -206,6 +206,7 @@ def test_corrupt_chunk_in_a_zarr_store(codec: str, tmp_path: Path) -> None:
         (("--actions", "actions[1:"), ("--actions", "actions[1:", "unbalanced")),
         (("--gripper", "actions[x]"), ("--gripper", "actions[x]")),
         (("--dims", "a:b"), ("--dims", "a:b")),
+        (("--dims", " "), ("--dims", "no columns")),
     ],
 )
 def test_out_of_range_parameters(
@@ -269,6 +270,67 @@ def test_external_npy_of_wrong_length(fx: dict[str, Path], tmp_path: Path) -> No
         out=tmp_path / "o.zarr",
         names=("masks.npy", "349 entries", "350 frames"),
     )
+
+
+def _zip_with_a_flipped_byte(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    at = data.index(b"\x93NUMPY") + 200  # inside the first member's array bytes
+    data[at] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("damage", ["truncated", "not-a-zip", "bad-crc", "objects", "zarr-chunk"])
+def test_external_masks_that_do_not_read(damage: str, fx: dict[str, Path], tmp_path: Path) -> None:
+    """numpy's, zipfile's and zarr's own errors of a damaged mask file are one line too."""
+    masks = _masks(fx)
+    path = tmp_path / "masks.npz"
+    np.savez(path, **masks)
+    if damage == "truncated":
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    elif damage == "not-a-zip":
+        path.write_bytes(b"PK\x03\x04" + b"garbage" * 10)
+    elif damage == "bad-crc":
+        _zip_with_a_flipped_byte(path)
+    elif damage == "objects":
+        np.savez(path, **{**masks, "demo_1": np.array([None] * len(masks["demo_1"]))})
+    else:
+        import zarr
+
+        path = tmp_path / "masks.zarr"
+        whole = (np.arange(sum(map(len, masks.values()))) % 3 == 0).astype(np.uint8)
+        zarr.create_array(str(path), data=whole, chunks=(64,))
+        (path / "c" / "1").write_bytes(b"not a chunk")
+    refused(
+        fx["robomimic"],
+        "--labeler",
+        "external",
+        "--external",
+        path,
+        out=tmp_path / "o.zarr",
+        names=(path.name, "key --external", "cannot read the external masks"),
+    )
+
+
+def test_infinities_of_both_signs_are_one_line_without_numpy_warnings(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    import shutil
+
+    src = tmp_path / "inf.hdf5"
+    shutil.copy(fx["robomimic"], src)
+    with h5py.File(src, "r+") as f:
+        f["data/demo_1/actions"][50, 0] = np.inf
+        f["data/demo_1/actions"][51, 1] = -np.inf
+    refused(src, out=tmp_path / "o.zarr", names=("episode demo_1", "frame 50", "non-finite"))
+    # Finite values whose sum overflows are no error and print nothing.
+    with h5py.File(src, "r+") as f:
+        f["data/demo_1/actions"][50, :2] = 1e308
+        f["data/demo_1/actions"][51, :2] = 1e308
+    result = CliRunner().invoke(
+        app, [str(src), "--out", str(tmp_path / "big.zarr"), "--workers", "1", "--quiet"]
+    )
+    assert result.exit_code == 0, result.output + result.stderr
+    assert result.stderr == ""
 
 
 def test_external_file_missing_or_unused(fx: dict[str, Path], tmp_path: Path) -> None:

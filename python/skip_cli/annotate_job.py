@@ -21,7 +21,11 @@ labeler, episodes of different layouts, an error to report) goes episode by epis
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import threading
+import uuid
 from collections import deque
 from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -120,10 +124,17 @@ class External:
             import zarr
 
             return zarr.open_array(self.path, mode="r")
-        except (OSError, ValueError) as e:
-            raise SourceError(
-                f"cannot read the external masks: {e}", file=self.path, key="--external"
-            ) from None
+        except Exception as e:  # numpy's, zipfile's and zarr's own errors of a bad file
+            raise self._unreadable(e) from None
+
+    def _unreadable(self, e: Exception, episode: str | None = None) -> SourceError:
+        detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        return SourceError(
+            f"cannot read the external masks: {detail}",
+            file=self.path,
+            episode=episode,
+            key="--external",
+        )
 
     def length(self, opened: Any) -> int:
         """Entries of a concatenated mask array."""
@@ -143,9 +154,15 @@ class External:
                 raise SourceError(
                     "no mask for this episode", file=self.path, episode=name, key=name
                 )
-            return np.asarray(opened[name])
+            try:
+                return np.asarray(opened[name])
+            except Exception as e:  # a damaged member: zipfile's CRC error, pickled objects
+                raise self._unreadable(e, name) from None
         assert offset is not None
-        return np.asarray(opened[offset : offset + frames])
+        try:
+            return np.asarray(opened[offset : offset + frames])
+        except Exception as e:  # a chunk of a zarr mask that does not decode
+            raise self._unreadable(e, name) from None
 
 
 @dataclass(frozen=True)
@@ -159,6 +176,9 @@ class Job:
     params: dict[str, Any] = field(default_factory=default_params)
     """Keywords of :func:`skip_cli.annotate` (see :data:`CORE_KEYWORDS`)."""
     external: External | None = None
+    run: str = field(default_factory=lambda: uuid.uuid4().hex, compare=False)
+    """Which run the job belongs to: a worker that outlives a run (a persistent cluster's)
+    opens the source again for the next run, which may find another file at the path."""
 
 
 @dataclass(frozen=True)
@@ -576,6 +596,31 @@ class Results:
         self.close()
 
 
+@contextlib.contextmanager
+def sigint_deferred() -> Iterator[list[int]]:
+    """Start processes inside: no Ctrl-C leaves one half-started, and none reaches them.
+
+    While the block runs, SIGINT is blocked in this thread, so the processes and threads it
+    starts inherit the block and a Ctrl-C on the terminal (sent to the whole process group)
+    reaches this process alone, which stops them; their own KeyboardInterrupt tracebacks
+    would bury the command's one line. A SIGINT this process takes meanwhile is recorded
+    in the list yielded, not raised: the caller cleans up and raises KeyboardInterrupt."""
+    taken: list[int] = []
+    previous: Any = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, lambda signum, _frame: taken.append(signum))
+    mask = None
+    if hasattr(signal, "pthread_sigmask"):
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield taken
+    finally:
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a held SIGINT is taken here
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
 def run(
     job: Job,
     tasks: Sequence[Task],
@@ -607,10 +652,17 @@ def run(
     )
     pending: deque[Future[Sequence[EpisodeResult]]] = deque()
     queue = iter(batches)
-    for batch in queue:
-        pending.append(pool.submit(annotate_batch, batch))
-        if len(pending) >= 2 * workers:
-            break
+    try:
+        with sigint_deferred() as interrupted:  # the first submissions start the workers
+            for batch in queue:
+                pending.append(pool.submit(annotate_batch, batch))
+                if len(pending) >= 2 * workers:
+                    break
+        if interrupted:
+            raise KeyboardInterrupt
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
     return Results(_drain(pool, pending, queue), pool)
 
 

@@ -14,10 +14,13 @@ running scheduler. Dask is imported only here.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
+import sys
 import threading
 from collections import deque
-from collections.abc import Generator, Sequence
+from collections.abc import Generator, Iterator, Sequence
 from typing import Any
 
 from skip_cli.annotate_job import (
@@ -27,6 +30,7 @@ from skip_cli.annotate_job import (
     Task,
     WorkerError,
     batch_size,
+    sigint_deferred,
 )
 from skip_cli.annotate_job import annotate_tasks as _annotate_tasks
 from skip_cli.exceptions import ParameterError, SkipError
@@ -45,17 +49,26 @@ _opened = threading.local()
 
 
 def _open(job: Job) -> tuple[Any, Any]:
-    """The source (and external masks) of ``job``, opened once per worker thread."""
+    """The source (and external masks) of ``job``, opened once per worker thread and run:
+    a worker of a persistent cluster opens them again for each run (the path may hold
+    another file by then) and closes those of the run before."""
     from skip_cli.sources import open_source
 
-    key = (job.source, job.format, job.external)
-    cache: dict[Any, tuple[Any, Any]] = getattr(_opened, "cache", None) or {}
-    _opened.cache = cache
-    if key not in cache:
-        src = open_source(job.source, format=job.format)
-        ext = None if job.external is None else job.external.open()
-        cache[key] = (src, ext)
-    return cache[key]
+    key = (job.run, job.source, job.format, job.external)
+    held: tuple[Any, tuple[Any, Any]] | None = getattr(_opened, "held", None)
+    if held is not None and held[0] == key:
+        return held[1]
+    _opened.held = None
+    if held is not None:
+        old_src, old_ext = held[1]
+        old_src.close()
+        close = getattr(old_ext, "close", None)
+        if callable(close):
+            close()  # an NpzFile holds its file open
+    src = open_source(job.source, format=job.format)
+    ext = None if job.external is None else job.external.open()
+    _opened.held = (key, (src, ext))
+    return src, ext
 
 
 def annotate_tasks(job: Job, tasks: Sequence[Task]) -> Sequence[EpisodeResult]:
@@ -72,9 +85,32 @@ def parse_local(scheduler: str) -> int | None:
     if not scheduler.startswith(LOCAL):
         return None
     text = scheduler[len(LOCAL) :]
-    if not text.isdigit() or int(text) < 1:
+    if not (text.isascii() and text.isdigit()) or int(text) < 1:
         raise ParameterError(f"--scheduler {scheduler}: local:N needs a worker count N >= 1")
     return int(text)
+
+
+@contextlib.contextmanager
+def _stderr_of_children_to_null() -> Iterator[None]:
+    """Processes started inside write their standard error to /dev/null. A Ctrl-C on the
+    terminal reaches the local cluster's worker processes too, and Dask lets each print its
+    KeyboardInterrupt traceback, which buried the command's one line; their errors reach
+    the client through their futures, not through standard error."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no standard error to redirect
+        yield
+        return
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 2)
+    try:
+        yield
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
 
 
 def _quiet() -> None:
@@ -149,26 +185,34 @@ def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
     # Untyped: dask.distributed ships no complete annotations.
     dask: Any = distributed
     cluster = None
+    # A Ctrl-C while the cluster starts is taken once it has started, so that it is closed
+    # (interrupted half-way, Dask's exit hook fails on it with a traceback).
+    with sigint_deferred() as interrupted:
+        try:
+            if n is not None:
+                with _stderr_of_children_to_null():
+                    cluster = dask.LocalCluster(
+                        n_workers=n,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=None,
+                        silence_logs=logging.CRITICAL,
+                        env={"RAYON_NUM_THREADS": "1"},
+                    )
+                client = dask.Client(cluster)
+            else:
+                client = dask.Client(scheduler)
+        except Exception as e:
+            if cluster is not None:
+                cluster.close()
+            if interrupted:  # the workers took the Ctrl-C too, and failed to start
+                raise KeyboardInterrupt from None
+            what = "cannot start a local cluster" if n is not None else "cannot connect"
+            detail = (str(e).strip().splitlines() or [type(e).__name__])[0]
+            raise ClusterError(f"--scheduler {scheduler}: {what}: {detail}") from None
     try:
-        if n is not None:
-            cluster = dask.LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                silence_logs=logging.CRITICAL,
-                env={"RAYON_NUM_THREADS": "1"},
-            )
-            client = dask.Client(cluster)
-        else:
-            client = dask.Client(scheduler)
-    except Exception as e:
-        if cluster is not None:
-            cluster.close()
-        what = "cannot start a local cluster" if n is not None else "cannot connect"
-        detail = (str(e).strip().splitlines() or [type(e).__name__])[0]
-        raise ClusterError(f"--scheduler {scheduler}: {what}: {detail}") from None
-    try:
+        if interrupted:
+            raise KeyboardInterrupt
         return ClusterResults(client, cluster, job, tasks)
     except BaseException:
         client.close()

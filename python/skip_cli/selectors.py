@@ -178,8 +178,10 @@ def split_topic(path: str, topics: Iterable[str]) -> tuple[str, tuple[str, ...]]
 
 def parse_dims(text: str | None) -> Columns | None:
     """The ``--dims`` option: columns of the actions used for the spectrum only."""
-    if text is None or not text.strip():
+    if text is None:
         return None
+    if not text.strip():
+        raise ParameterError("names no columns (leave --dims out to use every column)")
     inner = text.strip()
     if inner.startswith("[") and inner.endswith("]"):
         inner = inner[1:-1]

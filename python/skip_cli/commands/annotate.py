@@ -7,6 +7,7 @@ import errno
 import json
 import os
 import re
+import shutil
 import sys
 import threading
 import time
@@ -173,11 +174,18 @@ def annotate(
     except OSError as e:
         fail(COMMAND, f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
     except KeyboardInterrupt:
-        print(
-            f"{COMMAND}: interrupted; the unfinished output is left in {opts.out}.partial "
-            "(run again with --resume to finish it)",
-            file=sys.stderr,
-        )
+        from skip_cli.labels import partial_path, read_manifest
+
+        if read_manifest(opts.out) is None:
+            # Interrupted before the first checkpoint: nothing in it could be resumed.
+            shutil.rmtree(partial_path(opts.out), ignore_errors=True)
+            left = "nothing was written"
+        else:
+            left = (
+                f"the unfinished output is left in {partial_path(opts.out)} "
+                "(run again with --resume to finish it)"
+            )
+        print(f"{COMMAND}: interrupted; {left}", file=sys.stderr)
         raise typer.Exit(130) from None
     if opts.json:
         print(json.dumps(summary))
@@ -665,7 +673,8 @@ def main() -> None:
         except EOFError as e:
             print(file=sys.stderr)
             raise typer.Abort() from e
-        except KeyboardInterrupt as e:
+        except KeyboardInterrupt as e:  # past the command's own handler: after the run
+            print(f"{COMMAND}: interrupted", file=sys.stderr)
             raise typer.Exit(130) from e
         except OSError as e:
             if e.errno != errno.EPIPE:

@@ -164,17 +164,36 @@ def open_source(path: str | os.PathLike[str], format: str | None = None) -> Sour
 
 
 def folder_files(root: Path) -> list[tuple[str, int]]:
-    """``(relative/posix/path, size)`` of every file under ``root``, sorted by path."""
+    """``(relative/posix/path, size)`` of every file under ``root``, sorted by path. Links
+    are followed, to files and to folders (a dataset's ``data/`` may be one), each folder
+    listed once however many links lead to it."""
     out = []
-    for dirpath, _dirs, files in os.walk(root):
+    seen = {os.path.realpath(root)}
+    for dirpath, dirs, files in os.walk(root, followlinks=True):
+        keep = []
+        for name in sorted(dirs):  # sorted: the same link wins in every run
+            real = os.path.realpath(os.path.join(dirpath, name))
+            if real not in seen:
+                seen.add(real)
+                keep.append(name)
+        dirs[:] = keep
         for name in files:
             full = Path(dirpath) / name
             out.append((full.relative_to(root).as_posix(), full.stat().st_size))
     return sorted(out)
 
 
+def _local(path: str | os.PathLike[str]) -> str | os.PathLike[str]:
+    """A ``file://`` URL as its local path, so that both spellings of a source have one
+    size and one SHA-256; anything else as it is."""
+    if is_url(path):
+        return remote.local_path(str(path)) or path
+    return path
+
+
 def source_size(path: str | os.PathLike[str]) -> int:
     """Bytes of the file, or summed over a folder's files (SPEC section 5)."""
+    path = _local(path)
     if is_url(path):
         fs, root = filesystem(str(path))
         if fs.isdir(root):
@@ -191,6 +210,7 @@ def source_sha256(path: str | os.PathLike[str], stop: threading.Event | None = N
     lines, each ended by a newline (SPEC section 5). Setting ``stop`` abandons a long hash
     (the result is then meaningless)."""
     digest = hashlib.sha256()
+    path = _local(path)
     if is_url(path):
         fs, root = filesystem(str(path))
         if fs.isdir(root):

@@ -37,6 +37,14 @@ FINGER_JOINT_KEYS = re.compile(r"^(robot\d+_)?gripper_(qpos|pos)$")
 ``robot0_gripper_qpos``, Isaac Lab ``gripper_pos``): reduced to their mean absolute value."""
 
 
+def sum_is_finite(arr: Any) -> bool:
+    """True when the float64 sum of ``arr`` is finite, so that it holds no NaN or Inf: one
+    vectorised pass. False also where finite values overflow the sum, so a False calls for
+    the exact check; numpy's overflow and invalid-value warnings are silenced."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return math.isfinite(arr.sum(dtype=np.float64))
+
+
 class SourceError(DataError):
     """Bad input: one line that names the file, the episode and the key where they are known."""
 
@@ -499,9 +507,7 @@ class Source(ABC):
                 episode=episode,
                 key=str(sel),
             )
-        # One pass: a NaN or Inf makes the sum non-finite (a finite overflow only costs the
-        # exact check below).
-        if kind == "f" and not math.isfinite(arr.sum(dtype=np.float64)):
+        if kind == "f" and not sum_is_finite(arr):
             bad = ~np.isfinite(arr)
             if bad.any():
                 t, c = (int(i) for i in np.argwhere(bad)[0])

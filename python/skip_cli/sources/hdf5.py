@@ -9,7 +9,6 @@ no ``actions``) is read through selectors: ``--actions joint_velocities
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,6 +27,7 @@ from skip_cli.sources.base import (
     _last_column,
     binary_like_many,
     natural_sorted,
+    sum_is_finite,
 )
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
@@ -142,7 +142,7 @@ def _checked(block: Array, sel: Selector) -> Array | None:
             return None
     if block.shape[1] == 0:
         return None
-    if block.dtype.kind == "f" and not math.isfinite(block.sum(dtype=np.float64)):
+    if block.dtype.kind == "f" and not sum_is_finite(block):
         return None
     return block
 

@@ -9,7 +9,6 @@ is kept, so consecutive episodes decode each chunk once and memory stays bounded
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import zipfile
@@ -30,6 +29,7 @@ from skip_cli.sources.base import (
     SourceError,
     _last_column,
     binary_like_many,
+    sum_is_finite,
 )
 from skip_cli.sources.remote import is_url
 
@@ -436,7 +436,7 @@ class ZarrSource(Source):
                 return None
         if block.shape[1] == 0:
             return None
-        if kind == "f" and not math.isfinite(block.sum(dtype=np.float64)):
+        if kind == "f" and not sum_is_finite(block):
             return None
         return block, width
 
