@@ -428,3 +428,42 @@ def test_error_in_a_worker_process_leaves_nothing(tmp_path: Path) -> None:
         assert name in line, (name, line)
     assert not out.exists() and not Path(str(out) + ".partial").exists()
     assert fingerprint(path) == before
+
+
+@pytest.mark.parametrize(
+    ("kind", "blocked", "extra"),
+    [("lerobot", "pyarrow", "skip-cli[lerobot]"), ("ros2", "mcap", "skip-cli[mcap]")],
+)
+def test_a_format_without_its_extra_names_the_extra(
+    kind: str, blocked: str, extra: str, tmp_path: Path
+) -> None:
+    """LeRobot needs pyarrow and MCAP the mcap packages, which the `cli` extra leaves out."""
+    import subprocess
+    import sys
+
+    from fixtures.make_fixtures_lerobot_mcap import make_arrays, make_lerobot_v30, make_mcap_folder
+
+    episodes = make_arrays()
+    source = (
+        make_lerobot_v30(tmp_path / "lerobot", episodes)
+        if kind == "lerobot"
+        else make_mcap_folder(tmp_path / "ros2", episodes, "ros2")
+    )
+    code = (
+        "import sys\n"
+        f"for name in ({blocked!r}, {blocked + '.parquet'!r}, {blocked + '.reader'!r}):\n"
+        "    sys.modules[name] = None\n"
+        "from skip_cli.commands.annotate import main\n"
+        "main()\n"
+    )
+    out = tmp_path / "o.zarr"
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(source), "--out", str(out)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and extra in done.stderr, done.stderr
+    assert not out.exists()

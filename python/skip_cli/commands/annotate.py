@@ -88,8 +88,9 @@ def annotate(
     source: Annotated[
         str,
         typer.Argument(
-            help="Dataset: robomimic/robosuite/Isaac Lab HDF5, an ACT folder, "
-            "or a zarr store (folder or .zarr.zip).",
+            help="Dataset: robomimic/robosuite/Isaac Lab HDF5, an ACT folder, a zarr store "
+            "(folder or .zarr.zip), a LeRobot folder, or ROS 2 MCAP (a file or a folder); "
+            "a zarr store or a LeRobot folder may be an fsspec URL.",
             show_default=False,
         ),
     ],

@@ -68,8 +68,8 @@ def view(
     episodes: Annotated[
         list[str] | None,
         typer.Argument(
-            help="Episodes: a name in the labels (demo_12), episode_N (the N-th) or a bare "
-            "index N.",
+            help="Episodes: a name in the labels (demo_12), episode_N (the N-th), a bare "
+            "index N, a range A:B of indices, or a comma list of these.",
             metavar="EPISODE",
             show_default=False,
         ),
@@ -167,7 +167,7 @@ def check_usage(opts: Options) -> None:
     if opts.all and opts.episodes:
         raise ParameterError("name episodes or pass --all, not both")
     if not opts.all and not opts.episodes:
-        raise ParameterError("name at least one episode (demo_12, episode_3, 3) or pass --all")
+        raise ParameterError("name at least one episode (demo_12, episode_3, 3, 0:5) or pass --all")
     if opts.mode == "spawn" and not has_display():
         raise ParameterError(
             "no display to open the viewer on (DISPLAY is not set): pass --save FILE.rrd "

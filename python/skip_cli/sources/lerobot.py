@@ -65,6 +65,12 @@ class LeRobotSource(Source):
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         super().__init__(path)
+        try:
+            import pyarrow.parquet  # noqa: F401
+        except ImportError:
+            raise SourceError(
+                "reading LeRobot needs pyarrow: pip install 'skip-cli[lerobot]'", file=self.path
+            ) from None
         self._fs: Any = None
         """The fsspec filesystem of a SOURCE given as a URL; None for a local folder."""
         if is_url(self.path):
