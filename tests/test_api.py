@@ -107,6 +107,50 @@ def test_annotate_many_takes_any_array_like_as_annotate_does() -> None:
         skip_cli.annotate_many([base[0], (np.array(["a", "b"]), None, None)])
 
 
+def test_annotate_many_names_the_episode_of_every_data_error() -> None:
+    ok = demo(t=30)
+    a = ok[0]
+    cases: list[tuple[object, str]] = [
+        ((np.zeros((30, 0)), None, None), "episode 2: actions has zero columns"),
+        ((a[:, :, None], None, None), r"episode 2: actions must have shape"),
+        ((np.array(["x"] * 30), None, None), "episode 2: actions must be numeric"),
+        (([[1.0, 2.0], [3.0]], None, None), "episode 2: actions cannot be read as an array"),
+        ((a, np.zeros((29, 3)), None), "episode 2: positions has 29 frames"),
+        (a.T.copy(), "episode 2: expected a tuple .* got ndarray"),
+    ]
+    for bad, message in cases:
+        with pytest.raises(DataError, match=message):
+            skip_cli.annotate_many([ok, ok, bad])  # type: ignore[list-item]
+    with pytest.raises(DataError, match=r"sequence of .* tuples, got an array"):
+        skip_cli.annotate_many(a)  # type: ignore[arg-type]
+    masks = [np.ones(30), np.ones((30, 2))]
+    with pytest.raises(DataError, match=r"episode 1: external mask must have shape \(T,\)"):
+        skip_cli.annotate_many([ok, ok], labeler="external", external=masks)
+    with pytest.raises(ParameterError, match="only read by labeler='external'"):
+        skip_cli.annotate_many([ok], external=[np.ones(30)])
+    # The switches take numpy's booleans and 0/1 as True and False.
+    for off in (False, np.False_, 0):
+        got = skip_cli.annotate_many([ok], use_bend=off)[0]
+        assert not got.bend.any()
+
+
+def test_relabel_chunks_refuses_what_is_no_frame_index() -> None:
+    a, _, _ = demo(t=30, d=2)
+    ts = np.arange(1, 31)
+    with pytest.raises(DataError, match="t_star must be a 1-D integer array, got float64"):
+        skip_cli.relabel_chunks(a, ts + 0.7, 4)
+    with pytest.raises(DataError, match=r"t_star must be a 1-D integer array, .*\(5, 6\)"):
+        skip_cli.relabel_chunks(a, ts.reshape(5, 6), 4)
+    with pytest.raises(DataError, match=f"t_star holds {2**64 - 5}, past any frame"):
+        skip_cli.relabel_chunks(a, np.full(30, 2**64 - 5, dtype=np.uint64), 4)
+    bad = a.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(DataError, match="actions holds a non-finite value"):
+        skip_cli.relabel_chunks(bad, ts, 4)
+    same, _ = skip_cli.relabel_chunks(a, ts.astype(np.uint16), 4)
+    np.testing.assert_array_equal(same, skip_cli.relabel_chunks(a, ts, 4)[0])
+
+
 def test_annotate_many_external_masks() -> None:
     eps = [demo(t=40, seed=i) for i in range(3)]
     masks = [np.zeros(40, dtype=bool) for _ in eps]
@@ -138,6 +182,13 @@ def test_annotate_many_external_masks() -> None:
         ({"bend_expand": -2}, "bend_expand must be non-negative"),
         ({"exclude_head": 1.0}, r"exclude_head must lie in \[0, 1\)"),
         ({"labeler": "vlm"}, 'unknown labeler "vlm"'),
+        # Strings are no numbers and no switches ("false" would be True).
+        ({"window": "16"}, "window must be an integer, got '16'"),
+        ({"q": "0.5"}, "q must be a number, got '0.5'"),
+        ({"use_bend": "false"}, "use_bend must be True or False, got 'false'"),
+        ({"use_keyframes": 2}, "use_keyframes must be True or False, got 2"),
+        # Masks for another labeler would be ignored.
+        ({"external": np.ones(120)}, "only read by labeler='external', not 'msk'"),
     ],
 )
 def test_parameter_errors(kwargs: dict[str, object], message: str) -> None:

@@ -70,7 +70,10 @@ def _signal(name: str, x: Any) -> npt.NDArray[Any]:
         return x  # the common case, without the checks below
     if x is None:
         raise DataError(f"{name} is required")
-    arr = np.asarray(x)
+    try:
+        arr = np.asarray(x)
+    except ValueError as e:  # a ragged list
+        raise DataError(f"{name} cannot be read as an array: {e}") from None
     if arr.dtype.kind not in "fiub":
         raise DataError(f"{name} must be numeric, got dtype {arr.dtype}")
     if arr.ndim == 1:
@@ -87,7 +90,10 @@ def _optional(name: str, x: Any) -> npt.NDArray[Any] | None:
 
 def _mask(x: Any) -> FloatArray:
     """The external mask as float64 (T,): one entry per frame, shape (T,) or (T, 1)."""
-    arr = np.asarray(x)
+    try:
+        arr = np.asarray(x)
+    except ValueError as e:
+        raise DataError(f"external mask cannot be read as an array: {e}") from None
     if arr.dtype.kind not in "fiub":
         raise DataError(f"external mask must be numeric or boolean, got dtype {arr.dtype}")
     if not (arr.ndim == 1 or (arr.ndim == 2 and arr.shape[1] == 1)):
@@ -100,6 +106,8 @@ _I64 = 2**63
 
 def _int(name: str, value: Any) -> int:
     """An integer parameter the core can take (a signed 64-bit value)."""
+    if isinstance(value, (str, bytes)):
+        raise ParameterError(f"{name} must be an integer, got {value!r}")
     try:
         v = operator.index(value)  # int, numpy integers, bool
     except TypeError:
@@ -124,10 +132,26 @@ _FRAME_COUNTS = frozenset({"min_len", "bend_expand", "keyframe_radius"})
 
 
 def _float(name: str, value: Any) -> float:
+    if isinstance(value, (str, bytes)):
+        raise ParameterError(f"{name} must be a number, got {value!r}")
     try:
         return float(value)
     except (TypeError, ValueError, OverflowError):
         raise ParameterError(f"{name} must be a number, got {value!r}") from None
+
+
+def _bool(name: str, value: Any) -> bool:
+    """A switch: True or False (numpy's too, and the integers 1 and 0); ``"false"`` is no
+    False, so a string is refused rather than read as True."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    try:
+        v = operator.index(value)
+    except TypeError:
+        v = None
+    if v not in (0, 1):
+        raise ParameterError(f"{name} must be True or False, got {value!r}")
+    return bool(v)
 
 
 def _params(
@@ -154,8 +178,8 @@ def _params(
         "keyframe_radius": _int("keyframe_radius", keyframe_radius),
         "exclude_head": _float("exclude_head", exclude_head),
         "stop_frac": _float("stop_frac", stop_frac),
-        "use_bend": bool(use_bend),
-        "use_keyframes": bool(use_keyframes),
+        "use_bend": _bool("use_bend", use_bend),
+        "use_keyframes": _bool("use_keyframes", use_keyframes),
         "labeler": str(labeler),
     }
 
@@ -214,6 +238,7 @@ def annotate(
         window, q, min_len, bend_cutoff, bend_q, bend_expand, keyframe_radius,
         exclude_head, stop_frac, use_bend, use_keyframes, labeler,
     )  # fmt: skip
+    _external_used(params, external)
     result = _msk.annotate(
         _signal("actions", actions),
         _optional("positions", positions),
@@ -250,14 +275,40 @@ def annotate_many(
         window, q, min_len, bend_cutoff, bend_q, bend_expand, keyframe_radius,
         exclude_head, stop_frac, use_bend, use_keyframes, labeler,
     )  # fmt: skip
+    _external_used(params, external)
+    if isinstance(episodes, np.ndarray):
+        raise DataError(
+            "episodes must be a sequence of (actions, positions, gripper) tuples, got an array"
+        )
     eps = list(episodes)
-    masks = None if external is None else [_mask(m) for m in external]
+    for i, ep in enumerate(eps):
+        if type(ep) is not tuple and not isinstance(ep, (tuple, list)):
+            raise DataError(
+                f"episode {i}: expected a tuple (actions, positions, gripper), "
+                f"got {type(ep).__name__}"
+            )
+    masks = None
+    if external is not None:
+        masks = []
+        for i, m in enumerate(external):
+            try:
+                masks.append(_mask(m))
+            except DataError as e:
+                raise DataError(f"episode {i}: {e}") from None
     try:
         # The fast path: tuples of C-contiguous native f32/f64 arrays, taken as they are.
         raw = _msk.annotate_many(eps, params, masks)
     except _msk.NotNative:
         raw = _msk.annotate_many(_episode_signals(eps), params, masks)
     return [_labels(t) for t in raw]
+
+
+def _external_used(params: Mapping[str, Any], external: Any) -> None:
+    """Masks given to any labeler but ``external`` would be ignored: refused instead."""
+    if external is not None and params["labeler"] != "external":
+        raise ParameterError(
+            f"external masks are only read by labeler='external', not {params['labeler']!r}"
+        )
 
 
 def _episode_signals(episodes: Sequence[Any]) -> list[tuple[Any, Any, Any]]:
@@ -269,7 +320,10 @@ def _episode_signals(episodes: Sequence[Any]) -> list[tuple[Any, Any, Any]]:
                 f"episode {i}: expected (actions, positions, gripper), got {len(ep)} items"
             )
         a, p, g = ep
-        out.append((_signal("actions", a), _optional("positions", p), _optional("gripper", g)))
+        try:
+            out.append((_signal("actions", a), _optional("positions", p), _optional("gripper", g)))
+        except DataError as e:
+            raise DataError(f"episode {i}: {e}") from None
     return out
 
 
@@ -286,5 +340,16 @@ def bend_score(positions: Any, *, window: int = 16) -> FloatArray:
 def relabel_chunks(actions: Any, t_star: Any, horizon: int) -> tuple[FloatArray, BoolArray]:
     """Chunk targets (T, H, d) and masks (T, H): ``target[t, h] = actions[t_star[t] + h]``
     where that frame exists (SPEC section 4)."""
-    ts = np.ascontiguousarray(np.asarray(t_star).reshape(-1), dtype=np.int64)
-    return _msk.relabel_chunks(_signal("actions", actions), ts, _int("horizon", horizon))
+    a = _signal("actions", actions)
+    if not np.isfinite(a).all():
+        raise DataError("actions holds a non-finite value (NaN or Inf)")
+    try:
+        ts = np.asarray(t_star)
+    except ValueError as e:
+        raise DataError(f"t_star cannot be read as an array: {e}") from None
+    if ts.ndim != 1 or ts.dtype.kind not in "iu":
+        raise DataError(f"t_star must be a 1-D integer array, got {ts.dtype} of shape {ts.shape}")
+    if ts.dtype.kind == "u" and len(ts) and int(ts.max()) >= _I64:
+        raise DataError(f"t_star holds {int(ts.max())}, past any frame")
+    ts = np.ascontiguousarray(ts, dtype=np.int64)
+    return _msk.relabel_chunks(a, ts, _int("horizon", horizon))

@@ -7,7 +7,7 @@
 
 use std::f64::consts::PI;
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut};
 
 use crate::simd::{dispatch, MulAdd};
 
@@ -68,6 +68,11 @@ pub struct HighBasis {
     ks: Vec<usize>,
     /// Entries of the middle sample (odd W) per high k; zero for odd k.
     middle: Vec<f64>,
+    /// Where [`uses_gemm`] (then `taps` and `middle` are empty): the taps of the even high k (a column each; the rows
+    /// are n < W/2, then the middle sample for odd W) and of the odd high k (rows n < W/2),
+    /// for the matrix-product kernel.
+    even: DMatrix<f64>,
+    odd: DMatrix<f64>,
 }
 
 impl HighBasis {
@@ -79,6 +84,21 @@ impl HighBasis {
         }
         let fold = w / 2;
         let ks: Vec<usize> = (first_high(w)..w).collect();
+        if uses_gemm(w) {
+            let pick = |parity: usize, rows: usize| {
+                let cols: Vec<usize> = ks.iter().copied().filter(|k| k % 2 == parity).collect();
+                DMatrix::from_fn(rows, cols.len(), |n, j| basis(cols[j], n, w))
+            };
+            return Self {
+                w,
+                unfolded: false,
+                taps: Vec::new(),
+                middle: Vec::new(),
+                even: pick(0, fold + w % 2),
+                odd: pick(1, fold),
+                ks,
+            };
+        }
         let taps = ks
             .iter()
             .flat_map(|&k| (0..fold).map(move |n| basis(k, n, w)))
@@ -99,6 +119,8 @@ impl HighBasis {
             taps,
             ks,
             middle,
+            even: DMatrix::zeros(0, 0),
+            odd: DMatrix::zeros(0, 0),
         }
     }
 
@@ -112,6 +134,8 @@ impl HighBasis {
             taps: Vec::new(),
             ks: Vec::new(),
             middle: Vec::new(),
+            even: DMatrix::zeros(0, 0),
+            odd: DMatrix::zeros(0, 0),
         }
     }
 
@@ -314,6 +338,71 @@ fn add_high_energy_block<M: MulAdd>(
     }
 }
 
+/// The shortest window, other than 8, 16 and 32, whose energies are found by matrix
+/// products (`matrixmultiply`'s kernels, through nalgebra): shorter ones take the FIR loop.
+pub const GEMM_MIN_WINDOW: usize = 20;
+
+/// True where the tabulated windows take [`add_high_energy_gemm`]: from
+/// [`GEMM_MIN_WINDOW`] on, but for the register-blocked 32.
+fn uses_gemm(w: usize) -> bool {
+    w >= GEMM_MIN_WINDOW && w != 32
+}
+
+/// Frames per block of the matrix-product kernel: at most about 2^20 values per matrix.
+fn gemm_block(w: usize) -> usize {
+    ((1 << 21) / w).clamp(64, GENERAL_BLOCK)
+}
+
+/// [`add_high_energy`] by matrix products, for windows from [`GEMM_MIN_WINDOW`] on: per
+/// block of frames, the folded sums (and the middle sample) times the even taps and the
+/// folded differences times the odd taps give every high coefficient of every frame.
+#[inline(always)]
+fn add_high_energy_gemm<M: MulAdd>(
+    hb: &HighBasis,
+    pad: &[f64],
+    high: &mut [f64],
+    sum: &mut Vec<f64>,
+    diff: &mut Vec<f64>,
+    acc: &mut Vec<f64>,
+) {
+    let w = hb.w;
+    let fold = w / 2;
+    let (rows, n_even, n_odd) = (hb.even.nrows(), hb.even.ncols(), hb.odd.ncols());
+    let block = gemm_block(w);
+    let mut t0 = 0;
+    while t0 < high.len() {
+        let b = (high.len() - t0).min(block);
+        sum.resize(b * rows, 0.0);
+        diff.resize(b * fold, 0.0);
+        acc.resize(b * (n_even + n_odd), 0.0);
+        for n in 0..fold {
+            let lo = &pad[t0 + n..t0 + n + b];
+            let hi = &pad[t0 + w - 1 - n..t0 + w - 1 - n + b];
+            let s = &mut sum[n * b..(n + 1) * b];
+            let d = &mut diff[n * b..(n + 1) * b];
+            for ((s, d), (&a, &c)) in s.iter_mut().zip(d.iter_mut()).zip(lo.iter().zip(hi)) {
+                *s = a + c;
+                *d = a - c;
+            }
+        }
+        if rows > fold {
+            sum[fold * b..(fold + 1) * b].copy_from_slice(&pad[t0 + fold..t0 + fold + b]);
+        }
+        let (even, odd) = acc[..b * (n_even + n_odd)].split_at_mut(b * n_even);
+        let sums = DMatrixView::from_slice(&sum[..b * rows], b, rows);
+        DMatrixViewMut::from_slice(even, b, n_even).gemm(1.0, &sums, &hb.even, 0.0);
+        let diffs = DMatrixView::from_slice(&diff[..b * fold], b, fold);
+        DMatrixViewMut::from_slice(odd, b, n_odd).gemm(1.0, &diffs, &hb.odd, 0.0);
+        let out = &mut high[t0..t0 + b];
+        for coefficients in acc[..b * (n_even + n_odd)].chunks_exact(b) {
+            for (h, &c) in out.iter_mut().zip(coefficients) {
+                *h = M::madd(c, c, *h);
+            }
+        }
+        t0 += b;
+    }
+}
+
 /// Frames per register block of the fixed-window kernels: one AVX2 register of f64.
 const LANES: usize = 4;
 
@@ -434,7 +523,18 @@ fn add_high_energy_columns<M: MulAdd>(
             for col in vel.chunks_exact(t_len) {
                 pad_clamped(col, hb.w, &mut s.pad);
                 add_sq::<M>(&s.pad, &mut s.sq);
-                add_high_energy::<M>(hb, &s.pad, high, &mut s.sum, &mut s.diff, &mut s.acc);
+                if uses_gemm(hb.w) {
+                    add_high_energy_gemm::<M>(
+                        hb,
+                        &s.pad,
+                        high,
+                        &mut s.sum,
+                        &mut s.diff,
+                        &mut s.acc,
+                    );
+                } else {
+                    add_high_energy::<M>(hb, &s.pad, high, &mut s.sum, &mut s.diff, &mut s.acc);
+                }
             }
         }
     }

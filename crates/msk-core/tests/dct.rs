@@ -98,9 +98,19 @@ fn fast_ratio_matches_naive_for_every_window_2_to_64() {
 
 #[test]
 fn general_kernel_over_episodes_longer_than_its_block() {
-    // W = 20 and 24 take the general kernel, which runs in blocks of 1024 frames.
+    // W = 9 and 17 take the general loop, which runs in blocks of 1024 frames; 20, 24, 33
+    // and 100 the matrix products, in blocks of 1024 frames too.
     let mut rng = Rng::new(6);
-    for (t, w) in [(1024, 20), (1025, 20), (2500, 24), (3000, 9)] {
+    let cases = [
+        (1024, 17),
+        (1025, 17),
+        (3000, 9),
+        (1025, 20),
+        (2500, 24),
+        (2049, 33),
+        (2100, 100),
+    ];
+    for (t, w) in cases {
         check_fast_against_naive(t, 2, w, &mut rng);
     }
 }
@@ -183,6 +193,15 @@ fn constant_velocity_gives_exactly_zero() {
     // Frame 0 has v = 0 and its clamped windows mix it in; away from the head, every
     // window holds one constant velocity.
     assert!(r[9..].iter().all(|&x| x == 0.0), "{r:?}");
+}
+
+#[test]
+fn constant_velocity_gives_exactly_zero_through_the_matrix_products() {
+    let a: Vec<f64> = (0..300).map(|t| 0.37 * f64::from(t) - 5.0).collect();
+    for w in [41, 48, 130] {
+        let r = high_ratio(&Signal::new("actions", &a[..], 300, 1).unwrap(), w).unwrap();
+        assert!(r[w..].iter().all(|&x| x == 0.0), "W = {w}: {r:?}");
+    }
 }
 
 #[test]

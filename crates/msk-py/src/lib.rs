@@ -281,17 +281,30 @@ fn annotate_many<'py>(
             Some(m) => Some(m[i].as_slice()?),
             None => None,
         };
-        eps.push(msk_core::Episode {
-            actions: a.signal("actions")?,
-            positions: p.as_ref().map(|x| x.signal("positions")).transpose()?,
-            gripper: g.as_ref().map(|x| x.signal("gripper")).transpose()?,
-            external: mask,
-        });
+        // The checks of each signal (zero columns, say) name the episode, as the core's do.
+        let episode = || -> PyResult<msk_core::Episode<'_>> {
+            Ok(msk_core::Episode {
+                actions: a.signal("actions")?,
+                positions: p.as_ref().map(|x| x.signal("positions")).transpose()?,
+                gripper: g.as_ref().map(|x| x.signal("gripper")).transpose()?,
+                external: mask,
+            })
+        };
+        eps.push(episode().map_err(|e| in_episode(py, i, &e))?);
     }
     let labels = py
         .detach(|| msk_core::annotate_many(&eps, &params))
         .map_err(PyMskError)?;
     labels.into_iter().map(|l| labels_to_py(py, l)).collect()
+}
+
+/// `e` with its message prefixed by `episode {index}: `, of the same exception type.
+fn in_episode(py: Python<'_>, index: usize, e: &PyErr) -> PyErr {
+    let message = e
+        .value(py)
+        .str()
+        .map_or_else(|_| String::new(), |m| m.to_string());
+    PyErr::from_type(e.get_type(py), format!("episode {index}: {message}"))
 }
 
 type BlockTuple<'py> = (
