@@ -93,3 +93,104 @@ def test_ctrl_c_while_a_local_cluster_starts(source: Path, tmp_path: Path) -> No
     out = tmp_path / "labels.zarr"
     err = interrupted_once_workers_start(out, source, "--scheduler", "local:2", workers=2)
     assert_one_line_and_nothing_half_done(err, out)
+
+
+def test_ctrl_c_while_connecting_to_a_silent_scheduler(source: Path, tmp_path: Path) -> None:
+    """A connect to a remote scheduler is not deferred: a Ctrl-C ends it at once, long
+    before Dask's connect timeout, even where the peer accepts and never answers."""
+    pytest.importorskip("distributed")
+    import socket
+
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+        code = "from skip_cli.commands.annotate import main; main()"
+        args = [str(source), "--scheduler", address, "--out", str(tmp_path / "l.zarr")]
+        proc = subprocess.Popen(
+            [sys.executable, "-c", code, *args, "--quiet"],
+            cwd=REPO,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
+        try:
+            listener.settimeout(60)
+            peer, _ = listener.accept()  # the client is connecting now
+            os.killpg(proc.pid, signal.SIGINT)
+            sent = time.monotonic()
+            _, err = proc.communicate(timeout=20)
+            peer.close()
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+    assert proc.returncode == 130, err
+    assert time.monotonic() - sent < 15
+    assert err.strip().splitlines() == ["skip-annotate: interrupted; nothing was written"]
+
+
+def test_ctrl_c_after_the_rename_says_the_store_is_complete(
+    source: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With --overwrite the store replaced is removed after the new one is in place; a
+    Ctrl-C then leaves a complete store, and the line says so and where the old one is."""
+    from typer.testing import CliRunner
+
+    from skip_cli import labels
+    from skip_cli.commands.annotate import app
+
+    out = tmp_path / "labels.zarr"
+    args = [str(source), "--out", str(out), "--workers", "1", "--episodes", "0:20"]
+    assert CliRunner().invoke(app, args).exit_code == 0
+    remove = labels._remove
+
+    def interrupted_on_the_old_store(path: Path) -> None:
+        if ".old-" in path.name:
+            raise KeyboardInterrupt
+        remove(path)
+
+    monkeypatch.setattr(labels, "_remove", interrupted_on_the_old_store)
+    result = CliRunner().invoke(app, [*args, "--overwrite", "--episodes", "0:30"])
+    assert result.exit_code == 130, result.output
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"skip-annotate: interrupted; {out} was written in full; ")
+    (old,) = tmp_path.glob("labels.zarr.old-*")
+    assert str(old) in line
+    assert len(labels.open(out)) == 30 and len(labels.open(old)) == 20
+
+
+def test_sigint_deferred_records_and_restores(tmp_path: Path) -> None:
+    import threading
+
+    from skip_cli._interrupt import sigint_deferred
+
+    before = signal.getsignal(signal.SIGINT)
+    with sigint_deferred() as taken:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+    assert taken == [signal.SIGINT]
+    assert signal.getsignal(signal.SIGINT) is before
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+    # A SIGINT set to be ignored stays ignored: nothing is recorded, nothing raised.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with sigint_deferred() as taken:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+        assert taken == [] and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+    # Off the main thread the handler is not touched (Python allows it only there).
+    seen: list[object] = []
+
+    def other() -> None:
+        with sigint_deferred() as taken:
+            seen.append(signal.getsignal(signal.SIGINT))
+        seen.append(taken)
+
+    thread = threading.Thread(target=other)
+    thread.start()
+    thread.join()
+    assert seen == [before, []]

@@ -21,10 +21,7 @@ labeler, episodes of different layouts, an error to report) goes episode by epis
 
 from __future__ import annotations
 
-import contextlib
 import os
-import signal
-import threading
 import uuid
 from collections import deque
 from collections.abc import Iterator, Sequence
@@ -37,6 +34,7 @@ from typing import Any, TypeVar, overload
 import numpy as np
 
 from skip_cli._core import KEYWORDS
+from skip_cli._interrupt import sigint_deferred
 from skip_cli.exceptions import DataError, ParameterError, SkipError
 from skip_cli.sources.base import (
     EpisodeSignals,
@@ -594,31 +592,6 @@ class Results:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-@contextlib.contextmanager
-def sigint_deferred() -> Iterator[list[int]]:
-    """Start processes inside: no Ctrl-C leaves one half-started, and none reaches them.
-
-    While the block runs, SIGINT is blocked in this thread, so the processes and threads it
-    starts inherit the block and a Ctrl-C on the terminal (sent to the whole process group)
-    reaches this process alone, which stops them; their own KeyboardInterrupt tracebacks
-    would bury the command's one line. A SIGINT this process takes meanwhile is recorded
-    in the list yielded, not raised: the caller cleans up and raises KeyboardInterrupt."""
-    taken: list[int] = []
-    previous: Any = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGINT, lambda signum, _frame: taken.append(signum))
-    mask = None
-    if hasattr(signal, "pthread_sigmask"):
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield taken
-    finally:
-        if mask is not None:
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a held SIGINT is taken here
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
 
 
 def run(

@@ -23,6 +23,7 @@ from collections import deque
 from collections.abc import Generator, Iterator, Sequence
 from typing import Any
 
+from skip_cli._interrupt import sigint_deferred
 from skip_cli.annotate_job import (
     EpisodeResult,
     Job,
@@ -30,7 +31,6 @@ from skip_cli.annotate_job import (
     Task,
     WorkerError,
     batch_size,
-    sigint_deferred,
 )
 from skip_cli.annotate_job import annotate_tasks as _annotate_tasks
 from skip_cli.exceptions import ParameterError, SkipError
@@ -92,10 +92,11 @@ def parse_local(scheduler: str) -> int | None:
 
 @contextlib.contextmanager
 def _stderr_of_children_to_null() -> Iterator[None]:
-    """Processes started inside write their standard error to /dev/null. A Ctrl-C on the
-    terminal reaches the local cluster's worker processes too, and Dask lets each print its
-    KeyboardInterrupt traceback, which buried the command's one line; their errors reach
-    the client through their futures, not through standard error."""
+    """Processes started inside write their standard error to /dev/null, for as long as
+    they run. A Ctrl-C on the terminal reaches the local cluster's worker processes too, and
+    Dask lets each print its KeyboardInterrupt traceback, which buried the command's one
+    line; their errors reach the client through their futures, and a worker that dies is a
+    one-line error of the command, not a message of its own."""
     try:
         sys.stderr.flush()
         saved = os.dup(2)
@@ -185,34 +186,39 @@ def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
     # Untyped: dask.distributed ships no complete annotations.
     dask: Any = distributed
     cluster = None
-    # A Ctrl-C while the cluster starts is taken once it has started, so that it is closed
-    # (interrupted half-way, Dask's exit hook fails on it with a traceback).
-    with sigint_deferred() as interrupted:
-        try:
-            if n is not None:
-                with _stderr_of_children_to_null():
-                    cluster = dask.LocalCluster(
-                        n_workers=n,
-                        threads_per_worker=1,
-                        processes=True,
-                        dashboard_address=None,
-                        silence_logs=logging.CRITICAL,
-                        env={"RAYON_NUM_THREADS": "1"},
-                    )
-                client = dask.Client(cluster)
-            else:
-                client = dask.Client(scheduler)
-        except Exception as e:
-            if cluster is not None:
-                cluster.close()
-            if interrupted:  # the workers took the Ctrl-C too, and failed to start
-                raise KeyboardInterrupt from None
-            what = "cannot start a local cluster" if n is not None else "cannot connect"
-            detail = (str(e).strip().splitlines() or [type(e).__name__])[0]
-            raise ClusterError(f"--scheduler {scheduler}: {what}: {detail}") from None
+    interrupted: list[int] = []
     try:
-        if interrupted:
-            raise KeyboardInterrupt
+        if n is not None:
+            # A Ctrl-C while the local cluster starts is taken once it has started, so that
+            # it is closed (stopped half-way, Dask's exit hook fails on it with a traceback).
+            # A connect to a remote scheduler stays interruptible.
+            with sigint_deferred() as interrupted, _stderr_of_children_to_null():
+                cluster = dask.LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.CRITICAL,
+                    env={"RAYON_NUM_THREADS": "1"},
+                )
+            if interrupted:
+                raise KeyboardInterrupt
+            client = dask.Client(cluster)
+        else:
+            client = dask.Client(scheduler)
+    except Exception as e:
+        if cluster is not None:
+            cluster.close()
+        if interrupted:  # the workers took the Ctrl-C too, and failed to start
+            raise KeyboardInterrupt from None
+        what = "cannot start a local cluster" if n is not None else "cannot connect"
+        detail = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise ClusterError(f"--scheduler {scheduler}: {what}: {detail}") from None
+    except KeyboardInterrupt:
+        if cluster is not None:
+            cluster.close()
+        raise
+    try:
         return ClusterResults(client, cluster, job, tasks)
     except BaseException:
         client.close()

@@ -827,15 +827,25 @@ class LabelsWriter:
             self.checkpoint(force=True)
         _test_kill("before-rename")
         check_output(self.out, overwrite=self.overwrite)
+        from skip_cli._interrupt import InterruptedAfterWriting, sigint_deferred
+
         aside = None
-        if self.out.exists() or self.out.is_symlink():
-            # os.replace cannot replace a non-empty folder: move the old store aside first.
-            aside = self.out.with_name(f"{self.out.name}.old-{uuid.uuid4().hex[:8]}")
-            os.replace(self.out, aside)
-        os.replace(self.partial, self.out)
-        (self.out / MANIFEST).unlink(missing_ok=True)
+        # The renames are not stopped half-way: a Ctrl-C meanwhile is taken after them.
+        with sigint_deferred() as interrupted:
+            if self.out.exists() or self.out.is_symlink():
+                # os.replace cannot replace a non-empty folder: move the old store aside.
+                aside = self.out.with_name(f"{self.out.name}.old-{uuid.uuid4().hex[:8]}")
+                os.replace(self.out, aside)
+            os.replace(self.partial, self.out)
+            (self.out / MANIFEST).unlink(missing_ok=True)
+        leftover = None if aside is None else str(aside)
+        if interrupted:
+            raise InterruptedAfterWriting(leftover)
         if aside is not None:
-            _remove(aside)
+            try:
+                _remove(aside)
+            except KeyboardInterrupt:
+                raise InterruptedAfterWriting(leftover) from None
         return self.out
 
     def _columns(self) -> list[_Column]:

@@ -174,10 +174,15 @@ def annotate(
         fail(COMMAND, str(e))
     except OSError as e:
         fail(COMMAND, f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        from skip_cli._interrupt import InterruptedAfterWriting
         from skip_cli.labels import partial_path, read_manifest
 
-        if read_manifest(opts.out) is None:
+        if isinstance(e, InterruptedAfterWriting):
+            left = f"{opts.out} was written in full"
+            if e.leftover is not None:
+                left += f"; the store it replaced may be left in {e.leftover}"
+        elif read_manifest(opts.out) is None:
             # Interrupted before the first checkpoint: nothing in it could be resumed.
             shutil.rmtree(partial_path(opts.out), ignore_errors=True)
             left = "nothing was written"
