@@ -159,12 +159,20 @@ fn sin_pi(num: u128, den: u128) -> f64 {
     (PI * (num % (2 * den)) as f64 / den as f64).sin()
 }
 
+/// Values per matrix of [`energies_unfolded`]: its basis table and its blocks of samples
+/// hold about this many values each.
+pub const UNFOLDED_BUDGET: usize = 1 << 20;
+
 /// High-band and total energy of every window, for any W, in memory that does not grow
 /// with W. The window of t holds at most T distinct samples: clamping repeats `v[0] = 0`
 /// (adding nothing) at the front and `v[T-1]` at the back, so `c_k(t)` is a sum over the
 /// samples `v[j]`, `0 < j < T-1`, inside the window, plus `v[T-1]` times the sum of the
 /// basis over the back block, `sum_{n=p}^{W-1} cos((2n+1) pi k / 2W) =
-/// -sin(pi k p / W) / (2 sin(pi k / 2W))` (as `sin(pi k) = 0`). Time O(W T min(T, W) d).
+/// -sin(pi k p / W) / (2 sin(pi k / 2W))` (as `sin(pi k) = 0`). The sums over the samples
+/// are matrix products: per block of frames, the samples each frame's window holds, by n
+/// (a b x L matrix), times the basis at those n for a block of k (L x kb), the basis taken
+/// only at the at most 2T - 3 n that any window gives a middle sample. Time
+/// O(T min(T, W) W d).
 pub fn energies_unfolded(
     w: usize,
     vel: &[f64],
@@ -172,6 +180,21 @@ pub fn energies_unfolded(
     high: &mut [f64],
     total: &mut [f64],
     s: &mut Scratch,
+) {
+    energies_unfolded_in(w, vel, t_len, high, total, s, UNFOLDED_BUDGET);
+}
+
+/// [`energies_unfolded`] with matrices of about `budget` values (tests take small ones, to
+/// run many blocks).
+#[doc(hidden)]
+pub fn energies_unfolded_in(
+    w: usize,
+    vel: &[f64],
+    t_len: usize,
+    high: &mut [f64],
+    total: &mut [f64],
+    s: &mut Scratch,
+    budget: usize,
 ) {
     high.fill(0.0);
     total.fill(0.0);
@@ -197,43 +220,77 @@ pub fn energies_unfolded(
             *e += sum;
         }
     }
-    // One k at a time: the basis at the n the middle samples take, d = j - t + (T - 1).
-    let table = &mut s.sum;
-    table.clear();
-    table.resize(2 * t_len - 1, 0.0);
+    let ks: Vec<usize> = (first_high(w)..w).collect();
+    // The n at which some window holds a middle sample j = n + t - front, 0 < j < T-1.
+    let middle = last >= 2;
+    let n_min = (front + 1).saturating_sub(last);
+    let n_max = (front + last - 1).min(w - 1);
+    let rows = if middle { n_max + 1 - n_min } else { 0 };
+    let kb = (budget / rows.max(1)).clamp(1, ks.len());
+    let span = rows.min(t_len + 64).max(1);
+    let block = (budget / span).clamp(16, GENERAL_BLOCK);
+    let mut table = DMatrix::<f64>::zeros(rows, kb);
     let back = &mut s.diff;
-    back.clear();
-    back.resize(t_len, 0.0);
+    let samples = &mut s.pad;
+    let coefficients = &mut s.acc;
     let (w2, w1) = (2 * w as u128, w as u128);
-    for k in first_high(w)..w {
-        let a = alpha(k, w);
-        let kk = k as u128;
-        for (d, b) in table.iter_mut().enumerate() {
-            *b = match (d + front).checked_sub(last) {
-                Some(n) if n < w => a * cos_pi((2 * n as u128 + 1) * kk, w2),
-                _ => 0.0,
-            };
-        }
-        let half = 2.0 * sin_pi(kk, w2);
-        for (t, b) in back.iter_mut().enumerate() {
-            *b = if p(t) < w {
-                -a * sin_pi(kk * p(t) as u128, w1) / half
-            } else {
-                0.0
-            };
+    for group in ks.chunks(kb) {
+        let cols = group.len();
+        back.clear();
+        back.resize(t_len * cols, 0.0);
+        for (c, &k) in group.iter().enumerate() {
+            let (a, kk) = (alpha(k, w), k as u128);
+            for r in 0..rows {
+                table[(r, c)] = a * cos_pi((2 * (n_min + r) as u128 + 1) * kk, w2);
+            }
+            let half = 2.0 * sin_pi(kk, w2);
+            for (t, b) in back[c * t_len..(c + 1) * t_len].iter_mut().enumerate() {
+                if p(t) < w {
+                    *b = -a * sin_pi(kk * p(t) as u128, w1) / half;
+                }
+            }
         }
         for col in vel.chunks_exact(t_len) {
             let end = col[last];
-            for (t, h) in high.iter_mut().enumerate() {
-                let mut c = end * back[t];
-                let (j0, j1) = (lo(t), hi(t));
-                if j0 <= j1 {
-                    let taps = &table[j0 + last - t..=j1 + last - t];
-                    for (&x, &b) in col[j0..=j1].iter().zip(taps) {
-                        c += x * b;
+            let mut t0 = 0;
+            while t0 < t_len {
+                let b = (t_len - t0).min(block);
+                coefficients.clear();
+                coefficients.resize(b * cols, 0.0);
+                for (c, out) in coefficients.chunks_exact_mut(b).enumerate() {
+                    let from = &back[c * t_len + t0..c * t_len + t0 + b];
+                    for (o, &x) in out.iter_mut().zip(from) {
+                        *o = end * x;
                     }
                 }
-                *h += c * c;
+                // The n of this block's windows' middle samples: n_lo..=n_hi.
+                let n_lo = (front + 1).saturating_sub(t0 + b - 1).max(n_min);
+                let n_hi = (front + last - 1).saturating_sub(t0).min(n_max);
+                if middle && n_lo <= n_hi {
+                    let len = n_hi + 1 - n_lo;
+                    samples.clear();
+                    samples.resize(b * len, 0.0);
+                    for (m, y) in samples.chunks_exact_mut(b).enumerate() {
+                        // Row t holds v[j], j = n_lo + m + t0 + t - front, where 0 < j < T-1.
+                        let j0 = (n_lo + m + t0) as isize - front as isize;
+                        for (t, v) in y.iter_mut().enumerate() {
+                            let j = j0 + t as isize;
+                            if j >= 1 && j < last as isize {
+                                *v = col[j as usize];
+                            }
+                        }
+                    }
+                    let y = DMatrixView::from_slice(&samples[..b * len], b, len);
+                    let basis = table.view((n_lo - n_min, 0), (len, cols));
+                    DMatrixViewMut::from_slice(&mut coefficients[..b * cols], b, cols)
+                        .gemm(1.0, &y, &basis, 1.0);
+                }
+                for c in coefficients.chunks_exact(b) {
+                    for (h, &x) in high[t0..t0 + b].iter_mut().zip(c) {
+                        *h += x * x;
+                    }
+                }
+                t0 += b;
             }
         }
     }

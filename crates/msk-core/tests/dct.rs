@@ -159,6 +159,41 @@ fn unfolded_path_matches_naive() {
     }
 }
 
+/// The unfolded path's matrix products in many blocks of frames and of k (a budget of a few
+/// values per matrix) give the energies of one block each.
+#[test]
+fn unfolded_path_in_small_blocks_matches_one_block() {
+    use msk_core::dct::{energies_unfolded_in, Scratch};
+    let mut rng = Rng::new(11);
+    let mut s = Scratch::default();
+    for (t, d, w) in [
+        (1, 1, 6),
+        (2, 2, 5),
+        (3, 1, 9),
+        (50, 2, 16),
+        (200, 3, 61),
+        (90, 2, 300),
+    ] {
+        let cols = rng.walk(t, d);
+        let run = |budget: usize, s: &mut Scratch| {
+            let (mut high, mut total) = (vec![0.0; t], vec![0.0; t]);
+            energies_unfolded_in(w, &cols, t, &mut high, &mut total, s, budget);
+            (high, total)
+        };
+        let (want_high, want_total) = run(usize::MAX / 4, &mut s);
+        for budget in [1, 40, 700] {
+            let (high, total) = run(budget, &mut s);
+            assert_eq!(total, want_total);
+            for (i, (g, n)) in high.iter().zip(&want_high).enumerate() {
+                assert!(
+                    (g - n).abs() <= 1e-12 * (1.0 + n.abs()),
+                    "T = {t}, W = {w}, budget {budget}, t = {i}: {g} != {n}"
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn fast_ratio_matches_naive_when_episode_is_shorter_than_window() {
     let mut rng = Rng::new(4);
