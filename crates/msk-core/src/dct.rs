@@ -143,6 +143,11 @@ impl HighBasis {
     pub fn window(&self) -> usize {
         self.w
     }
+
+    /// Values the tables hold.
+    pub fn values(&self) -> usize {
+        self.taps.len() + self.middle.len() + self.even.len() + self.odd.len()
+    }
 }
 
 /// The longest window whose folded basis is tabulated: (W/2)^2 values, 32 MiB here. Longer

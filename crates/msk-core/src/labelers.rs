@@ -235,23 +235,24 @@ impl Workspace {
 const KEEP_VALUES: usize = 1 << 19;
 
 impl Workspace {
-    /// Values the buffers hold room for.
+    /// Values the basis and the buffers hold room for.
     fn capacity(&self) -> usize {
         let s = &self.scratch;
-        [
-            &s.pad,
-            &s.sum,
-            &s.diff,
-            &s.acc,
-            &s.sq,
-            &s.col,
-            &self.vel,
-            &self.buf,
-            &self.speed,
-        ]
-        .iter()
-        .map(|v| v.capacity())
-        .sum()
+        self.basis.values()
+            + [
+                &s.pad,
+                &s.sum,
+                &s.diff,
+                &s.acc,
+                &s.sq,
+                &s.col,
+                &self.vel,
+                &self.buf,
+                &self.speed,
+            ]
+            .iter()
+            .map(|v| v.capacity())
+            .sum::<usize>()
     }
 }
 
