@@ -9,8 +9,8 @@ window by ``skip_cli.high_ratio`` and by ``numpy_msk.high_ratio`` (the high half
 window's DCT-II by one matrix product, which NumPy hands to BLAS, and the total energy by
 Parseval). Both are checked to agree before timing. Each figure is the best of ``--repeat``
 timings. The core folds the basis on its symmetry (half the multiply-adds of the NumPy
-product); from W = 20 on (but W = 32, which has a register-blocked loop of its own) it
-runs the folded products through ``matrixmultiply``, below that a loop along time.
+product); from W = 20 on it runs the folded products through ``matrixmultiply``, below
+that a loop along time.
 """
 
 from __future__ import annotations

@@ -225,52 +225,56 @@ pub fn energies_unfolded_in(
             *e += sum;
         }
     }
-    let ks: Vec<usize> = (first_high(w)..w).collect();
+    let first = first_high(w);
+    let nk = w - first;
     // The n at which some window holds a middle sample j = n + t - front, 0 < j < T-1.
     let middle = last >= 2;
     let n_min = (front + 1).saturating_sub(last);
     let n_max = (front + last - 1).min(w - 1);
     let rows = if middle { n_max + 1 - n_min } else { 0 };
-    let kb = (budget / rows.max(1)).clamp(1, ks.len());
+    let kb = (budget / rows.max(1)).clamp(1, nk);
     let span = rows.min(t_len + 64).max(1);
-    let block = (budget / span).clamp(16, GENERAL_BLOCK);
+    let block = (budget / span.max(kb)).clamp(16, GENERAL_BLOCK);
     let mut table = DMatrix::<f64>::zeros(rows, kb);
     let back = &mut s.diff;
     let samples = &mut s.pad;
     let coefficients = &mut s.acc;
     let (w2, w1) = (2 * w as u128, w as u128);
-    for group in ks.chunks(kb) {
+    let mut k0 = first;
+    while k0 < w {
+        let group = k0..(k0 + kb).min(w);
         let cols = group.len();
-        back.clear();
-        back.resize(t_len * cols, 0.0);
-        for (c, &k) in group.iter().enumerate() {
+        for (c, k) in group.clone().enumerate() {
             let (a, kk) = (alpha(k, w), k as u128);
             for r in 0..rows {
                 table[(r, c)] = a * cos_pi((2 * (n_min + r) as u128 + 1) * kk, w2);
             }
-            let half = 2.0 * sin_pi(kk, w2);
-            for (t, b) in back[c * t_len..(c + 1) * t_len].iter_mut().enumerate() {
-                if p(t) < w {
-                    *b = -a * sin_pi(kk * p(t) as u128, w1) / half;
-                }
-            }
         }
-        for col in vel.chunks_exact(t_len) {
-            let end = col[last];
-            let mut t0 = 0;
-            while t0 < t_len {
-                let b = (t_len - t0).min(block);
-                coefficients.clear();
-                coefficients.resize(b * cols, 0.0);
-                for (c, out) in coefficients.chunks_exact_mut(b).enumerate() {
-                    let from = &back[c * t_len + t0..c * t_len + t0 + b];
-                    for (o, &x) in out.iter_mut().zip(from) {
-                        *o = end * x;
+        let mut t0 = 0;
+        while t0 < t_len {
+            let b = (t_len - t0).min(block);
+            // The back block's sum of the basis, per k of the group and frame of the block.
+            back.clear();
+            back.resize(b * cols, 0.0);
+            for (k, out) in group.clone().zip(back.chunks_exact_mut(b)) {
+                let (a, kk) = (alpha(k, w), k as u128);
+                let half = 2.0 * sin_pi(kk, w2);
+                for (t, x) in (t0..t0 + b).zip(out.iter_mut()) {
+                    if p(t) < w {
+                        *x = -a * sin_pi(kk * p(t) as u128, w1) / half;
                     }
                 }
-                // The n of this block's windows' middle samples: n_lo..=n_hi.
-                let n_lo = (front + 1).saturating_sub(t0 + b - 1).max(n_min);
-                let n_hi = (front + last - 1).saturating_sub(t0).min(n_max);
+            }
+            // The n of this block's windows' middle samples: n_lo..=n_hi.
+            let n_lo = (front + 1).saturating_sub(t0 + b - 1).max(n_min);
+            let n_hi = (front + last - 1).saturating_sub(t0).min(n_max);
+            for col in vel.chunks_exact(t_len) {
+                let end = col[last];
+                coefficients.clear();
+                coefficients.resize(b * cols, 0.0);
+                for (o, &x) in coefficients.iter_mut().zip(back.iter()) {
+                    *o = end * x;
+                }
                 if middle && n_lo <= n_hi {
                     let len = n_hi + 1 - n_lo;
                     samples.clear();
@@ -295,9 +299,10 @@ pub fn energies_unfolded_in(
                         *h += x * x;
                     }
                 }
-                t0 += b;
             }
+            t0 += b;
         }
+        k0 = group.end;
     }
 }
 
@@ -400,14 +405,15 @@ fn add_high_energy_block<M: MulAdd>(
     }
 }
 
-/// The shortest window, other than 8, 16 and 32, whose energies are found by matrix
+/// The shortest window whose energies are found by matrix
 /// products (`matrixmultiply`'s kernels, through nalgebra): shorter ones take the FIR loop.
 pub const GEMM_MIN_WINDOW: usize = 20;
 
 /// True where the tabulated windows take [`add_high_energy_gemm`]: from
-/// [`GEMM_MIN_WINDOW`] on, but for the register-blocked 32.
+/// [`GEMM_MIN_WINDOW`] on (a register-blocked loop at W = 32 spilled its 16 coefficient
+/// rows and ran 3x slower than the products).
 fn uses_gemm(w: usize) -> bool {
-    w >= GEMM_MIN_WINDOW && w != 32
+    w >= GEMM_MIN_WINDOW
 }
 
 /// Frames per block of the matrix-product kernel: at most about 2^20 values per matrix.
@@ -580,7 +586,6 @@ fn add_high_energy_columns<M: MulAdd>(
     match hb.w {
         8 => fixed!(4),
         16 => fixed!(8),
-        32 => fixed!(16),
         _ => {
             for col in vel.chunks_exact(t_len) {
                 pad_clamped(col, hb.w, &mut s.pad);
