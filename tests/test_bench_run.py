@@ -62,6 +62,13 @@ class Counter:
         return self.inner(*args, **kwargs)
 
 
+def copy_files(src: Path, out: Path, *names: str) -> None:
+    """A run folder ``out`` holding these files of the run folder ``src``."""
+    out.mkdir(exist_ok=True)
+    for name in names:
+        (out / name).write_text((src / name).read_text())
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[str, Any]]]:
     out = tmp_path_factory.mktemp("bench") / "out"
@@ -125,9 +132,7 @@ def test_resume_computes_only_the_missing_rows(
 ) -> None:
     src, rows = tiny_run
     out = tmp_path / "out"
-    out.mkdir()
-    for name in ("run.json", "seeds.json"):
-        (out / name).write_text((src / name).read_text())
+    copy_files(src, out, "run.json", "seeds.json")
     # Two rows already there, marked so that a recomputed row would show.
     kept = [{**r, "marker": "kept"} for r in rows if r["method"] in ("skip", "keyframes")]
     (out / "results.json").write_text(json.dumps(kept))
@@ -157,7 +162,7 @@ def test_an_interrupted_run_resumes(
     import shutil
 
     shutil.copytree(src / "work", work)
-    (out / "run.json").write_text((src / "run.json").read_text())
+    copy_files(src, out, "run.json")
     rollouts = Counter(monkeypatch, "rollout_row", fail_at=2)
     with pytest.raises(KeyboardInterrupt):
         run_bench(TINY, out)
@@ -179,8 +184,7 @@ def test_a_run_with_another_configuration_is_refused(
 ) -> None:
     src, _ = tiny_run
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "run.json").write_text((src / "run.json").read_text())
+    copy_files(src, out, "run.json")
     result = CliRunner().invoke(
         main,
         ["run", "--demos", "4", "--seeds", "1", "--episodes", "3", "--out", str(out)],
@@ -237,9 +241,7 @@ def test_the_report_leaves_out_seeds_past_the_configured_count(
     """A run resumed with fewer --seeds reports only those, in both tables."""
     src, rows = tiny_run
     out = tmp_path / "out"
-    out.mkdir()
-    for name in ("run.json", "results.json"):
-        (out / name).write_text((src / name).read_text())
+    copy_files(src, out, "run.json", "results.json")
     seeds = json.loads((src / "seeds.json").read_text())
     (first,) = seeds.values()
     seeds["pick-place-v3/1"] = {**first, "seed": 1, "step_limit": 987654}

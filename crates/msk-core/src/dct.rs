@@ -355,6 +355,18 @@ fn add_high_energy<M: MulAdd>(
     }
 }
 
+/// The folded pair at `n` of every frame's window (as many frames as `sum` is long):
+/// `sum[t] = pad[t + n] + pad[t + W-1-n]`, `diff[t] = pad[t + n] - pad[t + W-1-n]`.
+#[inline(always)]
+fn fold_pair(pad: &[f64], w: usize, n: usize, sum: &mut [f64], diff: &mut [f64]) {
+    let lo = &pad[n..n + sum.len()];
+    let hi = &pad[w - 1 - n..w - 1 - n + sum.len()];
+    for ((s, d), (&a, &b)) in sum.iter_mut().zip(diff.iter_mut()).zip(lo.iter().zip(hi)) {
+        *s = a + b;
+        *d = a - b;
+    }
+}
+
 /// [`add_high_energy`] of one block: `pad` holds the block's frames and the W - 1 after.
 #[inline(always)]
 fn add_high_energy_block<M: MulAdd>(
@@ -374,12 +386,7 @@ fn add_high_energy_block<M: MulAdd>(
     sum.resize(t_len, 0.0);
     diff.resize(t_len, 0.0);
     for n in 0..fold {
-        let lo = &pad[n..n + t_len];
-        let hi = &pad[w - 1 - n..w - 1 - n + t_len];
-        for ((s, d), (&a, &b)) in sum.iter_mut().zip(diff.iter_mut()).zip(lo.iter().zip(hi)) {
-            *s = a + b;
-            *d = a - b;
-        }
+        fold_pair(pad, w, n, sum, diff);
         for (j, (&k, row)) in hb.ks.iter().zip(acc.chunks_exact_mut(t_len)).enumerate() {
             let tap = hb.taps[j * fold + n];
             let src = if k % 2 == 0 { &sum[..] } else { &diff[..] };
@@ -444,14 +451,8 @@ fn add_high_energy_gemm<M: MulAdd>(
         diff.resize(b * fold, 0.0);
         acc.resize(b * (n_even + n_odd), 0.0);
         for n in 0..fold {
-            let lo = &pad[t0 + n..t0 + n + b];
-            let hi = &pad[t0 + w - 1 - n..t0 + w - 1 - n + b];
-            let s = &mut sum[n * b..(n + 1) * b];
-            let d = &mut diff[n * b..(n + 1) * b];
-            for ((s, d), (&a, &c)) in s.iter_mut().zip(d.iter_mut()).zip(lo.iter().zip(hi)) {
-                *s = a + c;
-                *d = a - c;
-            }
+            let (s, d) = (&mut sum[n * b..(n + 1) * b], &mut diff[n * b..(n + 1) * b]);
+            fold_pair(&pad[t0..], w, n, s, d);
         }
         if rows > fold {
             sum[fold * b..(fold + 1) * b].copy_from_slice(&pad[t0 + fold..t0 + fold + b]);
