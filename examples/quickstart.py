@@ -28,7 +28,7 @@ def main() -> None:
     t = len(labels)
     skip = ~labels.key
     print(f"frames {t}, key frames {int(labels.key.sum())} ({labels.key.mean():.0%})")
-    print(f"threshold tau = {labels.threshold:.4f}")
+    print(f"threshold tau = {labels.threshold:.3g}")
     for start, end in labels.segments:
         print(f"  key segment [{start:3d}, {end:3d}]  ({end - start + 1} frames)")
     jump = labels.t_star[skip] - np.arange(t)[skip]

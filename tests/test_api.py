@@ -334,3 +334,25 @@ def test_label_invariants(
     np.testing.assert_array_equal(mask, k <= t - 1)
     np.testing.assert_array_equal(targets[mask], a[k[mask]])
     assert not targets[~mask].any()
+
+
+def test_the_quickstart_example_keys_the_grasp_and_the_place(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """examples/quickstart.py does what its docstring says: the key segments cover the
+    jittery alignment and grasp and the place, and free space skips."""
+    import runpy
+
+    from tests.conftest import REPO
+
+    example = runpy.run_path(str(REPO / "examples" / "quickstart.py"))
+    actions, positions, gripper = example["episode"]()
+    labels = skip_cli.annotate(actions, positions, gripper, window=16, q=0.75)
+    s = np.linspace(0.0, 1.0, len(actions))
+    align = np.flatnonzero((s > 0.45) & (s < 0.55))
+    opens = int(np.flatnonzero(np.diff(gripper) < 0)[0]) + 1
+    assert labels.key[align].all() and labels.key[opens - 3 : opens + 4].all()
+    assert 0.1 < labels.key.mean() < 0.5
+    example["main"]()
+    out = capsys.readouterr().out
+    assert f"key frames {int(labels.key.sum())}" in out and "key segment" in out
