@@ -301,6 +301,10 @@ def test_loss_falls_and_the_policy_predicts_chunks_in_action_units(
     )
     with pytest.raises(ValueError, match="5 values"):
         policy.predict(state[10, :3])
+    bad = state[10].copy()
+    bad[1] = np.nan
+    with pytest.raises(skip_cli.DataError, match="observation holds a non-finite value"):
+        policy.predict(bad)
 
 
 def test_same_seed_gives_bitwise_equal_losses(fx: dict[str, Path], tmp_path: Path) -> None:

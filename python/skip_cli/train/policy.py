@@ -226,6 +226,8 @@ class Policy:
                 f"the policy takes observations of {self.obs_dim} values "
                 f"({', '.join(self.obs_keys) or 'obs'}), got shape {tuple(x.shape)}"
             )
+        if not np.isfinite(batch).all():  # it would come back as a chunk of NaN
+            raise DataError("the observation holds a non-finite value (NaN or Inf)")
         if self._layers is None:
             out = self.predict_tensor(torch.from_numpy(batch)).cpu().numpy()
         else:
