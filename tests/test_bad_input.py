@@ -185,6 +185,27 @@ def test_corrupt_chunk_in_a_zarr_store(codec: str, tmp_path: Path) -> None:
     assert "episode_0" not in line
 
 
+@pytest.mark.parametrize("damage", ["actions-metadata", "ends-chunk"])
+def test_damaged_zarr_metadata_or_episode_ends(
+    damage: str, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """Metadata that does not parse, or an episode_ends chunk that does not decode, is one
+    line naming the key (both were zarr's tracebacks)."""
+    import shutil
+
+    src = tmp_path / "s.zarr"
+    shutil.copytree(fx["pusht_v2"], src)
+    if damage == "actions-metadata":
+        meta = src / "data" / "action" / ".zarray"
+        meta.write_text(meta.read_text()[:10])
+        names: tuple[str, ...] = ("key data/action", "cannot read its metadata")
+    else:
+        chunk = src / "meta" / "episode_ends" / "0"
+        chunk.write_bytes(chunk.read_bytes()[:3])
+        names = ("key meta/episode_ends", "cannot read")
+    refused(src, out=tmp_path / "o.zarr", names=("s.zarr", *names))
+
+
 @pytest.mark.parametrize(
     ("args", "names"),
     [

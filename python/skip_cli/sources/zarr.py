@@ -209,7 +209,13 @@ class ZarrSource(Source):
         if not isinstance(ends_node, zarr.Array):
             self.close()
             raise SourceError("is a group, not an array", file=self.path, key=ENDS_KEY)
-        ends = np.asarray(ends_node[...])
+        try:
+            ends = np.asarray(ends_node[...])
+        except Exception as e:  # a chunk that does not decode: zarr's and numcodecs' errors
+            self.close()
+            raise SourceError(
+                f"cannot read: {type(e).__name__}: {e}", file=self.path, key=ENDS_KEY
+            ) from None
         if ends.ndim != 1 or ends.dtype.kind not in "iu":
             self.close()
             raise SourceError(
@@ -230,6 +236,8 @@ class ZarrSource(Source):
         self._starts = np.concatenate([[0], ends[:-1]]).astype(np.int64)
         self._names = [f"episode_{i}" for i in range(len(ends))]
         self._arrays: dict[str, Any] = {}
+        self._groups: set[str] = set()
+        """Keys found to be groups, which :meth:`has` does not count as arrays."""
         self._blocks: dict[str, tuple[int, int, Array]] = {}
         self._direct: dict[str, _DirectRows | None] = {}
 
@@ -264,16 +272,31 @@ class ZarrSource(Source):
                 node = self._root[key.strip("/")]
             except KeyError:
                 node = None
+            except Exception as e:  # metadata that does not parse (zarr's own errors)
+                raise self._unreadable(e, episode, key) from None
             if node is not None and not isinstance(node, zarr.Array):
+                self._groups.add(key)
                 raise self.error("is a group, not an array", episode=episode, key=key)
             self._arrays[key] = node
         return self._arrays[key]
 
     def has(self, episode: int, key: str) -> bool:
+        """True where ``key`` is an array; a group is none, metadata that does not parse is
+        an error."""
         try:
             return self._array(key, episode) is not None
         except SourceError:
-            return False
+            if key in self._groups:
+                return False
+            raise
+
+    def _unreadable(self, e: Exception, episode: int | None, key: str | None) -> SourceError:
+        detail = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        return self.error(
+            f"cannot read its metadata: {type(e).__name__}: {detail}".rstrip(": "),
+            episode=episode,
+            key=key,
+        )
 
     def read_array(self, episode: int, key: str) -> Array | None:
         arr = self._array(key, episode)
@@ -495,11 +518,11 @@ class ZarrSource(Source):
     def keys(self, episode: int) -> list[str]:
         import zarr
 
-        return sorted(
-            name
-            for name, node in self._root.members(max_depth=None)
-            if isinstance(node, zarr.Array)
-        )
+        try:
+            members = self._root.members(max_depth=None)
+        except Exception as e:  # some array's metadata does not parse
+            raise self._unreadable(e, episode, None) from None
+        return sorted(name for name, node in members if isinstance(node, zarr.Array))
 
     def close(self) -> None:
         self._blocks = {}
