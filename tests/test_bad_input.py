@@ -14,7 +14,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 from fixtures.make_fixtures import make_bad, make_fixtures
 from skip_cli.commands.annotate import app
@@ -385,6 +385,32 @@ def test_existing_output_without_overwrite(fx: dict[str, Path], tmp_path: Path) 
     assert "\n" not in line and str(out) in line and "--overwrite" in line
     assert fingerprint(out) == before
     assert not Path(str(out) + ".partial").exists()
+
+
+def test_overwrite_replaces_only_a_labels_store(fx: dict[str, Path], tmp_path: Path) -> None:
+    """A folder of something else, a file, or a zarr store that is no labels store, given as
+    --out, is never removed, not even with --overwrite; a labels store is replaced."""
+    folder, file, dataset = tmp_path / "keep", tmp_path / "file.txt", tmp_path / "data.zarr"
+    folder.mkdir()
+    (folder / "precious").write_text("mine")
+    file.write_text("mine")
+    dataset.mkdir()
+    (dataset / "zarr.json").write_text('{"zarr_format": 3, "node_type": "group"}')
+
+    def run(out: Path) -> Result:
+        args = [str(fx["robomimic"]), "--out", str(out), "--workers", "1", "--overwrite"]
+        return CliRunner().invoke(app, args)
+
+    for out in (folder, file, dataset):
+        before = fingerprint(out)
+        result = run(out)
+        assert result.exit_code == 2, result.output
+        line = result.stderr.strip()
+        assert "\n" not in line and "is not a labels store" in line, line
+        assert fingerprint(out) == before
+    labels_out = tmp_path / "labels.zarr"
+    for _ in range(2):  # the second run replaces the first run's store
+        assert run(labels_out).exit_code == 0
 
 
 def test_output_inside_the_source_is_refused(fx: dict[str, Path], tmp_path: Path) -> None:

@@ -464,8 +464,15 @@ def test_existing_output_is_refused(fx: dict[str, Path], tmp_path: Path) -> None
     (out / "keep.txt").write_text("mine")
     refused("--labels", fx["rm_labels"], "--out", out, "--steps", 1, *TINY, names=("--overwrite",))
     assert (out / "keep.txt").read_text() == "mine"
-    ok("--labels", fx["rm_labels"], "--out", out, "--steps", 1, "--overwrite", *TINY)
-    assert not (out / "keep.txt").exists() and (out / "policy.pt").is_file()
+    # --overwrite replaces a policy folder, never a folder of something else.
+    refused("--labels", fx["rm_labels"], "--out", out, "--steps", 1, "--overwrite", *TINY,
+            names=("is not a policy folder",))  # fmt: skip
+    assert (out / "keep.txt").read_text() == "mine"
+    policy = tmp_path / "policy"
+    ok("--labels", fx["rm_labels"], "--out", policy, "--steps", 1, *TINY)
+    before = (policy / "policy.pt").stat().st_mtime_ns
+    ok("--labels", fx["rm_labels"], "--out", policy, "--steps", 1, "--overwrite", *TINY)
+    assert (policy / "policy.pt").stat().st_mtime_ns != before
 
 
 # -- the command ------------------------------------------------------------------------

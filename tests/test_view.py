@@ -579,6 +579,13 @@ def test_existing_output_needs_overwrite(robomimic_labels: Path, tmp_path: Path)
     assert out.read_text() == "keep me"
     ok("demo_0", "--labels", robomimic_labels, "--save", out, "--overwrite")
     assert set(recordings(out)) == {"demo_0"}
+    # A folder is no recording: --overwrite leaves it.
+    folder = tmp_path / "keep"
+    folder.mkdir()
+    (folder / "file.txt").write_text("mine")
+    refused("demo_0", "--labels", robomimic_labels, "--save", folder, "--overwrite",
+            says="is not a file (a recording)")  # fmt: skip
+    assert (folder / "file.txt").read_text() == "mine"
 
 
 def test_connect_to_nothing_is_one_line(robomimic_labels: Path) -> None:

@@ -31,7 +31,7 @@ import shutil
 import time
 import uuid
 from collections import deque
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -865,12 +865,33 @@ class LabelsWriter:
             _remove(self.partial)
 
 
+def is_labels_store(path: Path) -> bool:
+    """True for a labels store (a zarr group whose ``schema`` is this schema's) or an empty
+    folder: what ``skip-annotate --overwrite`` may replace."""
+    if not path.is_dir() or path.is_symlink():
+        return False
+    if not any(path.iterdir()):
+        return True
+    try:
+        meta = json.loads((path / "zarr.json").read_text())
+    except (OSError, ValueError):
+        return False
+    attrs = meta.get("attributes") if isinstance(meta, dict) else None
+    return isinstance(attrs, dict) and attrs.get("schema") == SCHEMA
+
+
 def check_output(
-    out: Path, *, overwrite: bool, inputs: Sequence[str | os.PathLike[str]] = ()
+    out: Path,
+    *,
+    overwrite: bool,
+    inputs: Sequence[str | os.PathLike[str]] = (),
+    replaces: tuple[str, Callable[[Path], bool]] | None = None,
 ) -> None:
     """Refuse an ``out`` that is one of the command's ``inputs``, lies inside one or holds
     one (inputs are never modified, not even with ``--overwrite``), and an existing ``out``
-    unless ``overwrite`` (SPEC section 6). ``inputs`` may be fsspec URLs."""
+    unless ``overwrite`` (SPEC section 6). ``inputs`` may be fsspec URLs. With ``replaces``
+    (what the command writes, and a test of it), ``--overwrite`` replaces only such an
+    output: a folder of something else is never removed."""
     from skip_cli.sources.remote import is_url, local_path
 
     dst = out.resolve()
@@ -888,6 +909,13 @@ def check_output(
             )
     if (out.exists() or out.is_symlink()) and not overwrite:
         raise OutputError(f"{out}: the output exists; pass --overwrite to replace it")
+    if replaces is not None and (out.exists() or out.is_symlink()):
+        what, test = replaces
+        if not test(out):
+            raise OutputError(
+                f"{out}: exists and is not {what}; --overwrite replaces only that "
+                "(remove it yourself if it should go)"
+            )
 
 
 # -- reading ---------------------------------------------------------------------------
@@ -1193,6 +1221,7 @@ __all__ = [
     "LabelsWriter",
     "OutputError",
     "check_output",
+    "is_labels_store",
     "missing_chunk",
     "open",
     "partial_path",

@@ -182,8 +182,8 @@ def annotate(
             left = f"{opts.out} was written in full"
             if e.leftover is not None:
                 left += f"; the store it replaced may be left in {e.leftover}"
-        elif read_manifest(opts.out) is None:
-            # Interrupted before the first checkpoint: nothing in it could be resumed.
+        elif int(((read_manifest(opts.out) or {}).get("done") or {}).get("episodes") or 0) == 0:
+            # Interrupted before an episode was made durable: nothing to resume.
             shutil.rmtree(partial_path(opts.out), ignore_errors=True)
             left = "nothing was written"
         else:
@@ -205,7 +205,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
 
     from skip_cli.annotate_job import External, Job, auto_workers, check_params, run
     from skip_cli.exceptions import ParameterError
-    from skip_cli.labels import LabelsWriter, check_output, utc_now
+    from skip_cli.labels import LabelsWriter, check_output, is_labels_store, utc_now
     from skip_cli.sources import KeySelection, open_source, source_sha256, source_size
 
     started = time.perf_counter()
@@ -229,7 +229,12 @@ def run_annotate(opts: Options) -> dict[str, Any]:
     selection = KeySelection.parse(opts.actions, opts.eef, opts.gripper, opts.dims)
     dims = None if selection.dims is None else str(selection.dims)
     inputs = [opts.source] if opts.external is None else [opts.source, opts.external]
-    check_output(opts.out, overwrite=opts.overwrite, inputs=inputs)
+    check_output(
+        opts.out,
+        overwrite=opts.overwrite,
+        inputs=inputs,
+        replaces=("a labels store", is_labels_store),
+    )
     ext = None if opts.external is None else External.from_path(opts.external)
 
     src = open_source(opts.source)

@@ -177,7 +177,12 @@ def check_usage(opts: Options) -> None:
         inputs: list[str | os.PathLike[str]] = [opts.labels]
         if opts.source is not None:
             inputs.append(opts.source)
-        check_output(opts.save, overwrite=opts.overwrite, inputs=inputs)
+        check_output(
+            opts.save,
+            overwrite=opts.overwrite,
+            inputs=inputs,
+            replaces=("a file (a recording)", lambda p: p.is_file()),
+        )
 
 
 def require_rerun() -> None:

@@ -204,6 +204,16 @@ class _Bar:
             self._progress.stop()
 
 
+def _is_policy_folder(path: Path) -> bool:
+    """A folder skip-train wrote (it holds ``policy.pt``), or an empty one."""
+    if not path.is_dir() or path.is_symlink():
+        return False
+    return (path / POLICY_FILE).is_file() or not any(path.iterdir())
+
+
+_REPLACES = ("a policy folder (one holding policy.pt)", _is_policy_folder)
+
+
 def _publish(
     partial: Path, out: Path, *, overwrite: bool, inputs: Sequence[str | os.PathLike[str]]
 ) -> None:
@@ -248,7 +258,7 @@ def train(
         given.append(labels.labels if isinstance(labels, Demonstrations) else labels.path)
     else:
         given.append(labels)
-    check_output(out_path, overwrite=overwrite, inputs=given)
+    check_output(out_path, overwrite=overwrite, inputs=given, replaces=_REPLACES)
     device = resolve_device(opts.device)
     if isinstance(labels, Demonstrations):
         demos = labels
