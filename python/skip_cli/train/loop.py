@@ -258,7 +258,7 @@ def train(
         given.append(labels.labels if isinstance(labels, Demonstrations) else labels.path)
     else:
         given.append(labels)
-    check_output(out_path, overwrite=overwrite, inputs=given, replaces=_REPLACES)
+    check_output(out_path, overwrite=overwrite, inputs=given)
     device = resolve_device(opts.device)
     if isinstance(labels, Demonstrations):
         demos = labels
@@ -266,7 +266,8 @@ def train(
         demos = read_demonstrations(labels, source, obs=opts.obs, strict=strict)
     read_path = str(demos.source.get("path") or "")
     inputs: list[str | os.PathLike[str]] = [demos.labels, *([read_path] if read_path else [])]
-    check_output(out_path, overwrite=overwrite, inputs=inputs)
+    # Once every input is known, so that an input given as the output is said as such.
+    check_output(out_path, overwrite=overwrite, inputs=inputs, replaces=_REPLACES)
     train_eps, val_eps = split_episodes(len(demos), opts.val_fraction, opts.seed)
     train_ds = SkipChunkDataset(
         demos, horizon=opts.horizon, dense=opts.dense, stride=opts.stride, episodes=train_eps
