@@ -282,7 +282,7 @@ def annotate_many(
         )
     eps = list(episodes)
     for i, ep in enumerate(eps):
-        if type(ep) is not tuple and not isinstance(ep, (tuple, list)):
+        if not isinstance(ep, (tuple, list)):
             raise DataError(
                 f"episode {i}: expected a tuple (actions, positions, gripper), "
                 f"got {type(ep).__name__}"

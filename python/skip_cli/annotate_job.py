@@ -35,7 +35,7 @@ import numpy as np
 
 from skip_cli._core import KEYWORDS
 from skip_cli._interrupt import sigint_deferred
-from skip_cli.exceptions import DataError, ParameterError, SkipError
+from skip_cli.exceptions import DataError, ParameterError, SkipError, first_line
 from skip_cli.sources.base import (
     EpisodeSignals,
     KeySelection,
@@ -126,9 +126,8 @@ class External:
             raise self._unreadable(e) from None
 
     def _unreadable(self, e: Exception, episode: str | None = None) -> SourceError:
-        detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         return SourceError(
-            f"cannot read the external masks: {detail}",
+            f"cannot read the external masks: {first_line(e)}",
             file=self.path,
             episode=episode,
             key="--external",

@@ -33,7 +33,7 @@ from skip_cli.annotate_job import (
     batch_size,
 )
 from skip_cli.annotate_job import annotate_tasks as _annotate_tasks
-from skip_cli.exceptions import ParameterError, SkipError
+from skip_cli.exceptions import ParameterError, SkipError, first_line
 
 LOCAL = "local:"
 """The prefix of ``--scheduler local:N``."""
@@ -212,8 +212,7 @@ def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
         if interrupted:  # the workers took the Ctrl-C too, and failed to start
             raise KeyboardInterrupt from None
         what = "cannot start a local cluster" if n is not None else "cannot connect"
-        detail = (str(e).strip().splitlines() or [type(e).__name__])[0]
-        raise ClusterError(f"--scheduler {scheduler}: {what}: {detail}") from None
+        raise ClusterError(f"--scheduler {scheduler}: {what}: {first_line(e)}") from None
     except KeyboardInterrupt:
         if cluster is not None:
             cluster.close()

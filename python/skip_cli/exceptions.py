@@ -6,4 +6,12 @@ Every one is a ``ValueError``; the Rust core's errors arrive as :class:`Paramete
 
 from skip_cli._msk import DataError, ParameterError, SkipError
 
-__all__ = ["DataError", "ParameterError", "SkipError"]
+
+def first_line(e: BaseException) -> str:
+    """The first line of ``e``'s message (a library's may run to many), or the name of its
+    type where it has none: the detail a one-line error quotes."""
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+__all__ = ["DataError", "ParameterError", "SkipError", "first_line"]

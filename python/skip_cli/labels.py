@@ -457,6 +457,11 @@ def read_manifest(out: str | os.PathLike[str]) -> dict[str, Any] | None:
     return value
 
 
+def kept_episodes(manifest: Mapping[str, Any] | None) -> int:
+    """Episodes a resume manifest records as durable (0 without a manifest)."""
+    return int(((manifest or {}).get("done") or {}).get("episodes") or 0)
+
+
 def missing_chunk(out: str | os.PathLike[str], manifest: Mapping[str, Any]) -> str | None:
     """What is wrong with the first chunk file the manifest records in ``<out>.partial``
     (gone, or another size than when it was made durable), or None where all are there."""
@@ -1222,6 +1227,7 @@ __all__ = [
     "OutputError",
     "check_output",
     "is_labels_store",
+    "kept_episodes",
     "missing_chunk",
     "open",
     "partial_path",

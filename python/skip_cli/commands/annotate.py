@@ -176,13 +176,13 @@ def annotate(
         fail(COMMAND, f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
     except KeyboardInterrupt as e:
         from skip_cli._interrupt import InterruptedAfterWriting
-        from skip_cli.labels import partial_path, read_manifest
+        from skip_cli.labels import kept_episodes, partial_path, read_manifest
 
         if isinstance(e, InterruptedAfterWriting):
             left = f"{opts.out} was written in full"
             if e.leftover is not None:
                 left += f"; the store it replaced may be left in {e.leftover}"
-        elif int(((read_manifest(opts.out) or {}).get("done") or {}).get("episodes") or 0) == 0:
+        elif kept_episodes(read_manifest(opts.out)) == 0:
             # Interrupted before an episode was made durable: nothing to resume.
             shutil.rmtree(partial_path(opts.out), ignore_errors=True)
             left = "nothing was written"
@@ -394,7 +394,13 @@ def external_identity(path: str) -> dict[str, Any]:
 def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]:
     """The manifest of the interrupted run in ``<out>.partial``, checked against this
     command line and source (SPEC section 6); else an :class:`OutputError`."""
-    from skip_cli.labels import OutputError, missing_chunk, partial_path, read_manifest
+    from skip_cli.labels import (
+        OutputError,
+        kept_episodes,
+        missing_chunk,
+        partial_path,
+        read_manifest,
+    )
 
     partial = partial_path(out)
     manifest = read_manifest(out)
@@ -409,7 +415,7 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
     recorded = manifest.get("source") or {}
     mine = run_id["source"]
     same = all(recorded.get(k) == mine[k] for k in ("path", "format", "size"))
-    kept = int((manifest.get("done") or {}).get("episodes") or 0)
+    kept = kept_episodes(manifest)
     if same and recorded.get("sha256") is None and kept:
         # Killed while the source was still being hashed: nothing shows it is unchanged.
         raise OutputError(

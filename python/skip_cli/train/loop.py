@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from skip_cli.exceptions import ParameterError
+from skip_cli.exceptions import ParameterError, first_line
 from skip_cli.labels import Labels, OutputError, check_output, partial_path, strict_json, utc_now
 from skip_cli.train.dataset import (
     Demonstrations,
@@ -137,10 +137,9 @@ def _memory_is_a_parameter(opts: TrainOptions, horizon: int) -> Iterator[None]:
         text = str(e)
         if not (isinstance(e, MemoryError) or "alloc" in text.lower() or "out of memory" in text):
             raise
-        first = text.strip().splitlines()[0] if text.strip() else type(e).__name__
         raise ParameterError(
             f"the model does not fit in memory (--hidden {opts.hidden}, --layers {opts.layers}, "
-            f"horizon {horizon}, --batch-size {opts.batch_size}): {first}"
+            f"horizon {horizon}, --batch-size {opts.batch_size}): {first_line(e)}"
         ) from None
 
 
