@@ -475,6 +475,34 @@ def test_existing_output_is_refused(fx: dict[str, Path], tmp_path: Path) -> None
     assert (policy / "policy.pt").stat().st_mtime_ns != before
 
 
+def test_an_interrupt_while_the_old_policy_goes_leaves_the_new_one(
+    fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--overwrite removes the replaced folder once the new one is in place: a Ctrl-C then
+    leaves the new policy complete, and the one line says so and where the old one is."""
+    policy = tmp_path / "policy"
+    ok("--labels", fx["rm_labels"], "--out", policy, "--steps", 1, *TINY)
+    old_config = (policy / "config.json").read_text()
+    remove = labels._remove
+
+    def interrupted_on_the_old_folder(path: Path) -> None:
+        if ".old-" in path.name:
+            raise KeyboardInterrupt
+        remove(path)
+
+    monkeypatch.setattr(labels, "_remove", interrupted_on_the_old_folder)
+    result = cli("--labels", fx["rm_labels"], "--out", policy, "--steps", 2, "--overwrite", *TINY)
+    assert result.exit_code == 130, result.output
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"skip-train: interrupted; {policy} was written in full; ")
+    (old,) = tmp_path.glob("policy.old-*")
+    assert str(old) in line
+    assert (old / "config.json").read_text() == old_config
+    assert json.loads((policy / "config.json").read_text())["steps"] == 2
+    skip_cli.train.load_policy(policy)
+    assert not (tmp_path / "policy.partial").exists()
+
+
 # -- the command ------------------------------------------------------------------------
 
 

@@ -137,6 +137,32 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
+def put_in_place(partial: Path, out: Path, *, then: Callable[[], object] | None = None) -> None:
+    """Rename the finished folder ``partial`` to ``out``, an old ``out`` moved aside first
+    (``os.replace`` cannot replace a non-empty folder) and removed after; ``then`` runs
+    right after the rename. The renames are not stopped half-way: a Ctrl-C meanwhile is
+    taken after them, as :class:`InterruptedAfterWriting` (``out`` is complete), and so is
+    one while the old folder is being removed."""
+    from skip_cli._interrupt import InterruptedAfterWriting, sigint_deferred
+
+    aside = None
+    with sigint_deferred() as interrupted:
+        if out.exists() or out.is_symlink():
+            aside = out.with_name(f"{out.name}.old-{uuid.uuid4().hex[:8]}")
+            os.replace(out, aside)
+        os.replace(partial, out)
+        if then is not None:
+            then()
+    leftover = None if aside is None else str(aside)
+    if interrupted:
+        raise InterruptedAfterWriting(leftover)
+    if aside is not None:
+        try:
+            _remove(aside)
+        except KeyboardInterrupt:
+            raise InterruptedAfterWriting(leftover) from None
+
+
 class _DirectChunks:
     """Writes whole chunks of a 1-D local zarr v3 array (codecs ``bytes`` then ``zstd``)
     as zarr itself does: the chunk padded with the fill value, encoded by the same numcodecs
@@ -832,25 +858,9 @@ class LabelsWriter:
             self.checkpoint(force=True)
         _test_kill("before-rename")
         check_output(self.out, overwrite=self.overwrite)
-        from skip_cli._interrupt import InterruptedAfterWriting, sigint_deferred
-
-        aside = None
-        # The renames are not stopped half-way: a Ctrl-C meanwhile is taken after them.
-        with sigint_deferred() as interrupted:
-            if self.out.exists() or self.out.is_symlink():
-                # os.replace cannot replace a non-empty folder: move the old store aside.
-                aside = self.out.with_name(f"{self.out.name}.old-{uuid.uuid4().hex[:8]}")
-                os.replace(self.out, aside)
-            os.replace(self.partial, self.out)
-            (self.out / MANIFEST).unlink(missing_ok=True)
-        leftover = None if aside is None else str(aside)
-        if interrupted:
-            raise InterruptedAfterWriting(leftover)
-        if aside is not None:
-            try:
-                _remove(aside)
-            except KeyboardInterrupt:
-                raise InterruptedAfterWriting(leftover) from None
+        put_in_place(
+            self.partial, self.out, then=lambda: (self.out / MANIFEST).unlink(missing_ok=True)
+        )
         return self.out
 
     def _columns(self) -> list[_Column]:

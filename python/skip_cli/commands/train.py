@@ -122,8 +122,16 @@ def train(
         fail(COMMAND, str(e))
     except OSError as e:
         fail(COMMAND, f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
-    except KeyboardInterrupt:
-        print(f"{COMMAND}: interrupted; nothing was written to {out}", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        from skip_cli._interrupt import InterruptedAfterWriting
+
+        if isinstance(e, InterruptedAfterWriting):
+            left = f"{out} was written in full"
+            if e.leftover is not None:
+                left += f"; the folder it replaced may be left in {e.leftover}"
+        else:
+            left = f"nothing was written to {out}"
+        print(f"{COMMAND}: interrupted; {left}", file=sys.stderr)
         raise typer.Exit(130) from None
     if json_:
         print(json.dumps(summary))

@@ -23,7 +23,6 @@ import math
 import os
 import shutil
 import time
-import uuid
 import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -35,7 +34,15 @@ import numpy as np
 import torch
 
 from skip_cli.exceptions import ParameterError, first_line
-from skip_cli.labels import Labels, OutputError, check_output, partial_path, strict_json, utc_now
+from skip_cli.labels import (
+    Labels,
+    OutputError,
+    check_output,
+    partial_path,
+    put_in_place,
+    strict_json,
+    utc_now,
+)
 from skip_cli.train.dataset import (
     Demonstrations,
     SkipChunkDataset,
@@ -216,19 +223,9 @@ _REPLACES = ("a policy folder (one holding policy.pt)", _is_policy_folder)
 def _publish(
     partial: Path, out: Path, *, overwrite: bool, inputs: Sequence[str | os.PathLike[str]]
 ) -> None:
-    """Rename the finished ``partial`` folder to ``out`` (moving an old one aside first)."""
+    """Rename the finished ``partial`` folder to ``out`` (an old one replaced)."""
     check_output(out, overwrite=overwrite, inputs=inputs)
-    aside = None
-    if out.exists() or out.is_symlink():
-        # os.replace cannot replace a non-empty folder: move the old one aside first.
-        aside = out.with_name(f"{out.name}.old-{uuid.uuid4().hex[:8]}")
-        os.replace(out, aside)
-    os.replace(partial, out)
-    if aside is not None:
-        if aside.is_dir() and not aside.is_symlink():
-            shutil.rmtree(aside)
-        else:
-            aside.unlink()
+    put_in_place(partial, out)
 
 
 def train(
