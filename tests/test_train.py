@@ -39,7 +39,7 @@ TINY = ("--hidden", "32", "--layers", "1", "--device", "cpu", "--quiet")
 """A tiny model on CPU, so that a run takes a fraction of a second."""
 
 
-def annotate(source: Path, out: Path, *args: object) -> Path:
+def annotate(source: Path | str, out: Path, *args: object) -> Path:
     result = CliRunner().invoke(
         annotate_app, [str(source), "--out", str(out), "--workers", "1", "--quiet", *map(str, args)]
     )
@@ -473,6 +473,20 @@ def test_existing_output_is_refused(fx: dict[str, Path], tmp_path: Path) -> None
     before = (policy / "policy.pt").stat().st_mtime_ns
     ok("--labels", fx["rm_labels"], "--out", policy, "--steps", 1, "--overwrite", *TINY)
     assert (policy / "policy.pt").stat().st_mtime_ns != before
+
+
+def test_labels_of_a_url_source_train(fx: dict[str, Path], tmp_path: Path) -> None:
+    """Labels of a ``file://`` source read it back through the URL they recorded, or one
+    given with --source (``Path`` folded ``file:///x`` into ``file:/x``: "gone")."""
+    url = fx["pusht_v2"].resolve().as_uri()
+    store = annotate(url, tmp_path / "url.labels.zarr")
+    ok("--labels", store, "--out", tmp_path / "a", "--steps", 1, *TINY)
+    ok("--labels", store, "--source", url, "--out", tmp_path / "b", "--steps", 1, *TINY)
+    config = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert config["source"]["path"] == url
+    refused("--labels", store, "--source", f"{url}-moved", "--out", tmp_path / "c", "--steps",
+            1, *TINY, names=("is gone",))  # fmt: skip
+    assert not (tmp_path / "c").exists()
 
 
 def test_an_interrupt_while_the_old_policy_goes_leaves_the_new_one(

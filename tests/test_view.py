@@ -48,7 +48,7 @@ CAMERA_HZ = 10.0
 # -- helpers ----------------------------------------------------------------------------
 
 
-def annotate(source: Path, out: Path, *extra: object) -> Path:
+def annotate(source: Path | str, out: Path, *extra: object) -> Path:
     args = [str(source), "--out", str(out), "--quiet", "--workers", "1", *map(str, extra)]
     result = CliRunner().invoke(annotate_app, args)
     assert result.exit_code == 0, result.output + result.stderr
@@ -222,6 +222,20 @@ def robomimic_positions(fx: dict[str, Path], name: str) -> np.ndarray:
 # -- the recording ----------------------------------------------------------------------
 
 
+def test_labels_of_a_url_source_are_viewed_from_it(fx: dict[str, Path], tmp_path: Path) -> None:
+    """skip-annotate records a ``file://`` source as the URL it was given; skip-view opens
+    that URL (and one given with --source), rather than a path ``Path`` folds it into."""
+    url = fx["pusht_v2"].resolve().as_uri()
+    store = annotate(url, tmp_path / "url.labels.zarr")
+    assert labels_mod.open(store).source["path"] == url
+    ok("0", "--labels", store, "--save", tmp_path / "a.rrd")
+    ok("0", "--labels", store, "--source", url, "--save", tmp_path / "b.rrd")
+    assert set(recordings(tmp_path / "a.rrd")) == set(recordings(tmp_path / "b.rrd"))
+    refused("0", "--labels", store, "--source", f"{url}-moved", "--save", tmp_path / "c.rrd",
+            says="is gone")  # fmt: skip
+    assert not (tmp_path / "c.rrd").exists()
+
+
 def test_save_holds_the_issue_entity_paths(demo_10: Path) -> None:
     (rec,) = recordings(demo_10).values()
     assert rec.name == "demo_10"
@@ -338,6 +352,19 @@ def test_episode_without_positions_has_no_world_and_no_3d_view(
     views = blueprint_views(out)
     assert ("TimeSeries", "/signals") in views
     assert not [v for v in views if v[0] == "3D"]
+
+
+def test_an_image_chunk_that_does_not_decode_is_one_line(tmp_path: Path) -> None:
+    """skip-annotate never reads images, so a damaged image chunk is first met here: one
+    line naming the store, the episode and the key, and no recording left behind."""
+    src = make_camera_zarr(tmp_path / "cam.zarr")
+    lab = annotate(src, tmp_path / "labels.zarr")
+    chunk = src / "data" / "img" / "c" / "1" / "0" / "0" / "0"  # frames 32..63: episode 0
+    chunk.write_bytes(bytes(chunk.stat().st_size))
+    out = tmp_path / "cam.rrd"
+    line = refused("0", "--labels", lab, "--save", out, says="cannot read the images")
+    assert str(src) in line and "episode_0" in line and "data/img" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cam.zarr", "labels.zarr"]
 
 
 def test_zarr_images_depth_and_time_from_timestamps(

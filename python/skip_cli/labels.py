@@ -1151,8 +1151,9 @@ class Labels:
         return self._read(name)
 
     # the source
-    def source_path(self) -> Path:
-        """The recorded source path (as given at annotation time, so relative to the cwd)."""
+    def source_path(self) -> Path | str:
+        """The recorded source path (as given at annotation time, so relative to the cwd); a
+        source given as an fsspec URL stays that URL, a string."""
         path = self.source.get("path")
         if not isinstance(path, str) or not path:
             raise SourceError(
@@ -1160,7 +1161,9 @@ class Labels:
                 file=str(self.path),
                 key="source",
             )
-        return Path(path)
+        from skip_cli.sources import as_source
+
+        return as_source(path)
 
     def check_source(
         self, path: str | os.PathLike[str] | None = None, *, strict: bool = False
@@ -1169,11 +1172,11 @@ class Labels:
         copy): it must exist (else :class:`SourceError`); a size other than the recorded one
         is returned as a warning; with ``strict`` the SHA-256 is recomputed and any mismatch
         with the recorded one is a :class:`SourceError`."""
-        from skip_cli.sources import source_sha256, source_size
+        from skip_cli.sources import as_source, source_exists, source_sha256, source_size
 
         src = self.source
-        where = self.source_path() if path is None else Path(path)
-        if not where.exists():
+        where = self.source_path() if path is None else as_source(path)
+        if not source_exists(where):
             raise SourceError(
                 f"the source of the labels {self.path} is gone; pass --source PATH if it moved",
                 file=str(where),

@@ -29,12 +29,13 @@ import re
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from skip_cli.exceptions import first_line
 from skip_cli.sources.base import SourceError
 
 if TYPE_CHECKING:
@@ -246,7 +247,7 @@ def _fps_from_attrs(attrs: Any) -> float | None:
 def source_fps(source: Source) -> float | None:
     """The frame rate a source records in its attributes (HDF5 file or ``data`` group,
     zarr root), or None."""
-    path = Path(source.path)
+    path = source.path
     try:
         if source.format == "hdf5":
             import h5py
@@ -326,6 +327,15 @@ class CameraFinder:
         self._zarr_root: Any = None
 
     def find(self, position: int, name: str, frames: int) -> list[Camera]:
+        """The image streams of episode ``name`` (at ``position`` in the source); reading
+        one fails as one :class:`SourceError` naming the file, the episode and the key (a
+        damaged image chunk is found only here: skip-annotate never reads images)."""
+        return [
+            replace(c, read=_read_or_fail(c.read, self.source.path, name, c.key))
+            for c in self._find(position, name, frames)
+        ]
+
+    def _find(self, position: int, name: str, frames: int) -> list[Camera]:
         fmt = self.source.format
         if fmt == "hdf5":
             return _cameras(self._hdf5(Path(self.source.path), f"data/{name}", frames), frames)
@@ -375,7 +385,7 @@ class CameraFinder:
         if stop - start != frames:
             return []
         if self._zarr_root is None:
-            self._zarr_root = _open_zarr_root(Path(self.source.path), self._handles)
+            self._zarr_root = _open_zarr_root(self.source.path, self._handles)
         data = self._zarr_root.get("data")
         if data is None:
             return []
@@ -406,10 +416,28 @@ class CameraFinder:
         self.close()
 
 
-def _open_zarr_root(path: Path, handles: list[Any]) -> Any:
+def _read_or_fail(
+    read: Callable[[int, int], Array], file: str, episode: str, key: str
+) -> Callable[[int, int], Array]:
+    def guarded(lo: int, hi: int) -> Array:
+        try:
+            return read(lo, hi)
+        except Exception as e:  # h5py's filter errors, zarr's and numcodecs' decode errors
+            raise SourceError(
+                f"cannot read the images: {first_line(e)}", file=file, episode=episode, key=key
+            ) from None
+
+    return guarded
+
+
+def _open_zarr_root(path: str | Path, handles: list[Any]) -> Any:
+    """The root group of a zarr store: a folder, a zip file or an fsspec URL (zarr opens
+    that itself)."""
     import zarr
 
-    if path.is_file():
+    from skip_cli.sources.remote import is_url
+
+    if not is_url(path) and Path(path).is_file():
         store = zarr.storage.ZipStore(str(path), mode="r")
         handles.append(store)
         return zarr.open_group(store, mode="r")
@@ -417,7 +445,7 @@ def _open_zarr_root(path: Path, handles: list[Any]) -> Any:
 
 
 @contextmanager
-def _zarr_root(path: Path) -> Iterator[Any]:
+def _zarr_root(path: str | Path) -> Iterator[Any]:
     handles: list[Any] = []
     try:
         yield _open_zarr_root(path, handles)

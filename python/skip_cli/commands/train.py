@@ -30,7 +30,7 @@ def train(
         Path, typer.Option("--labels", help="The labels store skip-annotate wrote.")
     ] = Path("labels.zarr"),
     source: Annotated[
-        Path | None,
+        str | None,
         typer.Option(
             "--source",
             help="The dataset, where it is not at the path the labels recorded.",
@@ -142,7 +142,7 @@ def train(
 def run_train(
     *,
     labels: Path,
-    source: Path | None,
+    source: str | None,
     out: Path,
     strict: bool,
     overwrite: bool,

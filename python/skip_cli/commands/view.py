@@ -214,7 +214,7 @@ def run_view(opts: Options) -> None:
     """The whole command: check, read, then save, serve or send the recordings."""
     from skip_cli.labels import check_output
     from skip_cli.labels import open as open_labels
-    from skip_cli.sources import open_source
+    from skip_cli.sources import as_source, open_source
     from skip_cli.view import (
         CameraFinder,
         blueprint_for,
@@ -226,7 +226,7 @@ def run_view(opts: Options) -> None:
     require_rerun()
     labels = open_labels(opts.labels)
     positions = chosen_episodes(labels, opts)
-    source_path = Path(opts.source) if opts.source is not None else labels.source_path()
+    source_path = labels.source_path() if opts.source is None else as_source(opts.source)
     if opts.save is not None:
         check_output(opts.save, overwrite=opts.overwrite, inputs=(opts.labels, source_path))
     for message in labels.check_source(source_path, strict=opts.strict):

@@ -31,6 +31,7 @@ __all__ = [
     "KeySelection",
     "Source",
     "SourceError",
+    "as_source",
     "binary_like",
     "detect",
     "folder_files",
@@ -38,6 +39,7 @@ __all__ = [
     "natural_sorted",
     "open_source",
     "register",
+    "source_exists",
     "source_sha256",
     "source_size",
 ]
@@ -146,6 +148,24 @@ def _check_url(fs: Any, root: str, url: str) -> None:
         raise SourceError(f"cannot reach: {e}", file=url) from None
     if not found:
         raise SourceError("no such file or folder", file=url)
+
+
+def as_source(path: str | os.PathLike[str]) -> str | Path:
+    """A source as the readers take it: an fsspec URL stays a string (``Path`` would fold
+    ``file:///x`` into ``file:/x``), anything else becomes a :class:`~pathlib.Path`."""
+    return str(path) if is_url(path) else Path(path)
+
+
+def source_exists(path: str | os.PathLike[str]) -> bool:
+    """Whether the source is there: through fsspec for a URL (a :class:`SourceError` when
+    its filesystem cannot be reached), else on the local filesystem."""
+    if is_url(path):
+        fs, root = filesystem(str(path))
+        try:
+            return bool(fs.exists(root))
+        except OSError as e:
+            raise SourceError(f"cannot reach: {e}", file=str(path)) from None
+    return Path(path).exists()
 
 
 def open_source(path: str | os.PathLike[str], format: str | None = None) -> Source:

@@ -38,7 +38,7 @@ from skip_cli import relabel_chunks
 from skip_cli.exceptions import ParameterError
 from skip_cli.labels import Labels
 from skip_cli.selectors import Selector
-from skip_cli.sources import KeySelection, Source, SourceError, open_source
+from skip_cli.sources import KeySelection, Source, SourceError, as_source, open_source
 
 Array = np.ndarray[Any, Any]
 Mode = Literal["skip", "dense", "subsample"]
@@ -214,7 +214,7 @@ def read_demonstrations(
     from skip_cli import labels as labels_module
 
     lab = labels if isinstance(labels, Labels) else labels_module.open(labels)
-    path = lab.source_path() if source is None else Path(source)
+    path = lab.source_path() if source is None else as_source(source)
     for message in lab.check_source(path, strict=strict):
         warnings.warn(message, SourceChangedWarning, stacklevel=2)
     obs_selectors = None if obs is None else [Selector.parse(s) for s in obs]
