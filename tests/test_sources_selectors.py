@@ -97,6 +97,17 @@ def test_select_episodes() -> None:
     assert select_episodes(NAMES, "demo_10,0,0:2") == [0, 1, 3]  # source order, no repeats
 
 
+def test_a_name_holding_a_comma_or_colon_is_found_whole() -> None:
+    """SPEC section 5: an exact name match wins, before the text is read as a list or a
+    range (MCAP files are often named after the time of day)."""
+    names = ["run_00:29:46", "run_a,b", "run_a", "b"]
+    assert select_episodes(names, "run_00:29:46") == [0]
+    assert select_episodes(names, "run_a,b") == [1]
+    assert select_episodes(names, "b,run_a") == [2, 3]  # no exact match: a list
+    with pytest.raises(DataError, match="the labels store holds 4 episodes"):
+        select_episodes(names, "7", holder="the labels store")
+
+
 @pytest.mark.parametrize("spec", ["5", "episode_9", "0:6", "4:2", "demo_99", "-1", ","])
 def test_select_episodes_refuses(spec: str) -> None:
     with pytest.raises((DataError, ParameterError)):

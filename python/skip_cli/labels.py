@@ -1108,17 +1108,19 @@ class Labels:
                 )
             return int(which)
         text = str(which)
+        if text in self._by_name:
+            return self._by_name[text]
         if ":" in text or "," in text:
             raise SourceError(f"{text!r} names several episodes; use select()", file=str(self.path))
         try:
-            return select_episodes(self.names, text)[0]
+            return select_episodes(self.names, text, holder="the labels store")[0]
         except DataError as e:
             raise SourceError(str(e), file=str(self.path)) from None
 
     def select(self, spec: str | None) -> list[int]:
         """Positions of the episodes a selection (names, ``N``, ``A:B``, comma lists) names."""
         try:
-            return select_episodes(self.names, spec)
+            return select_episodes(self.names, spec, holder="the labels store")
         except DataError as e:
             raise SourceError(str(e), file=str(self.path)) from None
 

@@ -188,26 +188,33 @@ def parse_dims(text: str | None) -> Columns | None:
     return Columns.parse(inner)
 
 
-def select_episodes(names: Sequence[str], spec: str | None) -> list[int]:
+def select_episodes(
+    names: Sequence[str], spec: str | None, *, holder: str = "the source"
+) -> list[int]:
     """Positions (in source order, without repeats) of the episodes ``spec`` selects.
 
     ``spec`` is a comma list whose items are resolved as SPEC section 5 says: an exact name
-    match wins; otherwise ``episode_N``, a bare integer ``N`` or a range ``A:B`` (either end
-    may be left out) are 0-based positions. ``None`` selects every episode. An item that
-    selects nothing or lies outside the source is a :class:`DataError`.
+    match wins (the whole of ``spec`` first, so that a name holding ``,`` or ``:`` is found);
+    otherwise ``episode_N``, a bare integer ``N`` or a range ``A:B`` (either end may be left
+    out) are 0-based positions. ``None`` selects every episode. An item that selects nothing
+    or lies outside ``holder`` (what the messages call the episodes' owner) is a
+    :class:`DataError`.
     """
     count = len(names)
     if spec is None:
         return list(range(count))
     by_name = {name: i for i, name in enumerate(names)}
+    for whole in (spec, spec.strip()):
+        if whole in by_name:
+            return [by_name[whole]]
     chosen: set[int] = set()
     items = [s.strip() for s in spec.split(",")]
     if not any(items):
-        raise ParameterError("--episodes is empty")
+        raise ParameterError("the episode selection is empty")
     for item in items:
         if not item:
             continue
-        chosen.update(_select_one(item, by_name, count))
+        chosen.update(_select_one(item, by_name, count, holder))
     return sorted(chosen)
 
 
@@ -215,14 +222,14 @@ _EPISODE_N = re.compile(r"^episode_(\d+)$")
 _RANGE = re.compile(r"^(\d*)\s*:\s*(\d*)$")
 
 
-def _select_one(item: str, by_name: dict[str, int], count: int) -> list[int]:
+def _select_one(item: str, by_name: dict[str, int], count: int, holder: str) -> list[int]:
     if item in by_name:
         return [by_name[item]]
     m = _EPISODE_N.match(item) or (re.match(r"^(\d+)$", item))
     if m is not None:
         pos = int(m.group(1))
         if pos >= count:
-            raise DataError(f"episode {item!r} is out of range: the source has {count} episodes")
+            raise DataError(f"episode {item!r} is out of range: {holder} holds {count} episodes")
         return [pos]
     m = _RANGE.match(item)
     if m is not None:
@@ -230,7 +237,7 @@ def _select_one(item: str, by_name: dict[str, int], count: int) -> list[int]:
         stop = int(m.group(2)) if m.group(2) else count
         if stop > count or start >= stop:
             raise DataError(
-                f"episode range {item!r} is out of range or empty: the source has {count} episodes"
+                f"episode range {item!r} is out of range or empty: {holder} holds {count} episodes"
             )
         return list(range(start, stop))
     raise DataError(f"no episode named {item!r} (and it is not a position such as 3, 0:50)")
