@@ -95,6 +95,42 @@ def test_corrupt_chunk_in_an_act_folder(fx: dict[str, Path], tmp_path: Path) -> 
     refused(folder, out=tmp_path / "o.zarr", names=(path.name, "key action", "cannot read"))
 
 
+def test_an_external_link_to_a_missing_file_is_one_line(tmp_path: Path) -> None:
+    """h5py raises RuntimeError (not OSError) for a link it cannot follow: named, exit 2."""
+    src = tmp_path / "links.hdf5"
+    with h5py.File(src, "w") as f:
+        for i in range(2):
+            f.create_dataset(
+                f"data/demo_{i}/actions", data=np.random.default_rng(i).random((30, 4))
+            )
+        f["data/demo_2"] = h5py.ExternalLink("gone.hdf5", "/data/demo_2")
+    refused(src, out=tmp_path / "o.zarr", names=("links.hdf5", "key data/demo_2", "broken link"))
+
+
+def test_damaged_hdf5_metadata_is_one_line_or_read(fx: dict[str, Path], tmp_path: Path) -> None:
+    """Bytes overwritten anywhere in the file: each run labels it (the damage missed what is
+    read) or fails with one line (h5py's RuntimeErrors for damaged metadata were tracebacks)."""
+    data = fx["robomimic"].read_bytes()
+    outcomes = set()
+    for at in range(0, len(data) - 4096, len(data) // 24):
+        bad = tmp_path / f"damaged_{at}.hdf5"
+        bad.write_bytes(data[:at] + bytes(range(256)) * 4 + data[at + 1024 :])
+        out = tmp_path / f"o_{at}.zarr"
+        result = CliRunner().invoke(app, [str(bad), "--out", str(out), "--workers", "1", "--quiet"])
+        assert (
+            "Traceback" not in result.stderr
+            and result.exception is None
+            or isinstance(result.exception, SystemExit)
+        ), (at, result.stderr, result.exception)
+        assert result.exit_code in (0, 2), (at, result.stderr)
+        if result.exit_code == 2:
+            (line,) = result.stderr.strip().splitlines()
+            assert line.startswith(f"skip-annotate: error: {bad}"), line
+            assert not out.exists()
+        outcomes.add(result.exit_code)
+    assert 2 in outcomes
+
+
 def test_file_with_no_actions_real(tmp_path: Path) -> None:
     path = need(DATA / "robosuite-v0-BaxterLift" / "demo.hdf5")
     line = refused(

@@ -19,6 +19,8 @@ from skip_cli.sources.base import (
     natural_sorted,
 )
 from skip_cli.sources.hdf5 import (
+    H5_ERRORS,
+    damaged,
     frames_from_shape,
     is_hdf5_file,
     list_arrays,
@@ -37,7 +39,7 @@ def _has_root_action(path: Path) -> bool:
     try:
         with h5py.File(path, "r") as f:
             return isinstance(f.get("action"), h5py.Dataset) and "data" not in f
-    except OSError:
+    except (OSError, RuntimeError):
         return False
 
 
@@ -83,7 +85,10 @@ class ActSource(FilePerEpisode):
             f = self._handle(episode)
         except SourceError as e:
             raise self.error(e.message, episode=episode) from None
-        dsid = read_dataset(f.id, key.lstrip("/").encode())
+        try:
+            dsid = read_dataset(f.id, key.lstrip("/").encode())
+        except H5_ERRORS as e:
+            raise self.error(damaged(e), episode=episode, key=key) from None
         if dsid is False:
             raise self.error("is a group, not an array", episode=episode, key=key)
         return dsid
@@ -100,11 +105,15 @@ class ActSource(FilePerEpisode):
             return None
         try:
             return load(dsid, self._fd)
-        except OSError as e:  # a chunk that does not decode (damaged file or filter)
-            raise self.error(f"cannot read the array ({e})", episode=episode, key=key) from None
+        except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
+            raise self.error(damaged(e), episode=episode, key=key) from None
 
     def keys(self, episode: int) -> list[str]:
-        return list_arrays(self._handle(episode))
+        f = self._handle(episode)
+        try:
+            return list_arrays(f)
+        except H5_ERRORS as e:
+            raise self.error(damaged(e), episode=episode) from None
 
     def frames(self, episode: int, selection: KeySelection | None = None) -> int:
         return frames_from_shape(self, episode, selection)

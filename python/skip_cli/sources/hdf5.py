@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from skip_cli.exceptions import first_line
 from skip_cli.selectors import Selector
 from skip_cli.sources.base import (
     FINGER_JOINT_KEYS,
@@ -67,6 +68,16 @@ def open_hdf5(path: str) -> Any:
         raise SourceError(
             f"cannot read as HDF5 (truncated or damaged?): {reason}", file=path
         ) from None
+
+
+H5_ERRORS = (RuntimeError, OSError)
+"""What h5py raises on a damaged file: ``RuntimeError`` for metadata it cannot parse (or an
+external link to a missing file), ``OSError`` for a chunk that does not decode."""
+
+
+def damaged(e: BaseException) -> str:
+    """The message of an :data:`H5_ERRORS` error, for one line."""
+    return f"cannot read (damaged file or broken link?): {first_line(e)}"
 
 
 def read_dataset(fid: Any, path: bytes) -> Any:
@@ -199,9 +210,17 @@ class Hdf5Source(Source):
             )
         # h5o.get_info tells groups from datasets without opening each object.
         group = h5py.h5o.TYPE_GROUP
-        self._names = natural_sorted(
-            [k for k in data if h5py.h5o.get_info(data.id, k.encode()).type == group]
-        )
+        names = []
+        key = "data"
+        try:
+            for k in data:
+                key = f"data/{k}"
+                if h5py.h5o.get_info(data.id, k.encode()).type == group:
+                    names.append(k)
+        except H5_ERRORS as e:
+            self._file.close()
+            raise SourceError(damaged(e), file=self.path, key=key) from None
+        self._names = natural_sorted(names)
         if not self._names:
             self._file.close()
             raise SourceError("the 'data' group holds no episodes", file=self.path)
@@ -239,7 +258,10 @@ class Hdf5Source(Source):
         if len(self._cache) > 16:
             self._cache.clear()
         path = f"data/{self._names[episode]}/{key.lstrip('/')}".encode()
-        dsid = read_dataset(self._fid, path)
+        try:
+            dsid = read_dataset(self._fid, path)
+        except H5_ERRORS as e:
+            raise self.error(damaged(e), episode=episode, key=key) from None
         if dsid is False:
             raise self.error("is a group, not an array", episode=episode, key=key)
         if dsid is not None:
@@ -259,11 +281,14 @@ class Hdf5Source(Source):
         self._cache.pop((episode, key), None)
         try:
             return load(dsid, self._fd)
-        except OSError as e:  # a chunk that does not decode (damaged file or filter)
-            raise self.error(f"cannot read the array ({e})", episode=episode, key=key) from None
+        except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
+            raise self.error(damaged(e), episode=episode, key=key) from None
 
     def keys(self, episode: int) -> list[str]:
-        return list_arrays(self._file["data"][self._names[episode]])
+        try:
+            return list_arrays(self._file["data"][self._names[episode]])
+        except H5_ERRORS as e:
+            raise self.error(damaged(e), episode=episode) from None
 
     def read_many(
         self, episodes: Sequence[int], selection: KeySelection | None = None
@@ -277,7 +302,10 @@ class Hdf5Source(Source):
         out: list[EpisodeSignals] = []
         for i in range(0, len(episodes), READ_GROUP):
             group = episodes[i : i + READ_GROUP]
-            fast = self._read_group(group, sel) if len(group) > 1 else None
+            try:
+                fast = self._read_group(group, sel) if len(group) > 1 else None
+            except H5_ERRORS:  # damaged: each episode's own read names where
+                fast = None
             out.extend(fast if fast is not None else super().read_many(group, sel))
         return out
 
