@@ -110,6 +110,20 @@ def test_v30_rows_out_of_order_are_refused(fx: dict[str, Path], tmp_path: Path) 
     refused(root, tmp_path / "o.zarr", "file-000.parquet", "episode_0", "index")
 
 
+def test_v30_rows_out_of_order_inside_an_episode_are_refused(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """The episode's first and last rows in place and the middle reversed: every row's
+    index is checked, not only the ends (those frames were labeled out of time order)."""
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "middle")
+    data = root / "data" / "chunk-000" / "file-000.parquet"
+    table = pq.read_table(data)
+    order = np.arange(table.num_rows)
+    order[2:20] = order[2:20][::-1]
+    pq.write_table(table.take(order), data)
+    refused(root, tmp_path / "o.zarr", "file-000.parquet", "episode_0", "key index")
+
+
 # -- bad input --------------------------------------------------------------------------
 
 
@@ -158,6 +172,22 @@ def _edit_v30_metadata(root: Path, **columns: list[int]) -> Path:
         table = table.set_column(i, name, pa.array(values, type=pa.int64()))
     pq.write_table(table, meta)
     return meta
+
+
+@pytest.mark.parametrize("column", ["episode_index", "length", "dataset_from_index"])
+def test_v30_metadata_with_a_null_is_one_line(
+    column: str, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    import pyarrow as pa
+
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "nulls")
+    (meta,) = sorted((root / "meta" / "episodes").rglob("*.parquet"))
+    table = pq.read_table(meta)
+    values = table[column].to_pylist()
+    values[1] = None
+    i = table.column_names.index(column)
+    pq.write_table(table.set_column(i, column, pa.array(values, type=pa.int64())), meta)
+    refused(root, tmp_path / "o.zarr", meta.name, f"key {column}", "row 1", "None")
 
 
 def test_v30_length_that_disagrees_with_its_index_range(

@@ -55,6 +55,16 @@ def _unreadable(path: Path, e: Exception) -> SourceError:
     return SourceError(f"cannot read as parquet (truncated or damaged?): {e}", file=str(path))
 
 
+def _is_index(value: object) -> bool:
+    """An episode table's entry that can be a count or a position: a non-negative integer
+    (a float column holding integers too)."""
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, int):
+        return value >= 0
+    return isinstance(value, float) and value.is_integer() and value >= 0
+
+
 class LeRobotSource(Source):
     """A LeRobot v2.1 or v3.0 dataset folder."""
 
@@ -187,7 +197,21 @@ class LeRobotSource(Source):
                 if "dataset_to_index" in table.column_names
                 else [None] * table.num_rows
             )
+            for row, values in enumerate(zip(*cols.values(), strict=True)):
+                for column, value in zip(columns, values, strict=True):
+                    if not _is_index(value):
+                        raise SourceError(
+                            f"row {row}: {column} is {value!r}, not a non-negative integer",
+                            file=str(meta),
+                            key=column,
+                        )
             for index, length, chunk, file, start, end in zip(*cols.values(), ends, strict=True):
+                if end is not None and not _is_index(end):
+                    raise SourceError(
+                        f"episode {index}: dataset_to_index is {end!r}, not a non-negative integer",
+                        file=str(meta),
+                        key="dataset_to_index",
+                    )
                 if end is not None and int(end) - int(start) != int(length):
                     raise SourceError(
                         f"episode {index}: length {length} but dataset_from_index {start} and "
@@ -398,10 +422,17 @@ class LeRobotSource(Source):
                 key="index",
                 episode=episode,
             )
-        index = table.column("index")
-        if int(index[start].as_py()) != ep.start or int(index[stop - 1].as_py()) != ep.start + (
-            ep.length - 1
-        ):
+        # Every row, not only the ends: rows out of order inside the episode would be
+        # labeled out of time order.
+        rows = table.column("index").slice(start, ep.length)
+        try:
+            in_order = rows.null_count == 0 and np.array_equal(
+                np.asarray(rows.to_numpy(), dtype=np.int64),
+                np.arange(ep.start, ep.start + ep.length, dtype=np.int64),
+            )
+        except (TypeError, ValueError):
+            in_order = False
+        if not in_order:
             raise self.error(
                 "the rows' index column does not match the metadata's dataset_from_index "
                 "(unsorted data file?)",
