@@ -117,11 +117,8 @@ def test_damaged_hdf5_metadata_is_one_line_or_read(fx: dict[str, Path], tmp_path
         bad.write_bytes(data[:at] + bytes(range(256)) * 4 + data[at + 1024 :])
         out = tmp_path / f"o_{at}.zarr"
         result = CliRunner().invoke(app, [str(bad), "--out", str(out), "--workers", "1", "--quiet"])
-        assert (
-            "Traceback" not in result.stderr
-            and result.exception is None
-            or isinstance(result.exception, SystemExit)
-        ), (at, result.stderr, result.exception)
+        assert "Traceback" not in result.stderr, (at, result.stderr)
+        assert result.exception is None or isinstance(result.exception, SystemExit), at
         assert result.exit_code in (0, 2), (at, result.stderr)
         if result.exit_code == 2:
             (line,) = result.stderr.strip().splitlines()

@@ -302,6 +302,42 @@ def test_a_topic_without_messages_is_an_empty_episode(tmp_path: Path) -> None:
     refused(path, tmp_path / "o.zarr", names=("silent.mcap", "/action", "empty (no frames)"))
 
 
+def _two_channels(path: Path, second: tuple[str, str]) -> Path:
+    """An MCAP file whose /action topic is on two channels, 30 JSON messages each,
+    interleaved in time; ``second`` is the second channel's (encoding, schema name)."""
+    from mcap.writer import Writer
+
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start()
+        schema = writer.register_schema("fixture.Action", "jsonschema", b"{}")
+        other = writer.register_schema(second[1], "jsonschema", b"{}")
+        a = writer.register_channel("/action", "json", schema)
+        b = writer.register_channel("/action", second[0], other)
+        for k in range(60):
+            text = json.dumps({"data": [np.sin(k / 7), np.cos(k / 5), float(k > 30)]})
+            writer.add_message(a if k % 2 else b, k, text.encode(), k)
+        writer.finish()  # type: ignore[no-untyped-call]
+    return path
+
+
+def test_a_topic_on_two_channels_counts_both(tmp_path: Path) -> None:
+    """Every message of the topic is read, from all its channels: the frame count (which
+    places --external masks) counts all of them too (it counted the last channel's)."""
+    path = _two_channels(tmp_path / "two.mcap", ("json", "fixture.Action"))
+    with open_source(path) as src:
+        assert src.frames(0) == 60 == src.read(0).frames
+    mask = tmp_path / "mask.npy"
+    np.save(mask, (np.arange(60) % 10 < 3).astype(np.float64))
+    got = annotate(path, tmp_path / "o.zarr", "--labeler", "external", "--external", str(mask))
+    np.testing.assert_array_equal(got.episode(0).key[12:], (np.arange(60) % 10 < 3)[12:])
+
+
+def test_a_topic_on_channels_that_decode_differently_is_refused(tmp_path: Path) -> None:
+    path = _two_channels(tmp_path / "mixed.mcap", ("json", "fixture.Other"))
+    refused(path, tmp_path / "o.zarr", names=("mixed.mcap", "key /action", "different"))
+
+
 # -- the real Labelbox recordings -----------------------------------------------------------
 
 

@@ -404,6 +404,13 @@ class McapSource(FilePerEpisode):
             reader = make_reader(handle)
             summary = reader.get_summary()
             topics = self._topics_of(reader, summary)
+        except _MixedTopic as e:
+            handle.close()
+            raise self.error(
+                f"the topic is recorded on channels of different encodings or schemas ({e.kinds})",
+                episode=episode,
+                key=e.topic,
+            ) from None
         except self._errors as e:
             handle.close()
             raise self.error(
@@ -423,18 +430,16 @@ class McapSource(FilePerEpisode):
             counts: dict[str, int] = {}
             for schema, channel, _ in reader.iter_messages(log_time_order=False):
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
-                seen.setdefault(channel.topic, _topic(channel, schema, None))
+                _add_channel(seen, _topic(channel, schema, None))
             for name, topic in seen.items():
                 topic.messages = counts[name]
             return seen
         stats = summary.statistics
         counts_by_id = dict(stats.channel_message_counts) if stats is not None else {}
-        out = {}
+        out: dict[str, Topic] = {}
         for cid, channel in sorted(summary.channels.items()):
             schema = summary.schemas.get(channel.schema_id) if channel.schema_id else None
-            out[channel.topic] = _topic(
-                channel, schema, counts_by_id.get(cid, 0 if stats else None)
-            )
+            _add_channel(out, _topic(channel, schema, counts_by_id.get(cid, 0 if stats else None)))
         return out
 
     def topics(self, episode: int) -> dict[str, Topic]:
@@ -781,6 +786,34 @@ def _ends_with_magic(handle: Any) -> bool:
     except OSError:
         return False
     return bool(head == MCAP_MAGIC and tail == MCAP_MAGIC)
+
+
+class _MixedTopic(Exception):
+    """One topic on several channels that do not decode alike."""
+
+    def __init__(self, topic: str, kinds: str) -> None:
+        super().__init__(topic)
+        self.topic = topic
+        self.kinds = kinds
+
+
+def _add_channel(topics: dict[str, Topic], topic: Topic) -> None:
+    """Count ``topic`` (one channel) in ``topics``: a topic's messages are read from all its
+    channels, so a second channel of one topic adds its messages, and must decode alike."""
+    seen = topics.get(topic.name)
+    if seen is None:
+        topics[topic.name] = topic
+        return
+    kind = (topic.encoding, topic.schema_name, topic.schema_encoding)
+    if (seen.encoding, seen.schema_name, seen.schema_encoding) != kind:
+        first = f"{seen.encoding} {seen.schema_name or '(no schema)'}"
+        raise _MixedTopic(
+            topic.name, f"{first}; {topic.encoding} {topic.schema_name or '(no schema)'}"
+        )
+    if seen.messages is None or topic.messages is None:
+        seen.messages = None
+    else:
+        seen.messages += topic.messages
 
 
 def _topic(channel: Any, schema: Any, messages: int | None) -> Topic:
