@@ -475,6 +475,24 @@ def test_existing_output_is_refused(fx: dict[str, Path], tmp_path: Path) -> None
     assert (policy / "policy.pt").stat().st_mtime_ns != before
 
 
+def test_an_eef_array_training_does_not_use_cannot_stop_it(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """Training reads the full actions and --obs only: a NaN in the format's default eef
+    array (the labels took their positions from another key) is not read, so not an error."""
+    src = tmp_path / "nan_eef.hdf5"
+    shutil.copy(fx["robomimic"], src)
+    with h5py.File(src, "r+") as f:
+        for name in f["data"]:
+            eef = f[f"data/{name}/obs/robot0_eef_pos"]
+            f[f"data/{name}/obs/eef_clean"] = eef[...]
+            eef[5, 0] = np.nan
+    store = annotate(src, tmp_path / "labels.zarr", "--eef", "obs/eef_clean")
+    out = ok("--labels", store, "--obs", "obs/robot0_eef_quat", "--out", tmp_path / "p",
+             "--steps", 1, *TINY)  # fmt: skip
+    assert (tmp_path / "p" / "policy.pt").is_file(), out.output
+
+
 def test_labels_of_a_url_source_train(fx: dict[str, Path], tmp_path: Path) -> None:
     """Labels of a ``file://`` source read it back through the URL they recorded, or one
     given with --source (``Path`` folded ``file:///x`` into ``file:/x``: "gone")."""

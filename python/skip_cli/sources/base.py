@@ -99,6 +99,8 @@ class KeySelection:
     gripper: Selector | None = None
     dims: Columns | None = None
     """Action columns used for the spectrum only (``--dims``); all when None."""
+    actions_only: bool = False
+    """Read the actions alone (what training needs): no eef or gripper is read or checked."""
 
     @staticmethod
     def parse(
@@ -388,6 +390,14 @@ class Source(ABC):
                     f"--dims {sel.dims}: {e}", episode=episode, key=str(actions_sel)
                 ) from None
 
+        if sel.actions_only:
+            return EpisodeSignals(
+                name=self.episode_name(episode),
+                actions=actions,
+                positions=None,
+                gripper=None,
+                keys={"actions": str(actions_sel), "eef": None, "gripper": None},
+            )
         eef_sel = sel.eef or self._first_present(episode, self.default_keys(episode, "eef"))
         positions = None
         if eef_sel is not None:

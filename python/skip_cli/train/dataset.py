@@ -223,7 +223,9 @@ def read_demonstrations(
     recorded = lab.keys.get("actions")
     # A default that resolved differently across episodes is a list: resolve it again.
     action_sel = Selector.parse(recorded) if isinstance(recorded, str) else None
-    selection = KeySelection(actions=action_sel)
+    # Training reads the full actions and the observations only: an eef or gripper array
+    # it never uses is not read, so its damage cannot stop training.
+    selection = KeySelection(actions=action_sel, actions_only=True)
 
     t_star_all = np.asarray(lab.array("t_star"), dtype=np.int64)
     src = open_source(path, format=lab.source.get("format"))
