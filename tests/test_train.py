@@ -493,6 +493,32 @@ def test_an_eef_array_training_does_not_use_cannot_stop_it(
     assert (tmp_path / "p" / "policy.pt").is_file(), out.output
 
 
+def test_predict_takes_a_batch_of_mappings_with_one_value_keys(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """A key of one value per frame is (B,) in a batch of B frames: read as B frames of
+    one value (it was read as one frame of B values: a raw ValueError)."""
+    src = tmp_path / "scalar.hdf5"
+    shutil.copy(fx["robomimic"], src)
+    with h5py.File(src, "r+") as f:
+        for name in f["data"]:
+            eef = f[f"data/{name}/obs/robot0_eef_pos"][...]
+            f[f"data/{name}/obs/scalar"] = eef[:, 0] * 2.0
+    store = annotate(src, tmp_path / "labels.zarr")
+    ok("--labels", store, "--obs", "obs/scalar", "--obs", "obs/robot0_eef_pos",
+       "--out", tmp_path / "p", "--steps", 2, *TINY)  # fmt: skip
+    policy = skip_cli.train.load_policy(tmp_path / "p")
+    rng = np.random.default_rng(0)
+    scalar, eef = rng.normal(size=5), rng.normal(size=(5, 3))
+    batch = policy.predict({"obs/scalar": scalar, "obs/robot0_eef_pos": eef})
+    assert batch.shape[0] == 5
+    for i in range(5):
+        one = policy.predict({"obs/scalar": scalar[i], "obs/robot0_eef_pos": eef[i]})
+        np.testing.assert_allclose(batch[i], one, rtol=1e-6, atol=1e-6)
+    with pytest.raises(skip_cli.DataError, match="'obs/scalar' has shape \\(4,\\)"):
+        policy.predict({"obs/scalar": scalar[:4], "obs/robot0_eef_pos": eef})
+
+
 def test_labels_of_a_url_source_train(fx: dict[str, Path], tmp_path: Path) -> None:
     """Labels of a ``file://`` source read it back through the URL they recorded, or one
     given with --source (``Path`` folded ``file:///x`` into ``file:/x``: "gone")."""

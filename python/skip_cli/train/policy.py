@@ -190,16 +190,36 @@ class Policy:
     def observation(self, obs: Mapping[str, Any]) -> Array:
         """Concatenate a mapping of arrays (keyed by the selectors' paths, one frame each or
         (B, k)) in :attr:`obs_keys` order, taking each selector's columns."""
-        parts = []
+        arrays = []
         for sel in self._selectors:
             if sel.path not in obs:
                 raise DataError(f"the observation lacks {sel.path!r} (the policy reads {sel})")
-            x = np.asarray(obs[sel.path], dtype=np.float32)
-            x2 = x.reshape(1, -1) if x.ndim <= 1 else x.reshape(x.shape[0], -1)
-            parts.append(sel.take(x2))
+            arrays.append(np.asarray(obs[sel.path], dtype=np.float32))
+        # A batch where any key is (B, k): then a (B,) key is B frames of one value.
+        rows = {x.shape[0] for x in arrays if x.ndim >= 2}
+        if len(rows) > 1:
+            raise DataError(
+                f"the observation's keys hold batches of {sorted(rows)} frames: one size needed"
+            )
+        batch = next(iter(rows), None)
+        parts = []
+        for sel, x in zip(self._selectors, arrays, strict=True):
+            if batch is None:
+                x2 = x.reshape(1, -1)
+            elif x.ndim >= 2:
+                x2 = x.reshape(batch, -1)
+            elif x.ndim == 1 and x.shape[0] == batch:
+                x2 = x.reshape(batch, 1)
+            else:
+                raise DataError(
+                    f"{sel.path!r} has shape {tuple(x.shape)}, in a batch of {batch} frames"
+                )
+            try:
+                parts.append(sel.take(x2))
+            except ValueError as e:
+                raise DataError(f"{sel.path!r}: {e}") from None
         out = np.concatenate(parts, axis=1)
-        single = all(np.asarray(obs[s.path]).ndim <= 1 for s in self._selectors)
-        return out[0] if single else out
+        return out[0] if batch is None else out
 
     @torch.inference_mode()
     def predict_tensor(self, obs: torch.Tensor) -> torch.Tensor:
