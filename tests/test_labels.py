@@ -381,3 +381,22 @@ def test_writer_overwrite_replaces_a_store(tmp_path: Path) -> None:
     assert lab.frames == 12
     assert lab.created == "2020-01-01T00:00:00Z"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["labels.zarr"]
+
+
+def test_a_relative_source_path_missing_from_here_says_it_is_relative(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The source is recorded as given (SPEC section 5); read from another folder a relative
+    path is not found, and the line says why rather than only that the source is gone."""
+    make_fixtures(tmp_path / "fx")
+    monkeypatch.chdir(tmp_path)
+    args = ["fx/robomimic.hdf5", "--out", "labels.zarr", "--quiet", "--workers", "1"]
+    assert CliRunner().invoke(app, args).exit_code == 0
+    lab = labels.open(tmp_path / "labels.zarr")
+    assert lab.check_source() == []
+    monkeypatch.chdir(tmp_path / "fx")
+    with pytest.raises(SourceError, match="relative to the folder skip-annotate ran in"):
+        lab.check_source()
+    with pytest.raises(SourceError, match="is gone; pass --source") as given:
+        lab.check_source("elsewhere.hdf5")
+    assert "relative to the folder" not in str(given.value)

@@ -1179,8 +1179,15 @@ class Labels:
         src = self.source
         where = self.source_path() if path is None else as_source(path)
         if not source_exists(where):
+            relative = path is None and isinstance(where, Path) and not where.is_absolute()
+            hint = (
+                " (the path recorded is relative to the folder skip-annotate ran in)"
+                if relative
+                else ""
+            )
             raise SourceError(
-                f"the source of the labels {self.path} is gone; pass --source PATH if it moved",
+                f"the source of the labels {self.path} is gone{hint}; pass --source PATH if "
+                "it moved",
                 file=str(where),
             )
         warnings = []
