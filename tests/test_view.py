@@ -450,6 +450,24 @@ def test_time_from_a_recorded_fps(fx: dict[str, Path], tmp_path: Path) -> None:
     np.testing.assert_allclose(seconds, np.asarray(rb.column("frame").to_pylist()) / 20.0)
 
 
+def test_time_from_mcap_log_times(tmp_path: Path) -> None:
+    """MCAP records when each action message was logged: the view's time axis."""
+    pytest.importorskip("mcap_ros2")
+    from fixtures.make_fixtures_lerobot_mcap import PERIOD_NS
+    from fixtures.make_fixtures_lerobot_mcap import make_fixtures as make_mcap_fixtures
+
+    folder = make_mcap_fixtures(tmp_path / "fx")["ros2"]
+    lab = annotate(folder, tmp_path / "labels.zarr")
+    out = tmp_path / "mcap.rrd"
+    ok("1", "--labels", lab, "--save", out)
+    (rec,) = recordings(out).values()
+    assert rec.timelines == {"frame", "time"}
+    rb = rec.batches("/signals/ratio", static=False)[0]
+    seconds = rb.column("time").to_numpy().astype("timedelta64[ns]").astype(np.float64) / 1e9
+    frames = np.asarray(rb.column("frame").to_pylist())
+    np.testing.assert_allclose(seconds, frames * PERIOD_NS / 1e9)
+
+
 def test_several_episodes_are_one_recording_each(robomimic_labels: Path, tmp_path: Path) -> None:
     out = tmp_path / "two.rrd"
     result = ok("demo_2", "episode_0", "demo_2", "--labels", robomimic_labels, "--save", out)

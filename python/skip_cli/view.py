@@ -198,8 +198,13 @@ def load_episode(
 
 def frame_times(source: Source, position: int, frames: int) -> Array | None:
     """Seconds from the first frame: the source's timestamps where it has a usable array
-    of them (float, one per frame, finite, non-decreasing), else ``frame / fps`` where the
-    source records a frame rate, else None."""
+    of them (float, one per frame, finite, non-decreasing), else the format's own clock
+    (MCAP log times), else ``frame / fps`` where the source records a frame rate, else
+    None."""
+
+    def usable(t: Array) -> bool:
+        return bool(np.isfinite(t).all()) and not (np.diff(t) < 0).any()
+
     for key in TIMESTAMP_KEYS:
         try:
             if not source.has(position, key):
@@ -213,10 +218,16 @@ def frame_times(source: Source, position: int, frames: int) -> Array | None:
         if t.dtype.kind != "f" or t.size != frames or (t.ndim == 2 and t.shape[1] != 1):
             continue
         t = t.reshape(-1).astype(np.float64)
-        if not np.isfinite(t).all() or (np.diff(t) < 0).any():
+        if not usable(t):
             continue
         since_start: Array = t - t[0]
         return since_start
+    try:
+        own = source.frame_times(position)
+    except SourceError:
+        own = None
+    if own is not None and own.size == frames and usable(own):
+        return own
     fps = source_fps(source)
     if fps is not None:
         return np.arange(frames, dtype=np.float64) / fps

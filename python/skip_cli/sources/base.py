@@ -374,6 +374,11 @@ class Source(ABC):
         format keeps episodes in files of their own)."""
         return self.path
 
+    def frame_times(self, episode: int) -> Array | None:
+        """Seconds of each frame from the episode's first, by the format's own clock where
+        it has one (MCAP: the action messages' log times); None by default."""
+        return None
+
     def read(self, episode: int, selection: KeySelection | None = None) -> EpisodeSignals:
         """The signals of the episode at position ``episode`` (SPEC sections 1 and 7)."""
         sel = selection or KeySelection()

@@ -502,6 +502,18 @@ class McapSource(FilePerEpisode):
             # An episode is read once: keep memory to the episode being read.
             self._series = {k: v for k, v in self._series.items() if k[0] != episode}
 
+    def frame_times(self, episode: int) -> Array | None:
+        """The log times of the action messages (the frames), in seconds from the first."""
+        clock = self._clock.get(episode) or self.action_topic(episode)
+        self._load(episode, [clock])
+        try:
+            ns = self._series[(episode, clock)].times
+        finally:
+            self._series = {k: v for k, v in self._series.items() if k[0] != episode}
+        if len(ns) == 0:
+            return None
+        return (ns - ns[0]).astype(np.float64) / 1e9
+
     def frames(self, episode: int, selection: KeySelection | None = None) -> int:
         sel = selection.actions if selection is not None else None
         key = sel.path if sel is not None else self.action_topic(episode)
