@@ -512,7 +512,8 @@ class McapSource(FilePerEpisode):
             self._series = {k: v for k, v in self._series.items() if k[0] != episode}
         if len(ns) == 0:
             return None
-        return (ns - ns[0]).astype(np.float64) / 1e9
+        seconds: Array = (ns - ns[0]).astype(np.float64) / 1e9
+        return seconds
 
     def frames(self, episode: int, selection: KeySelection | None = None) -> int:
         sel = selection.actions if selection is not None else None
