@@ -546,4 +546,6 @@ def test_a_format_without_its_extra_names_the_extra(
     )
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and extra in done.stderr, done.stderr
+    # The index's name and a clone's path both: the project is installed from either.
+    assert f"pip install '.[{extra.split('[')[1]}'" in done.stderr, done.stderr
     assert not out.exists()

@@ -582,6 +582,24 @@ def test_help_lists_every_option_and_imports_no_torch() -> None:
     assert proc.returncode == 0 and "--labels" in proc.stdout
 
 
+def test_without_torch_is_one_line_naming_the_extra(fx: dict[str, Path], tmp_path: Path) -> None:
+    code = (
+        "import sys\n"
+        "sys.modules['torch'] = None\n"
+        "from skip_cli.commands.train import main\n"
+        "main()\n"
+    )
+    out = tmp_path / "p"
+    args = ["--labels", str(fx["rm_labels"]), "--out", str(out), "--steps", "1"]
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=REPO
+    )
+    assert proc.returncode == 2, proc.stderr
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith("skip-train: error: torch is not installed") and ".[train]" in line
+    assert not out.exists()
+
+
 def test_json_summary(fx: dict[str, Path], tmp_path: Path) -> None:
     result = ok("--labels", fx["rm_labels"], "--out", tmp_path / "p", "--steps", 2, "--json",
                 "--dense", "--stride", 2, "--horizon", 3, "--hidden", 8,

@@ -33,7 +33,7 @@ from skip_cli.annotate_job import (
     batch_size,
 )
 from skip_cli.annotate_job import annotate_tasks as _annotate_tasks
-from skip_cli.exceptions import ParameterError, SkipError, first_line
+from skip_cli.exceptions import ParameterError, SkipError, first_line, install_hint
 
 LOCAL = "local:"
 """The prefix of ``--scheduler local:N``."""
@@ -181,7 +181,7 @@ def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
         import distributed
     except ImportError:
         raise ClusterError(
-            "--scheduler needs dask.distributed: pip install 'skip-cli[cluster]'"
+            f"--scheduler needs dask.distributed: {install_hint('cluster')}"
         ) from None
     # Untyped: dask.distributed ships no complete annotations.
     dask: Any = distributed

@@ -14,4 +14,13 @@ def first_line(e: BaseException) -> str:
     return text.splitlines()[0] if text else type(e).__name__
 
 
-__all__ = ["DataError", "ParameterError", "SkipError", "first_line"]
+def install_hint(extras: str) -> str:
+    """How to install ``extras`` (``"view"``, ``"bench,train"``), from the package index or
+    from a clone of the repository, for the one line that says what is missing."""
+    return (
+        f"pip install 'skip-cli[{extras}]' (from a clone of the repository: "
+        f"pip install '.[{extras}]')"
+    )
+
+
+__all__ = ["DataError", "ParameterError", "SkipError", "first_line", "install_hint"]

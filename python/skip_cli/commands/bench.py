@@ -32,6 +32,7 @@ from skip_cli.bench.run import (
     LIMIT_FACTOR,
 )
 from skip_cli.commands import fail, new_app
+from skip_cli.exceptions import install_hint
 from skip_cli.options import JsonOption, OverwriteOption, QuietOption
 
 if TYPE_CHECKING:
@@ -115,7 +116,7 @@ def demos(
     except ImportError as e:
         fail(
             name,
-            f"{e.name or e} is not installed; install the extra: pip install 'skip-cli[bench]'",
+            f"{e.name or e} is not installed; install the extra: {install_hint('bench')}",
         )
 
     from skip_cli.bench.demos import summarize, write_hdf5
@@ -241,8 +242,7 @@ def run(
     except ImportError as e:
         fail(
             name,
-            f"{e.name or e} is not installed; install the extras: "
-            "pip install 'skip-cli[bench,train]'",
+            f"{e.name or e} is not installed; install the extras: {install_hint('bench,train')}",
         )
     problem = _unwritable(out)
     if problem is not None:

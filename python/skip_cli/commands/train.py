@@ -91,8 +91,12 @@ def train(
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
-    from skip_cli.exceptions import SkipError
+    from skip_cli.exceptions import SkipError, install_hint
 
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        fail(COMMAND, f"torch is not installed; install the extra: {install_hint('train')}")
     try:
         summary = run_train(
             labels=labels,

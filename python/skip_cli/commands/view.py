@@ -187,14 +187,12 @@ def check_usage(opts: Options) -> None:
 
 def require_rerun() -> None:
     """One clear line where the ``view`` extra is not installed."""
-    from skip_cli.exceptions import ParameterError
+    from skip_cli.exceptions import ParameterError, install_hint
 
     try:
         import rerun  # noqa: F401
     except ImportError:
-        raise ParameterError(
-            "skip-view needs rerun-sdk: pip install 'skip-cli[view]' (rerun-sdk 0.41)"
-        ) from None
+        raise ParameterError(f"skip-view needs rerun-sdk 0.41: {install_hint('view')}") from None
 
 
 def chosen_episodes(labels: Labels, opts: Options) -> list[int]:

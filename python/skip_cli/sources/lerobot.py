@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from skip_cli.exceptions import install_hint
 from skip_cli.sources.base import Array, KeySelection, Source, SourceError
 from skip_cli.sources.remote import filesystem, is_url
 
@@ -79,7 +80,7 @@ class LeRobotSource(Source):
             import pyarrow.parquet  # noqa: F401
         except ImportError:
             raise SourceError(
-                "reading LeRobot needs pyarrow: pip install 'skip-cli[lerobot]'", file=self.path
+                f"reading LeRobot needs pyarrow: {install_hint('lerobot')}", file=self.path
             ) from None
         self._fs: Any = None
         """The fsspec filesystem of a SOURCE given as a URL; None for a local folder."""

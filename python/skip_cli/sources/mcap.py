@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from skip_cli.exceptions import ParameterError
+from skip_cli.exceptions import ParameterError, install_hint
 from skip_cli.selectors import split_topic
 from skip_cli.sources.base import (
     Array,
@@ -356,7 +356,7 @@ class McapSource(FilePerEpisode):
             import mcap  # noqa: F401
         except ImportError:
             raise SourceError(
-                "reading MCAP needs the mcap packages: pip install 'skip-cli[mcap]'", file=self.path
+                f"reading MCAP needs the mcap packages: {install_hint('mcap')}", file=self.path
             ) from None
         root = Path(self.path)
         if root.is_dir():
@@ -692,7 +692,7 @@ class McapSource(FilePerEpisode):
                 from mcap_ros2.decoder import DecoderFactory as Ros2
             except ImportError:
                 raise self.error(
-                    "reading ROS 2 messages needs mcap-ros2-support: pip install 'skip-cli[mcap]'",
+                    f"reading ROS 2 messages needs mcap-ros2-support: {install_hint('mcap')}",
                     episode=episode,
                     key=key,
                 ) from None
@@ -710,7 +710,7 @@ class McapSource(FilePerEpisode):
             except ImportError:
                 raise self.error(
                     "reading protobuf messages needs mcap-protobuf-support and protobuf: "
-                    "pip install 'skip-cli[mcap]'",
+                    f"{install_hint('mcap')}",
                     episode=episode,
                     key=key,
                 ) from None

@@ -22,14 +22,13 @@ def is_url(path: object) -> bool:
 
 def filesystem(url: str) -> tuple[Any, str]:
     """The fsspec filesystem of ``url`` and the path inside it (no trailing slash)."""
+    from skip_cli.exceptions import install_hint
     from skip_cli.sources.base import SourceError
 
     try:
         from fsspec.core import url_to_fs
     except ImportError:
-        raise SourceError(
-            "a URL source needs fsspec: pip install fsspec (or 'skip-cli[cluster]')", file=url
-        ) from None
+        raise SourceError(f"a URL source needs fsspec: {install_hint('cli')}", file=url) from None
     try:
         fs, root = url_to_fs(url)
     except (ImportError, ValueError) as e:
