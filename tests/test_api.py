@@ -356,3 +356,24 @@ def test_the_quickstart_example_keys_the_grasp_and_the_place(
     example["main"]()
     out = capsys.readouterr().out
     assert f"key frames {int(labels.key.sum())}" in out and "key segment" in out
+
+
+def test_import_skip_cli_reaches_its_submodules_on_first_use() -> None:
+    """``import skip_cli`` then ``skip_cli.labels.open(...)``, as the README writes it; the
+    submodules are imported only when used (``skip_cli.train`` would import torch)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, skip_cli\n"
+        "assert 'skip_cli.labels' not in sys.modules and 'torch' not in sys.modules\n"
+        "assert callable(skip_cli.labels.open) and callable(skip_cli.sources.open_source)\n"
+        "assert 'torch' not in sys.modules\n"
+        "try:\n"
+        "    skip_cli.no_such_thing\n"
+        "except AttributeError as e:\n"
+        "    print(e)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "module 'skip_cli' has no attribute 'no_such_thing'"
