@@ -582,3 +582,20 @@ def test_worker_processes_slice_concatenated_external_masks(
         head = int(0.2 * ep.frames)
         assert_exact(ep.key[head:], masks[start + head : start + ep.frames], ep.name)
         start += ep.frames
+
+
+@pytest.mark.parametrize(
+    ("command", "args"),
+    [("annotate", []), ("view", []), ("train", []), ("bench", ["demos"]), ("bench", ["run"])],
+)
+def test_help_shows_flags_without_a_value(command: str, args: list[str]) -> None:
+    """A flag takes no value, and --help must not suggest one (typer 0.29 printed "<bool>"
+    after each: `--no-bend true` is then a usage error)."""
+    import importlib
+
+    module = importlib.import_module(f"skip_cli.commands.{command}")
+    app = getattr(module, "app", None) or module.main
+    result = CliRunner().invoke(app, [*args, "--help"], env={"COLUMNS": "120"})
+    assert result.exit_code == 0, result.output
+    assert "--help" in result.output and "--overwrite" in result.output, result.output
+    assert "<bool>" not in result.output and "BOOLEAN" not in result.output, result.output
