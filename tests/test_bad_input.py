@@ -255,7 +255,7 @@ def test_damaged_zarr_metadata_or_episode_ends(
         (("--workers", "0"), ("--workers",)),
         (("--labeler", "external"), ("--external",)),
         (("--filter-key", "test"), ("mask/test", "train, valid")),
-        (("--episodes", "0:9"), ("0:9", "out of range")),
+        (("--episodes", "4:9"), ("4:9", "selects no episode")),
         (("--episodes", "demo_99"), ("demo_99",)),
         (("--actions", "actions[1:"), ("--actions", "actions[1:", "unbalanced")),
         (("--gripper", "actions[x]"), ("--gripper", "actions[x]")),

@@ -95,6 +95,8 @@ def test_select_episodes() -> None:
     assert select_episodes(NAMES, ":2") == [0, 1]
     assert select_episodes(NAMES, "3:") == [3, 4]
     assert select_episodes(NAMES, "demo_10,0,0:2") == [0, 1, 3]  # source order, no repeats
+    assert select_episodes(NAMES, "0:50") == [0, 1, 2, 3, 4]  # the end stops at the last
+    assert select_episodes(NAMES, "3:9") == [3, 4]
 
 
 def test_a_name_holding_a_comma_or_colon_is_found_whole() -> None:
@@ -108,7 +110,7 @@ def test_a_name_holding_a_comma_or_colon_is_found_whole() -> None:
         select_episodes(names, "7", holder="the labels store")
 
 
-@pytest.mark.parametrize("spec", ["5", "episode_9", "0:6", "4:2", "demo_99", "-1", ","])
+@pytest.mark.parametrize("spec", ["5", "episode_9", "5:9", "5:", "4:2", "demo_99", "-1", ","])
 def test_select_episodes_refuses(spec: str) -> None:
     with pytest.raises((DataError, ParameterError)):
         select_episodes(NAMES, spec)

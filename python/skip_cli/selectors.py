@@ -196,7 +196,7 @@ def select_episodes(
     ``spec`` is a comma list whose items are resolved as SPEC section 5 says: an exact name
     match wins (the whole of ``spec`` first, so that a name holding ``,`` or ``:`` is found);
     otherwise ``episode_N``, a bare integer ``N`` or a range ``A:B`` (either end may be left
-    out) are 0-based positions. ``None`` selects every episode. An item that selects nothing
+    out; an end past the last episode stops there, as a slice does) are 0-based positions. ``None`` selects every episode. An item that selects nothing
     or lies outside ``holder`` (what the messages call the episodes' owner) is a
     :class:`DataError`.
     """
@@ -234,10 +234,11 @@ def _select_one(item: str, by_name: dict[str, int], count: int, holder: str) -> 
     m = _RANGE.match(item)
     if m is not None:
         start = int(m.group(1)) if m.group(1) else 0
-        stop = int(m.group(2)) if m.group(2) else count
-        if stop > count or start >= stop:
+        # A range's end past the last episode stops there, as a Python slice does.
+        stop = min(int(m.group(2)) if m.group(2) else count, count)
+        if start >= stop:
             raise DataError(
-                f"episode range {item!r} is out of range or empty: {holder} holds {count} episodes"
+                f"episode range {item!r} selects no episode: {holder} holds {count} episodes"
             )
         return list(range(start, stop))
     raise DataError(f"no episode named {item!r} (and it is not a position such as 3, 0:50)")
