@@ -111,6 +111,25 @@ def test_resume_twice_after_two_kills(source: Path, reference: Path, tmp_path: P
     assert_same_store(out, reference, created=created)
 
 
+def test_a_run_without_resume_says_it_discards_the_interrupted_one(
+    source: Path, reference: Path, tmp_path: Path
+) -> None:
+    """The killed run's line said to --resume; a run without it starts afresh, and says
+    that the kept episodes are discarded (they were, silently)."""
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(source, "--out", out, kill="1").returncode == -signal.SIGKILL
+    kept = json.loads((labels.partial_path(out) / MANIFEST).read_text())["done"]["episodes"]
+    fresh = skip_annotate(source, "--out", out)
+    assert fresh.returncode == 0, fresh.stderr
+    (line,) = fresh.stderr.strip().splitlines()
+    assert line.startswith("skip-annotate: warning: starting afresh;"), line
+    assert f"({kept} episodes kept) is discarded" in line and "--resume" in line
+    assert out.is_dir() and not labels.partial_path(out).exists()
+    assert_same_store(out, reference, created=labels.open(out).attrs["created"])
+    # Nothing interrupted: nothing said.
+    assert skip_annotate(source, "--out", out, "--overwrite").stderr == ""
+
+
 def test_resume_on_worker_processes(source: Path, reference: Path, tmp_path: Path) -> None:
     """--workers is no labeling parameter: a run killed in this process resumes on two."""
     out = tmp_path / "labels.zarr"

@@ -196,9 +196,9 @@ def select_episodes(
     ``spec`` is a comma list whose items are resolved as SPEC section 5 says: an exact name
     match wins (the whole of ``spec`` first, so that a name holding ``,`` or ``:`` is found);
     otherwise ``episode_N``, a bare integer ``N`` or a range ``A:B`` (either end may be left
-    out; an end past the last episode stops there, as a slice does) are 0-based positions. ``None`` selects every episode. An item that selects nothing
-    or lies outside ``holder`` (what the messages call the episodes' owner) is a
-    :class:`DataError`.
+    out; an end past the last episode stops there, as a slice does) are 0-based positions.
+    ``None`` selects every episode. An item that selects nothing or lies outside ``holder``
+    (what the messages call the episodes' owner) is a :class:`DataError`.
     """
     count = len(names)
     if spec is None:

@@ -279,6 +279,8 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             "created": utc_now(),
         }
         todo = tasks
+        if not opts.resume:
+            _say_if_discarding(opts)
         if opts.resume:
             manifest = _resumable(opts.out, run_id, digest)
             run_id["created"] = manifest["created"]
@@ -389,6 +391,23 @@ def external_identity(path: str) -> dict[str, Any]:
             digest.update(f"{f.relative_to(root).as_posix()}\t{len(data)}\n".encode())
         digest.update(data)
     return {"size": size, "sha256": digest.hexdigest()}
+
+
+def _say_if_discarding(opts: Options) -> None:
+    """A run without --resume starts afresh: an interrupted run's kept episodes in
+    ``<out>.partial`` are discarded, and a warning says so (its line said to --resume)."""
+    from skip_cli.labels import kept_episodes, partial_path, read_manifest
+
+    try:
+        kept = kept_episodes(read_manifest(opts.out))
+    except (OSError, ValueError, TypeError, AttributeError):  # a manifest edited by hand
+        return
+    if kept:
+        print(
+            f"{COMMAND}: warning: starting afresh; the interrupted run in "
+            f"{partial_path(opts.out)} ({kept} episodes kept) is discarded (--resume continues it)",
+            file=sys.stderr,
+        )
 
 
 def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]:
