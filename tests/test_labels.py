@@ -397,6 +397,13 @@ def test_a_relative_source_path_missing_from_here_says_it_is_relative(
     monkeypatch.chdir(tmp_path / "fx")
     with pytest.raises(SourceError, match="relative to the folder skip-annotate ran in"):
         lab.check_source()
+    # The commands pass the path they read: the recorded one, unless --source gives another.
+    with pytest.raises(SourceError, match="relative to the folder skip-annotate ran in"):
+        lab.check_source(lab.source_path())
+    from skip_cli.commands.view import app as view_app
+
+    result = CliRunner().invoke(view_app, ["0", "--labels", "../labels.zarr", "--save", "x.rrd"])
+    assert result.exit_code == 2 and "relative to the folder skip-annotate" in result.stderr
     with pytest.raises(SourceError, match="is gone; pass --source") as given:
         lab.check_source("elsewhere.hdf5")
     assert "relative to the folder" not in str(given.value)

@@ -338,6 +338,34 @@ def test_a_topic_on_channels_that_decode_differently_is_refused(tmp_path: Path) 
     refused(path, tmp_path / "o.zarr", names=("mixed.mcap", "key /action", "different"))
 
 
+def test_a_mixed_topic_nobody_reads_is_no_error(tmp_path: Path) -> None:
+    """Only the topics read must decode alike: a /diagnostics topic on two schemas beside
+    the actions leaves the file readable, until it is selected."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "diag.mcap"
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start()
+        action = writer.register_channel(
+            "/action", "json", writer.register_schema("fixture.Action", "jsonschema", b"{}")
+        )
+        diag = [
+            writer.register_channel(
+                "/diagnostics", "json", writer.register_schema(name, "jsonschema", b"{}")
+            )
+            for name in ("diag.A", "diag.B")
+        ]
+        for k in range(60):
+            text = json.dumps({"data": [np.sin(k / 7), np.cos(k / 5), 0.0, 1.0]})
+            writer.add_message(action, 2 * k, text.encode(), 2 * k)
+            writer.add_message(diag[k % 2], 2 * k, text.encode(), 2 * k)
+        writer.finish()  # type: ignore[no-untyped-call]
+    assert len(annotate(path, tmp_path / "ok.zarr").episode(0).key) == 60
+    refused(path, tmp_path / "o.zarr", "--eef", "/diagnostics.data[0:3]",
+            names=("diag.mcap", "key /diagnostics", "different", "diag.A", "diag.B"))  # fmt: skip
+
+
 # -- the real Labelbox recordings -----------------------------------------------------------
 
 

@@ -1179,7 +1179,13 @@ class Labels:
         src = self.source
         where = self.source_path() if path is None else as_source(path)
         if not source_exists(where):
-            relative = path is None and isinstance(where, Path) and not where.is_absolute()
+            recorded = self.source.get("path")
+            relative = (
+                isinstance(where, Path)
+                and not where.is_absolute()
+                and isinstance(recorded, str)
+                and as_source(recorded) == where
+            )
             hint = (
                 " (the path recorded is relative to the folder skip-annotate ran in)"
                 if relative

@@ -296,6 +296,8 @@ class Topic:
     schema_name: str
     schema_encoding: str
     messages: int | None
+    mixed: str | None = None
+    """Where the topic's channels decode differently: what they hold (it cannot be read)."""
 
 
 @dataclass
@@ -404,13 +406,6 @@ class McapSource(FilePerEpisode):
             reader = make_reader(handle)
             summary = reader.get_summary()
             topics = self._topics_of(reader, summary)
-        except _MixedTopic as e:
-            handle.close()
-            raise self.error(
-                f"the topic is recorded on channels of different encodings or schemas ({e.kinds})",
-                episode=episode,
-                key=e.topic,
-            ) from None
         except self._errors as e:
             handle.close()
             raise self.error(
@@ -520,9 +515,9 @@ class McapSource(FilePerEpisode):
         key = sel.path if sel is not None else self.action_topic(episode)
         split = self._split(episode, key)
         if split is not None:
-            count = self.topics(episode)[split[0]].messages
-            if count:
-                return count
+            topic = self.topics(episode)[split[0]]
+            if topic.messages and topic.mixed is None:
+                return topic.messages
         return self.read(episode, selection).frames
 
     def _check_folder(self, episode: int, actions: str, others: list[str], default: bool) -> None:
@@ -593,6 +588,13 @@ class McapSource(FilePerEpisode):
         by_topic: dict[str, list[tuple[str, Callable[[Any], list[float]]]]] = {}
         for key, (topic, path) in todo.items():
             info = f.topics[topic]
+            if info.mixed is not None:
+                raise self.error(
+                    "the topic is recorded on channels of different encodings or schemas "
+                    f"({info.mixed})",
+                    episode=episode,
+                    key=topic,
+                )
             decoders.setdefault(topic, self._decoder(episode, info, key))
             by_topic.setdefault(topic, []).append(
                 (key, extractor(info.encoding, info.schema_name, path))
@@ -801,15 +803,6 @@ def _ends_with_magic(handle: Any) -> bool:
     return bool(head == MCAP_MAGIC and tail == MCAP_MAGIC)
 
 
-class _MixedTopic(Exception):
-    """One topic on several channels that do not decode alike."""
-
-    def __init__(self, topic: str, kinds: str) -> None:
-        super().__init__(topic)
-        self.topic = topic
-        self.kinds = kinds
-
-
 def _add_channel(topics: dict[str, Topic], topic: Topic) -> None:
     """Count ``topic`` (one channel) in ``topics``: a topic's messages are read from all its
     channels, so a second channel of one topic adds its messages, and must decode alike."""
@@ -818,11 +811,10 @@ def _add_channel(topics: dict[str, Topic], topic: Topic) -> None:
         topics[topic.name] = topic
         return
     kind = (topic.encoding, topic.schema_name, topic.schema_encoding)
-    if (seen.encoding, seen.schema_name, seen.schema_encoding) != kind:
+    if (seen.encoding, seen.schema_name, seen.schema_encoding) != kind and seen.mixed is None:
+        # Refused only where the topic is read: a topic nobody selects may mix as it likes.
         first = f"{seen.encoding} {seen.schema_name or '(no schema)'}"
-        raise _MixedTopic(
-            topic.name, f"{first}; {topic.encoding} {topic.schema_name or '(no schema)'}"
-        )
+        seen.mixed = f"{first}; {topic.encoding} {topic.schema_name or '(no schema)'}"
     if seen.messages is None or topic.messages is None:
         seen.messages = None
     else:
