@@ -107,25 +107,41 @@ def test_an_external_link_to_a_missing_file_is_one_line(tmp_path: Path) -> None:
     refused(src, out=tmp_path / "o.zarr", names=("links.hdf5", "key data/demo_2", "broken link"))
 
 
-def test_damaged_hdf5_metadata_is_one_line_or_read(fx: dict[str, Path], tmp_path: Path) -> None:
-    """Bytes overwritten anywhere in the file: each run labels it (the damage missed what is
-    read) or fails with one line (h5py's RuntimeErrors for damaged metadata were tracebacks)."""
+def test_damaged_hdf5_is_one_line_or_read(fx: dict[str, Path], tmp_path: Path) -> None:
+    """1 KiB overwritten at each KiB of the file in turn: skip-annotate labels it (the
+    damage missed what it reads) or fails with one line (h5py's RuntimeErrors and
+    UnicodeDecodeErrors for damaged metadata were tracebacks), and so does skip-view --save
+    (with --filter-key, the mask groups are read too)."""
+    from skip_cli.commands.view import app as view_app
+
     data = fx["robomimic"].read_bytes()
     outcomes = set()
-    for at in range(0, len(data) - 4096, len(data) // 24):
+    for at in range(0, len(data) - 1024, 1024):
         bad = tmp_path / f"damaged_{at}.hdf5"
         bad.write_bytes(data[:at] + bytes(range(256)) * 4 + data[at + 1024 :])
         out = tmp_path / f"o_{at}.zarr"
-        result = CliRunner().invoke(app, [str(bad), "--out", str(out), "--workers", "1", "--quiet"])
-        assert "Traceback" not in result.stderr, (at, result.stderr)
-        assert result.exception is None or isinstance(result.exception, SystemExit), at
-        assert result.exit_code in (0, 2), (at, result.stderr)
-        if result.exit_code == 2:
-            (line,) = result.stderr.strip().splitlines()
-            assert line.startswith(f"skip-annotate: error: {bad}"), line
-            assert not out.exists()
-        outcomes.add(result.exit_code)
-    assert 2 in outcomes
+        runs = [
+            (app, [str(bad), "--out", str(out), "--workers", "1", "--quiet", "--filter-key",
+                   "train"]),
+            (view_app, ["--all", "--labels", str(out), "--save", f"{out}.rrd"]),
+        ]  # fmt: skip
+        for command, args in runs:
+            if command is view_app and not out.exists():
+                continue
+            result = CliRunner().invoke(command, args)
+            assert "Traceback" not in result.stderr, (at, args, result.stderr)
+            assert result.exception is None or isinstance(result.exception, SystemExit), (
+                at,
+                args,
+                repr(result.exception),
+            )
+            assert result.exit_code in (0, 2), (at, args, result.stderr)
+            if result.exit_code == 2:
+                lines = [x for x in result.stderr.splitlines() if "warning" not in x]
+                assert len(lines) == 1 and str(bad) in lines[0], (at, args, result.stderr)
+            outcomes.add(result.exit_code)
+        bad.unlink()
+    assert outcomes == {0, 2}
 
 
 def test_file_with_no_actions_real(tmp_path: Path) -> None:

@@ -272,7 +272,7 @@ def source_fps(source: Source) -> float | None:
         elif source.format == "zarr":
             with _zarr_root(path) as root:
                 return _fps_from_attrs(dict(root.attrs))
-    except (OSError, KeyError, ValueError):
+    except (OSError, KeyError, ValueError, RuntimeError):  # RuntimeError: damaged metadata
         return None
     return None
 
@@ -341,9 +341,16 @@ class CameraFinder:
         """The image streams of episode ``name`` (at ``position`` in the source); reading
         one fails as one :class:`SourceError` naming the file, the episode and the key (a
         damaged image chunk is found only here: skip-annotate never reads images)."""
+        try:
+            found = self._find(position, name, frames)
+        except (RuntimeError, OSError, KeyError, UnicodeDecodeError) as e:  # h5py, damaged
+            raise SourceError(
+                f"cannot list the image streams: {first_line(e)}",
+                file=self.source.path,
+                episode=name,
+            ) from None
         return [
-            replace(c, read=_read_or_fail(c.read, self.source.path, name, c.key))
-            for c in self._find(position, name, frames)
+            replace(c, read=_read_or_fail(c.read, self.source.path, name, c.key)) for c in found
         ]
 
     def _find(self, position: int, name: str, frames: int) -> list[Camera]:

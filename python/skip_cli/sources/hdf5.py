@@ -70,9 +70,10 @@ def open_hdf5(path: str) -> Any:
         ) from None
 
 
-H5_ERRORS = (RuntimeError, OSError)
+H5_ERRORS = (RuntimeError, OSError, UnicodeDecodeError)
 """What h5py raises on a damaged file: ``RuntimeError`` for metadata it cannot parse (or an
-external link to a missing file), ``OSError`` for a chunk that does not decode."""
+external link to a missing file), ``OSError`` for a chunk that does not decode,
+``UnicodeDecodeError`` for a name whose bytes were overwritten."""
 
 
 def damaged(e: BaseException) -> str:
@@ -200,9 +201,14 @@ class Hdf5Source(Source):
         import h5py
 
         self._file = open_hdf5(self.path)
-        data = self._file.get("data")
+        try:
+            data = self._file.get("data")
+            top = "" if isinstance(data, h5py.Group) else ", ".join(sorted(self._file.keys()))
+        except H5_ERRORS as e:
+            self._file.close()
+            raise SourceError(damaged(e), file=self.path) from None
         if not isinstance(data, h5py.Group):
-            top = ", ".join(sorted(self._file.keys())) or "nothing"
+            top = top or "nothing"
             self._file.close()
             raise SourceError(
                 f"no 'data' group of episodes (robomimic layout); the file holds: {top}",
@@ -470,6 +476,12 @@ class Hdf5Source(Source):
         return frames_from_shape(self, episode, selection)
 
     def filter(self, filter_key: str) -> list[int]:
+        try:
+            return self._filter(filter_key)
+        except (KeyError, *H5_ERRORS) as e:  # KeyError: a link that does not resolve
+            raise SourceError(damaged(e), file=self.path, key=f"mask/{filter_key}") from None
+
+    def _filter(self, filter_key: str) -> list[int]:
         import h5py
 
         mask = self._file.get("mask")
