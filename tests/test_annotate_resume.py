@@ -122,12 +122,25 @@ def test_a_run_without_resume_says_it_discards_the_interrupted_one(
     fresh = skip_annotate(source, "--out", out)
     assert fresh.returncode == 0, fresh.stderr
     (line,) = fresh.stderr.strip().splitlines()
-    assert line.startswith("skip-annotate: warning: starting afresh;"), line
-    assert f"({kept} episodes kept) is discarded" in line and "--resume" in line
+    assert line.startswith("skip-annotate: warning: started afresh:"), line
+    assert f"({kept} episodes kept) was discarded" in line and "--resume" in line
     assert out.is_dir() and not labels.partial_path(out).exists()
     assert_same_store(out, reference, created=labels.open(out).attrs["created"])
     # Nothing interrupted: nothing said.
     assert skip_annotate(source, "--out", out, "--overwrite").stderr == ""
+
+
+def test_a_run_that_fails_before_writing_keeps_the_interrupted_one(
+    source: Path, tmp_path: Path
+) -> None:
+    """Bad input before any episode is labeled: the interrupted run stays resumable, and
+    no line says it was discarded."""
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(source, "--out", out, kill="1").returncode == -signal.SIGKILL
+    manifest = (labels.partial_path(out) / MANIFEST).read_text()
+    failed = skip_annotate(source, "--out", out, "--window", "1")
+    assert failed.returncode == 2 and "discarded" not in failed.stderr, failed.stderr
+    assert (labels.partial_path(out) / MANIFEST).read_text() == manifest
 
 
 def test_resume_on_worker_processes(source: Path, reference: Path, tmp_path: Path) -> None:

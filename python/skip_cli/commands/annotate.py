@@ -205,7 +205,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
 
     from skip_cli.annotate_job import External, Job, auto_workers, check_params, run
     from skip_cli.exceptions import ParameterError
-    from skip_cli.labels import LabelsWriter, check_output, is_labels_store, utc_now
+    from skip_cli.labels import LabelsWriter, check_output, is_labels_store, partial_path, utc_now
     from skip_cli.sources import KeySelection, open_source, source_sha256, source_size
 
     started = time.perf_counter()
@@ -279,8 +279,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             "created": utc_now(),
         }
         todo = tasks
-        if not opts.resume:
-            _say_if_discarding(opts)
+        discarding = 0 if opts.resume else _kept_by_an_interrupted_run(opts)
         if opts.resume:
             manifest = _resumable(opts.out, run_id, digest)
             run_id["created"] = manifest["created"]
@@ -300,6 +299,14 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             nonlocal writer
             if writer is None:
                 writer = LabelsWriter(opts.out, overwrite=opts.overwrite, run=run_id)
+                if discarding:
+                    # The new writer has just removed the interrupted run's store.
+                    print(
+                        f"{COMMAND}: warning: started afresh: the interrupted run in "
+                        f"{partial_path(opts.out)} ({discarding} episodes kept) was discarded "
+                        "(--resume continues one)",
+                        file=sys.stderr,
+                    )
             return writer
 
         def checkpoint(w: LabelsWriter) -> None:
@@ -393,21 +400,16 @@ def external_identity(path: str) -> dict[str, Any]:
     return {"size": size, "sha256": digest.hexdigest()}
 
 
-def _say_if_discarding(opts: Options) -> None:
-    """A run without --resume starts afresh: an interrupted run's kept episodes in
-    ``<out>.partial`` are discarded, and a warning says so (its line said to --resume)."""
-    from skip_cli.labels import kept_episodes, partial_path, read_manifest
+def _kept_by_an_interrupted_run(opts: Options) -> int:
+    """Episodes an interrupted run kept in ``<out>.partial``: a run without --resume starts
+    afresh and discards them, and a warning says so once it has (that run's line said to
+    --resume)."""
+    from skip_cli.labels import kept_episodes, read_manifest
 
     try:
-        kept = kept_episodes(read_manifest(opts.out))
+        return kept_episodes(read_manifest(opts.out))
     except (OSError, ValueError, TypeError, AttributeError):  # a manifest edited by hand
-        return
-    if kept:
-        print(
-            f"{COMMAND}: warning: starting afresh; the interrupted run in "
-            f"{partial_path(opts.out)} ({kept} episodes kept) is discarded (--resume continues it)",
-            file=sys.stderr,
-        )
+        return 0
 
 
 def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]:
