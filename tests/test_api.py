@@ -368,6 +368,7 @@ def test_import_skip_cli_reaches_its_submodules_on_first_use() -> None:
         "import sys, skip_cli\n"
         "assert 'skip_cli.labels' not in sys.modules and 'torch' not in sys.modules\n"
         "assert callable(skip_cli.labels.open) and callable(skip_cli.sources.open_source)\n"
+        "assert {'labels', 'sources', 'train', 'annotate'} <= set(dir(skip_cli))\n"
         "assert 'torch' not in sys.modules\n"
         "try:\n"
         "    skip_cli.no_such_thing\n"

@@ -190,6 +190,19 @@ def test_v30_metadata_with_a_null_is_one_line(
     refused(root, tmp_path / "o.zarr", meta.name, f"key {column}", "row 1", "None")
 
 
+def test_v30_data_file_with_a_null_index_is_one_line(fx: dict[str, Path], tmp_path: Path) -> None:
+    import pyarrow as pa
+
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "nullindex")
+    data = root / "data" / "chunk-000" / "file-000.parquet"
+    table = pq.read_table(data)
+    values = table["index"].to_pylist()
+    values[0] = None
+    i = table.column_names.index("index")
+    pq.write_table(table.set_column(i, "index", pa.array(values, type=pa.int64())), data)
+    refused(root, tmp_path / "o.zarr", "file-000.parquet", "episode_0", "key index", "None")
+
+
 def test_v30_length_that_disagrees_with_its_index_range(
     fx: dict[str, Path], tmp_path: Path
 ) -> None:

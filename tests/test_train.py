@@ -517,6 +517,40 @@ def test_predict_takes_a_batch_of_mappings_with_one_value_keys(
         np.testing.assert_allclose(batch[i], one, rtol=1e-6, atol=1e-6)
     with pytest.raises(skip_cli.DataError, match="'obs/scalar' has shape \\(4,\\)"):
         policy.predict({"obs/scalar": scalar[:4], "obs/robot0_eef_pos": eef})
+    # A column of a wider key: a 1-D array is one frame of that key, never B frames.
+    ok("--labels", store, "--obs", "obs/robot0_eef_pos", "--obs", "obs/robot0_gripper_qpos[0]",
+       "--out", tmp_path / "q", "--steps", 2, *TINY)  # fmt: skip
+    policy = skip_cli.train.load_policy(tmp_path / "q")
+    qpos = rng.normal(size=(5, 2))
+    one = policy.predict({"obs/robot0_eef_pos": eef[:1], "obs/robot0_gripper_qpos": qpos[0]})
+    assert one.shape[0] == 1
+    np.testing.assert_allclose(
+        one[0],
+        policy.predict({"obs/robot0_eef_pos": eef[0], "obs/robot0_gripper_qpos": qpos[0]}),
+        rtol=1e-6,
+        atol=1e-6,
+    )
+    with pytest.raises(skip_cli.DataError, match="in a batch of 2 frames"):
+        policy.predict({"obs/robot0_eef_pos": eef[:2], "obs/robot0_gripper_qpos": qpos[0]})
+
+
+@pytest.mark.parametrize("name", ["robomimic", "umi_v3"])
+def test_actions_only_reads_no_eef_or_gripper_in_batches_too(
+    name: str, fx: dict[str, Path]
+) -> None:
+    """The batched reads of HDF5 and zarr honour actions_only as read does."""
+    sel = KeySelection(actions_only=True)
+    with open_source(fx[name]) as src:
+        many = src.read_many([0, 1, 2], sel)
+        block = src.read_block([0, 1, 2], sel)
+        assert src.read(0).positions is not None  # the fixture has an eef array
+        for i, sig in enumerate(many):
+            one = src.read(i, sel)
+            assert sig.positions is None and sig.gripper is None, sig.keys
+            assert sig.keys == one.keys == {"actions": one.keys["actions"], "eef": None,
+                                            "gripper": None}  # fmt: skip
+            np.testing.assert_array_equal(sig.actions, one.actions)
+        assert block is not None and block.positions is None and block.gripper is None
 
 
 def test_labels_of_a_url_source_train(fx: dict[str, Path], tmp_path: Path) -> None:

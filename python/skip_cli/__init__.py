@@ -33,6 +33,10 @@ def __getattr__(name: str) -> object:
     raise AttributeError(f"module 'skip_cli' has no attribute {name!r}")
 
 
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_SUBMODULES})
+
+
 __all__ = [
     "LABELERS",
     "DataError",

@@ -91,12 +91,14 @@ def train(
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
-    from skip_cli.exceptions import SkipError, install_hint
+    from skip_cli.exceptions import SkipError, first_line, install_hint
 
     try:
         import torch  # noqa: F401
-    except ImportError:
-        fail(COMMAND, f"torch is not installed; install the extra: {install_hint('train')}")
+    except ImportError as e:
+        if isinstance(e, ModuleNotFoundError) and e.name == "torch":
+            fail(COMMAND, f"torch is not installed; install the extra: {install_hint('train')}")
+        fail(COMMAND, f"torch does not import: {first_line(e)}")
     try:
         summary = run_train(
             labels=labels,

@@ -305,6 +305,8 @@ class Hdf5Source(Source):
         unusual is read episode by episode, which gives the same signals and the exact
         error."""
         sel = selection or KeySelection()
+        if sel.actions_only:
+            return super().read_many(episodes, sel)
         out: list[EpisodeSignals] = []
         for i in range(0, len(episodes), READ_GROUP):
             group = episodes[i : i + READ_GROUP]

@@ -412,7 +412,14 @@ class LeRobotSource(Source):
                     episode=episode,
                 )
             column = table.column("index")
-            first = int(column[0].as_py()) if len(column) else 0
+            value = column[0].as_py() if len(column) else 0
+            if not _is_index(value):
+                raise self.error(
+                    f"the index column's first row is {value!r}, not a non-negative integer",
+                    episode=episode,
+                    key="index",
+                )
+            first = int(value)
             self._offsets[ep.file] = first
         start = ep.start - first
         stop = start + ep.length

@@ -325,6 +325,8 @@ class ZarrSource(Source):
         per-episode views; anything unusual is read episode by episode, which gives the
         same signals and the exact error."""
         sel = selection or KeySelection()
+        if sel.actions_only:
+            return super().read_many(episodes, sel)
         out: list[EpisodeSignals] = []
         i = 0
         while i < len(episodes):
@@ -351,7 +353,8 @@ class ZarrSource(Source):
         """Consecutive episodes read as one block of rows per array, without a copy or a
         Python object per episode; anything unusual goes through :meth:`read_many`."""
         sel = selection or KeySelection()
-        block = self._read_block(episodes, sel) if len(episodes) > 0 else None
+        fast = len(episodes) > 0 and not sel.actions_only
+        block = self._read_block(episodes, sel) if fast else None
         return block if block is not None else super().read_block(episodes, sel)
 
     def _read_consecutive(

@@ -195,21 +195,27 @@ class Policy:
             if sel.path not in obs:
                 raise DataError(f"the observation lacks {sel.path!r} (the policy reads {sel})")
             arrays.append(np.asarray(obs[sel.path], dtype=np.float32))
-        # A batch where any key is (B, k): then a (B,) key is B frames of one value.
+        # A batch where any key is (B, k). Then a (B,) array is B frames of a key that holds
+        # one value per frame (a whole-array selector of width 1), and, where B is 1, a
+        # (k,) array is that one frame.
         rows = {x.shape[0] for x in arrays if x.ndim >= 2}
         if len(rows) > 1:
             raise DataError(
                 f"the observation's keys hold batches of {sorted(rows)} frames: one size needed"
             )
         batch = next(iter(rows), None)
+        widths = self.obs_widths if len(self.obs_widths) == len(arrays) else (0,) * len(arrays)
         parts = []
-        for sel, x in zip(self._selectors, arrays, strict=True):
+        for sel, x, width in zip(self._selectors, arrays, widths, strict=True):
+            scalar_key = width == 1 and sel.columns is None
             if batch is None:
                 x2 = x.reshape(1, -1)
             elif x.ndim >= 2:
                 x2 = x.reshape(batch, -1)
-            elif x.ndim == 1 and x.shape[0] == batch:
+            elif x.ndim == 1 and scalar_key and x.shape[0] == batch:
                 x2 = x.reshape(batch, 1)
+            elif x.ndim <= 1 and batch == 1:
+                x2 = x.reshape(1, -1)
             else:
                 raise DataError(
                     f"{sel.path!r} has shape {tuple(x.shape)}, in a batch of {batch} frames"
