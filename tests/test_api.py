@@ -378,3 +378,23 @@ def test_import_skip_cli_reaches_its_submodules_on_first_use() -> None:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "module 'skip_cli' has no attribute 'no_such_thing'"
+
+
+def test_a_nan_in_a_signal_the_labels_do_not_read_is_no_error() -> None:
+    """SPEC section 6: NaN or Inf in *used* signals is bad input."""
+    a, p, g = demo()
+    nan_p, nan_g = np.full_like(p, np.nan), np.full_like(g, np.nan)
+    for kw in ({"labeler": "velocity"}, {"labeler": "random-stride"},
+               {"use_bend": False, "use_keyframes": False}):  # fmt: skip
+        got = skip_cli.annotate(a, nan_p, nan_g, **kw)
+        want = skip_cli.annotate(a, **kw)
+        np.testing.assert_array_equal(got.key, want.key)
+        np.testing.assert_array_equal(got.t_star, want.t_star)
+        (many,) = skip_cli.annotate_many([(a, nan_p, nan_g)], **kw)
+        np.testing.assert_array_equal(many.key, want.key)
+    with pytest.raises(DataError, match="positions holds a non-finite"):
+        skip_cli.annotate(a, nan_p, g)
+    with pytest.raises(DataError, match="gripper holds a non-finite"):
+        skip_cli.annotate(a, p, nan_g, use_bend=False)
+    got = skip_cli.annotate(a, p, nan_g, use_keyframes=False)
+    np.testing.assert_array_equal(got.key, skip_cli.annotate(a, p, use_keyframes=False).key)

@@ -303,7 +303,13 @@ def _masks(fx: dict[str, Path]) -> dict[str, np.ndarray]:
         ),
         (
             lambda m: {k: v for k, v in m.items() if k != "demo_10"},
-            ("masks.npz", "episode demo_10", "no mask"),
+            (
+                "masks.npz",
+                "episode demo_10",
+                "key --external",
+                "no mask",
+                "holds: demo_0, demo_1, demo_2",
+            ),
         ),
         (
             lambda m: {**m, "demo_2": m["demo_2"][None, :]},
@@ -370,7 +376,7 @@ def test_external_masks_that_do_not_read(damage: str, fx: dict[str, Path], tmp_p
         whole = (np.arange(sum(map(len, masks.values()))) % 3 == 0).astype(np.uint8)
         zarr.create_array(str(path), data=whole, chunks=(64,))
         (path / "c" / "1").write_bytes(b"not a chunk")
-    refused(
+    line = refused(
         fx["robomimic"],
         "--labeler",
         "external",
@@ -379,6 +385,8 @@ def test_external_masks_that_do_not_read(damage: str, fx: dict[str, Path], tmp_p
         out=tmp_path / "o.zarr",
         names=(path.name, "key --external", "cannot read the external masks"),
     )
+    if damage != "objects":  # numpy's advice to allow pickles, for a file that is no zip
+        assert "allow_pickle" not in line, line
 
 
 def test_infinities_of_both_signs_are_one_line_without_numpy_warnings(
@@ -565,3 +573,43 @@ def test_a_format_without_its_extra_names_the_extra(
     # The index's name and a clone's path both: the project is installed from either.
     assert f"pip install '.[{extra.split('[')[1]}'" in done.stderr, done.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("name", ["robomimic", "umi_v3"])
+def test_a_nan_in_an_unused_signal_is_no_error(
+    name: str, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """SPEC section 6 refuses NaN or Inf in used signals: the eef positions of a labeler
+    that reads none are not read at all (a NaN there refused the run), while msk, which
+    reads them, and a selector given by name still refuse it."""
+    import zarr
+
+    from skip_cli import labels
+
+    src = tmp_path / fx[name].name
+    key = "obs/robot0_eef_pos" if name == "robomimic" else "data/robot0_eef_pos"
+    if name == "robomimic":
+        shutil.copy(fx[name], src)
+        with h5py.File(src, "r+") as f:
+            f[f"data/demo_1/{key}"][4, 1] = np.nan
+    else:
+        shutil.copytree(fx[name], src)
+        eef = zarr.open_array(str(src / key), mode="r+")
+        eef[40, 1] = np.nan
+    ok = tmp_path / "ok.zarr"
+    for args in (["--labeler", "velocity"], ["--no-bend", "--no-keyframes"]):
+        result = CliRunner().invoke(
+            app, [str(src), "--out", str(ok), "--workers", "1", "--quiet", "--overwrite", *args]
+        )
+        assert result.exit_code == 0, (args, result.stderr)
+        store = labels.open(ok)
+        assert store.keys["eef"] is None, store.keys
+        clean = tmp_path / "clean.zarr"
+        CliRunner().invoke(app, [str(fx[name]), "--out", str(clean), "--workers", "1", "--quiet",
+                                 "--overwrite", *args])  # fmt: skip
+        for a, b in zip(store, labels.open(clean), strict=True):
+            np.testing.assert_array_equal(a.key, b.key)
+            np.testing.assert_array_equal(a.t_star, b.t_star)
+    refused(src, out=tmp_path / "o.zarr", names=(f"key {key}", "non-finite"))
+    refused(src, "--labeler", "velocity", "--eef", key, out=tmp_path / "o.zarr",
+            names=(f"key {key}", "non-finite"))  # fmt: skip

@@ -535,11 +535,11 @@ def test_predict_takes_a_batch_of_mappings_with_one_value_keys(
 
 
 @pytest.mark.parametrize("name", ["robomimic", "umi_v3"])
-def test_actions_only_reads_no_eef_or_gripper_in_batches_too(
+def test_actions_alone_read_no_eef_or_gripper_in_batches_too(
     name: str, fx: dict[str, Path]
 ) -> None:
-    """The batched reads of HDF5 and zarr honour actions_only as read does."""
-    sel = KeySelection(actions_only=True)
+    """The batched reads of HDF5 and zarr honour read_eef and read_gripper as read does."""
+    sel = KeySelection(read_eef=False, read_gripper=False)
     with open_source(fx[name]) as src:
         many = src.read_many([0, 1, 2], sel)
         block = src.read_block([0, 1, 2], sel)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 import uuid
+import zipfile
 from collections import deque
 from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -84,6 +85,19 @@ def check_params(params: dict[str, Any]) -> None:
     skip_cli.annotate(probe, external=mask, **params)
 
 
+def signals_used(params: dict[str, Any]) -> tuple[bool, bool]:
+    """Whether the labels read the end-effector positions and the gripper signal, as the
+    core decides (``Params::uses_positions``, ``uses_gripper``): the bend term and the stop
+    keyframes read positions, the keyframe term the gripper, the keyframes labeler both."""
+    labeler = params.get("labeler", "msk")
+    bend, keyframes = params.get("use_bend", True), params.get("use_keyframes", True)
+    if labeler == "keyframes":
+        return True, True
+    if labeler == "msk":
+        return bool(bend or keyframes), bool(keyframes)
+    return False, False
+
+
 @dataclass(frozen=True)
 class External:
     """The external labeler's masks (SPEC section 5): a ``.npz`` of one 0/1 array per
@@ -114,6 +128,13 @@ class External:
 
     def open(self) -> Any:
         """The opened mask container (an ``NpzFile``, a memory-mapped array or a zarr array)."""
+        if self.kind == "npz" and not zipfile.is_zipfile(self.path):
+            # numpy would say the file holds pickled data and suggest allow_pickle.
+            raise SourceError(
+                "cannot read the external masks: not a .npz (zip) file",
+                file=self.path,
+                key="--external",
+            )
         try:
             if self.kind == "npz":
                 return np.load(self.path, allow_pickle=False)
@@ -148,8 +169,13 @@ class External:
         """The mask of one episode."""
         if self.kind == "npz":
             if name not in opened.files:
+                held = ", ".join(opened.files[:5]) or "none"
                 raise SourceError(
-                    "no mask for this episode", file=self.path, episode=name, key=name
+                    f"no mask for this episode (the file holds: {held}"
+                    f"{', ...' if len(opened.files) > 5 else ''})",
+                    file=self.path,
+                    episode=name,
+                    key="--external",
                 )
             try:
                 return np.asarray(opened[name])

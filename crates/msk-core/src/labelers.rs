@@ -65,9 +65,15 @@ const LOW_VELOCITY_Q: f64 = 0.25;
 const STRIDE: usize = 32;
 const STRIDE_KEY: usize = 8;
 
-fn check_rows(name: &'static str, s: &Signal<'_>, t_len: usize) -> Result<()> {
+/// A signal's length against the actions', and, where the labels read it (`used`), its
+/// finiteness.
+fn check_rows(name: &'static str, s: &Signal<'_>, t_len: usize, used: bool) -> Result<()> {
     if s.rows() == t_len {
-        s.check_finite(name)
+        if used {
+            s.check_finite(name)
+        } else {
+            Ok(())
+        }
     } else {
         Err(MskError::LengthMismatch {
             name,
@@ -77,17 +83,18 @@ fn check_rows(name: &'static str, s: &Signal<'_>, t_len: usize) -> Result<()> {
     }
 }
 
-/// Checks one episode against the labeler: lengths, finiteness, the external mask.
-pub fn validate_episode(ep: &Episode<'_>, labeler: Labeler) -> Result<()> {
+/// Checks one episode against the parameters: lengths, the finiteness of the signals the
+/// labels read, the external mask.
+pub fn validate_episode(ep: &Episode<'_>, params: &Params) -> Result<()> {
     let t_len = ep.actions.rows();
     ep.actions.check_finite("actions")?;
     if let Some(p) = &ep.positions {
-        check_rows("positions", p, t_len)?;
+        check_rows("positions", p, t_len, params.uses_positions())?;
     }
     if let Some(g) = &ep.gripper {
-        check_rows("gripper", g, t_len)?;
+        check_rows("gripper", g, t_len, params.uses_gripper())?;
     }
-    if labeler == Labeler::External {
+    if params.labeler == Labeler::External {
         let mask = ep.external.ok_or(MskError::ExternalMissing)?;
         if mask.len() != t_len {
             return Err(MskError::ExternalLength {
@@ -156,7 +163,7 @@ impl Workspace {
     /// Labels one episode; `params` must have been validated with this workspace's window.
     /// Allocates only the vectors it returns.
     pub fn annotate(&mut self, ep: &Episode<'_>, params: &Params) -> Result<EpisodeLabels> {
-        validate_episode(ep, params.labeler)?;
+        validate_episode(ep, params)?;
         let t_len = ep.actions.rows();
         velocities(&ep.actions, &mut self.vel, &mut self.scratch.col);
         let mut out = EpisodeLabels {
@@ -434,10 +441,15 @@ pub fn annotate_block(block: &Block<'_>, params: &Params) -> Result<BlockLabels>
         return Err(MskError::ExternalMissing);
     }
     if let Some(p) = &block.positions {
-        check_rows("positions", p, block.actions.rows())?;
+        check_rows(
+            "positions",
+            p,
+            block.actions.rows(),
+            params.uses_positions(),
+        )?;
     }
     if let Some(g) = &block.gripper {
-        check_rows("gripper", g, block.actions.rows())?;
+        check_rows("gripper", g, block.actions.rows(), params.uses_gripper())?;
     }
     block.check()?;
     let n = block.actions.rows();

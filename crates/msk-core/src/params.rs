@@ -112,6 +112,29 @@ impl Default for Params {
     }
 }
 
+impl Params {
+    /// Whether the labels read the end-effector positions: the bend term and the stop
+    /// keyframes (SPEC section 2, steps 6 and 7), and the keyframes labeler. A NaN in a
+    /// signal the labels do not read is no error (section 6: "NaN or Inf in used signals").
+    pub fn uses_positions(&self) -> bool {
+        match self.labeler {
+            Labeler::Keyframes => true,
+            Labeler::Msk => self.use_bend || self.use_keyframes,
+            _ => false,
+        }
+    }
+
+    /// Whether the labels read the gripper signal: the keyframe term (gripper changes) and
+    /// the keyframes labeler.
+    pub fn uses_gripper(&self) -> bool {
+        match self.labeler {
+            Labeler::Keyframes => true,
+            Labeler::Msk => self.use_keyframes,
+            _ => false,
+        }
+    }
+}
+
 /// A count from a signed caller value (Python ints), refusing negatives.
 pub fn count(name: &'static str, value: i64) -> Result<usize> {
     usize::try_from(value).map_err(|_| MskError::Negative { name, value })

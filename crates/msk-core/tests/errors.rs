@@ -155,6 +155,106 @@ fn non_finite_values_name_frame_and_column() {
 }
 
 #[test]
+fn a_nan_in_a_signal_the_labels_do_not_read_is_no_error() {
+    // SPEC section 6 refuses "NaN or Inf in used signals": positions feed the bend term,
+    // the stop keyframes and the keyframes labeler, the gripper the keyframe terms.
+    let a = actions();
+    let p = vec![f64::NAN; 90];
+    let g = vec![f64::NAN; 30];
+    let ep = Episode {
+        positions: Some(Signal::new("positions", &p[..], 30, 3).unwrap()),
+        gripper: Some(Signal::new("gripper", &g[..], 30, 1).unwrap()),
+        ..Episode::new(Signal::new("actions", &a[..], 30, 2).unwrap())
+    };
+    let alone = Episode::new(Signal::new("actions", &a[..], 30, 2).unwrap());
+    let unused = [
+        Params {
+            labeler: Labeler::Velocity,
+            ..Params::default()
+        },
+        Params {
+            labeler: Labeler::RandomStride,
+            ..Params::default()
+        },
+        Params {
+            use_bend: false,
+            use_keyframes: false,
+            ..Params::default()
+        },
+    ];
+    // Compared as printed: a threshold of NaN (no quantile) is then equal to itself.
+    let same = |x: &Episode<'_>, y: &Episode<'_>, params: &Params| {
+        format!("{:?}", annotate(x, params)) == format!("{:?}", annotate(y, params))
+    };
+    for params in unused {
+        assert!(annotate(&ep, &params).is_ok(), "{params:?}");
+        assert!(same(&ep, &alone, &params), "{params:?}");
+    }
+    let used = [
+        (Params::default(), "positions"),
+        (
+            Params {
+                use_keyframes: false,
+                ..Params::default()
+            },
+            "positions",
+        ),
+        (
+            Params {
+                labeler: Labeler::Keyframes,
+                ..Params::default()
+            },
+            "positions",
+        ),
+    ];
+    for (params, name) in used {
+        let got = annotate(&ep, &params).unwrap_err();
+        assert!(
+            matches!(got, MskError::NonFinite { name: n, .. } if n == name),
+            "{got:?}"
+        );
+    }
+    // Without positions, msk without keyframes reads no gripper; with them, it does.
+    let gripper_only = Episode {
+        positions: None,
+        ..ep
+    };
+    let no_keyframes = Params {
+        use_keyframes: false,
+        ..Params::default()
+    };
+    assert!(same(&gripper_only, &alone, &no_keyframes));
+    let got = annotate(&gripper_only, &Params::default()).unwrap_err();
+    assert!(
+        matches!(
+            got,
+            MskError::NonFinite {
+                name: "gripper",
+                ..
+            }
+        ),
+        "{got:?}"
+    );
+    // Lengths are checked whatever is read.
+    let short = vec![0.0; 29];
+    let mismatched = Episode {
+        gripper: Some(Signal::new("gripper", &short[..], 29, 1).unwrap()),
+        ..alone
+    };
+    let velocity = Params {
+        labeler: Labeler::Velocity,
+        ..Params::default()
+    };
+    assert!(matches!(
+        annotate(&mismatched, &velocity),
+        Err(MskError::LengthMismatch {
+            name: "gripper",
+            ..
+        })
+    ));
+}
+
+#[test]
 fn lengths_must_agree() {
     let a = actions();
     let p = vec![0.0; 29 * 3];

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import json
 import os
@@ -203,7 +204,14 @@ def run_annotate(opts: Options) -> dict[str, Any]:
     """The whole command: check, read, label, write; returns the summary."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from skip_cli.annotate_job import External, Job, auto_workers, check_params, run
+    from skip_cli.annotate_job import (
+        External,
+        Job,
+        auto_workers,
+        check_params,
+        run,
+        signals_used,
+    )
     from skip_cli.exceptions import ParameterError
     from skip_cli.labels import LabelsWriter, check_output, is_labels_store, partial_path, utc_now
     from skip_cli.sources import KeySelection, open_source, source_sha256, source_size
@@ -227,6 +235,14 @@ def run_annotate(opts: Options) -> dict[str, Any]:
 
         parse_local(opts.scheduler)
     selection = KeySelection.parse(opts.actions, opts.eef, opts.gripper, opts.dims)
+    # A signal the labels do not read is not read (a NaN in it is no error, SPEC section
+    # 6), unless it is selected by name: a selector given is always checked.
+    uses_eef, uses_gripper = signals_used(opts.params)
+    selection = dataclasses.replace(
+        selection,
+        read_eef=uses_eef or opts.eef is not None,
+        read_gripper=uses_gripper or opts.gripper is not None,
+    )
     dims = None if selection.dims is None else str(selection.dims)
     inputs = [opts.source] if opts.external is None else [opts.source, opts.external]
     check_output(

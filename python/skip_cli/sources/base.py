@@ -99,8 +99,12 @@ class KeySelection:
     gripper: Selector | None = None
     dims: Columns | None = None
     """Action columns used for the spectrum only (``--dims``); all when None."""
-    actions_only: bool = False
-    """Read the actions alone (what training needs): no eef or gripper is read or checked."""
+    read_eef: bool = True
+    """Read the end-effector positions (``eef``, else the format's default). False where
+    nothing uses them (SPEC section 6 refuses NaN or Inf in used signals only): no array
+    is read or checked, and the keys record none."""
+    read_gripper: bool = True
+    """The same for the gripper signal, the binary-like last action column included."""
 
     @staticmethod
     def parse(
@@ -395,22 +399,18 @@ class Source(ABC):
                     f"--dims {sel.dims}: {e}", episode=episode, key=str(actions_sel)
                 ) from None
 
-        if sel.actions_only:
-            return EpisodeSignals(
-                name=self.episode_name(episode),
-                actions=actions,
-                positions=None,
-                gripper=None,
-                keys={"actions": str(actions_sel), "eef": None, "gripper": None},
-            )
-        eef_sel = sel.eef or self._first_present(episode, self.default_keys(episode, "eef"))
+        eef_sel = None
+        if sel.read_eef:
+            eef_sel = sel.eef or self._first_present(episode, self.default_keys(episode, "eef"))
         positions = None
         if eef_sel is not None:
             positions, _ = self._take(episode, eef_sel, "eef", frames=frames)
 
-        gripper_sel = sel.gripper or self._first_present(
-            episode, self.default_keys(episode, "gripper")
-        )
+        gripper_sel = None
+        if sel.read_gripper:
+            gripper_sel = sel.gripper or self._first_present(
+                episode, self.default_keys(episode, "gripper")
+            )
         gripper = None
         if gripper_sel is not None:
             gripper, _ = self._take(episode, gripper_sel, "gripper", frames=frames)
@@ -418,7 +418,7 @@ class Source(ABC):
                 gripper_sel.path.rsplit("/", 1)[-1]
             ):
                 gripper = np.abs(gripper.astype(np.float64)).mean(axis=1, keepdims=True)
-        elif binary_like(actions[:, -1]):
+        elif sel.read_gripper and binary_like(actions[:, -1]):
             gripper = actions[:, -1:]
             gripper_sel = _last_column(actions_sel, raw_width)
 

@@ -305,8 +305,6 @@ class Hdf5Source(Source):
         unusual is read episode by episode, which gives the same signals and the exact
         error."""
         sel = selection or KeySelection()
-        if sel.actions_only:
-            return super().read_many(episodes, sel)
         out: list[EpisodeSignals] = []
         for i in range(0, len(episodes), READ_GROUP):
             group = episodes[i : i + READ_GROUP]
@@ -346,7 +344,11 @@ class Hdf5Source(Source):
 
         # Every episode of the group must resolve to the same selectors.
         chosen: list[Selector | None] = []
+        wanted = {"actions": True, "eef": sel.read_eef, "gripper": sel.read_gripper}
         for what, given in (("actions", sel.actions), ("eef", sel.eef), ("gripper", sel.gripper)):
+            if not wanted[what]:
+                chosen.append(None)
+                continue
             picks = [resolve(e, given, what) for e in eps]
             if any(pick != picks[0] for pick in picks[1:]):
                 return None
@@ -414,7 +416,7 @@ class Hdf5Source(Source):
                 gripper_sel.path.rsplit("/", 1)[-1]
             ):
                 gripper = np.abs(gripper.astype(np.float64)).mean(axis=1, keepdims=True)
-        else:
+        elif sel.read_gripper:
             binary = binary_like_many(actions[:, -1], starts)
         keys = {
             "actions": str(actions_sel),

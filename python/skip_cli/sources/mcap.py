@@ -487,7 +487,11 @@ class McapSource(FilePerEpisode):
     def read(self, episode: int, selection: KeySelection | None = None) -> EpisodeSignals:
         sel = selection or KeySelection()
         actions = sel.actions.path if sel.actions is not None else self.action_topic(episode)
-        others = [s.path for s in (sel.eef, sel.gripper) if s is not None]
+        others = [
+            s.path
+            for s, wanted in ((sel.eef, sel.read_eef), (sel.gripper, sel.read_gripper))
+            if s is not None and wanted
+        ]
         self._check_folder(episode, actions, others, default=sel.actions is None)
         self._clock[episode] = actions
         self._load(episode, [actions, *others])

@@ -325,8 +325,6 @@ class ZarrSource(Source):
         per-episode views; anything unusual is read episode by episode, which gives the
         same signals and the exact error."""
         sel = selection or KeySelection()
-        if sel.actions_only:
-            return super().read_many(episodes, sel)
         out: list[EpisodeSignals] = []
         i = 0
         while i < len(episodes):
@@ -353,8 +351,7 @@ class ZarrSource(Source):
         """Consecutive episodes read as one block of rows per array, without a copy or a
         Python object per episode; anything unusual goes through :meth:`read_many`."""
         sel = selection or KeySelection()
-        fast = len(episodes) > 0 and not sel.actions_only
-        block = self._read_block(episodes, sel) if fast else None
+        block = self._read_block(episodes, sel) if len(episodes) > 0 else None
         return block if block is not None else super().read_block(episodes, sel)
 
     def _read_consecutive(
@@ -396,14 +393,20 @@ class ZarrSource(Source):
                 sel.dims.resolve(actions.shape[1])
             except ValueError:
                 return None
-        eef_sel = sel.eef or self._first_present(first, self.default_keys(first, "eef"))
+        eef_sel = None
+        if sel.read_eef:
+            eef_sel = sel.eef or self._first_present(first, self.default_keys(first, "eef"))
         positions = None
         if eef_sel is not None:
             taken = self._block(eef_sel, lo, hi)
             if taken is None:
                 return None
             positions = taken[0]
-        gripper_sel = sel.gripper or self._first_present(first, self.default_keys(first, "gripper"))
+        gripper_sel = None
+        if sel.read_gripper:
+            gripper_sel = sel.gripper or self._first_present(
+                first, self.default_keys(first, "gripper")
+            )
         keys = {
             "actions": str(actions_sel),
             "eef": None if eef_sel is None else str(eef_sel),
@@ -421,7 +424,7 @@ class ZarrSource(Source):
                 gripper_sel.path.rsplit("/", 1)[-1]
             ):
                 gripper = np.abs(gripper.astype(np.float64)).mean(axis=1, keepdims=True)
-        else:
+        elif sel.read_gripper:
             binary = binary_like_many(actions[:, -1], starts - lo)
             if binary.any():
                 last_keys = dict(keys)

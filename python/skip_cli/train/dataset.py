@@ -225,7 +225,7 @@ def read_demonstrations(
     action_sel = Selector.parse(recorded) if isinstance(recorded, str) else None
     # Training reads the full actions and the observations only: an eef or gripper array
     # it never uses is not read, so its damage cannot stop training.
-    selection = KeySelection(actions=action_sel, actions_only=True)
+    selection = KeySelection(actions=action_sel, read_eef=False, read_gripper=False)
 
     t_star_all = np.asarray(lab.array("t_star"), dtype=np.int64)
     src = open_source(path, format=lab.source.get("format"))
