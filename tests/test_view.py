@@ -236,6 +236,34 @@ def test_labels_of_a_url_source_are_viewed_from_it(fx: dict[str, Path], tmp_path
     assert not (tmp_path / "c.rrd").exists()
 
 
+def test_signals_the_labels_did_not_read_do_not_stop_the_view(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """A labeler that reads no gripper or eef accepts a NaN in them (SPEC section 6); the
+    view shows no gripper, and an eef it cannot read leaves out the trajectory, saying so."""
+    umi = shutil.copytree(fx["umi_v3"], tmp_path / "umi_v3.zarr")
+    width = zarr.open_array(str(umi / "data" / "robot0_gripper_width"), mode="r+")
+    width[10, 0] = np.nan
+    ok("--all", "--labels", annotate(umi, tmp_path / "umi.zarr", "--labeler", "velocity"),
+       "--save", tmp_path / "umi.rrd")  # fmt: skip
+    src = tmp_path / "robomimic.hdf5"
+    shutil.copy(fx["robomimic"], src)
+    with h5py.File(src, "r+") as f:
+        f["data/demo_0/obs/robot0_eef_pos"][5, 1] = np.nan
+    lab = annotate(src, tmp_path / "rm.zarr", "--labeler", "velocity")
+    out = tmp_path / "rm.rrd"
+    result = ok("demo_0", "demo_1", "--labels", lab, "--save", out)
+    (line,) = [x for x in result.stderr.splitlines() if "warning" in x]
+    assert line.startswith("skip-view: warning: the trajectory is not shown: "), line
+    assert "episode demo_0" in line and "obs/robot0_eef_pos" in line, line
+    recs = recordings(out)
+    assert "/world/eef/path" not in recs["demo_0"].entities
+    assert "/world/eef/path" in recs["demo_1"].entities
+    # Labels that read the positions were refused for the NaN: nothing to view there.
+    refused_line = CliRunner().invoke(annotate_app, [str(src), "--out", str(tmp_path / "m.zarr")])
+    assert refused_line.exit_code == 2
+
+
 def test_save_holds_the_issue_entity_paths(demo_10: Path) -> None:
     (rec,) = recordings(demo_10).values()
     assert rec.name == "demo_10"

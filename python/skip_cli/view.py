@@ -122,6 +122,8 @@ class EpisodeData:
     times: Array | None
     """(T,) seconds from the episode's first frame, or None."""
     cameras: list[Camera] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    """What the recording leaves out, and why (a warning each)."""
 
     @property
     def frames(self) -> int:
@@ -132,14 +134,16 @@ def selection_from_keys(keys: dict[str, Any]) -> KeySelection:
     """The selectors of the labels' ``keys`` attribute, for reading the same arrays again.
 
     A selector that resolved differently across episodes (a list) or never (null) is left
-    to the format's defaults, which is what gave it at labeling time.
+    to the format's defaults, which is what gave it at labeling time. The view shows no
+    gripper signal, so none is read (nor its finiteness checked).
     """
     from skip_cli.sources.base import KeySelection
 
     def one(value: Any) -> str | None:
         return value if isinstance(value, str) else None
 
-    return KeySelection.parse(actions=one(keys.get("actions")), eef=one(keys.get("eef")))
+    parsed = KeySelection.parse(actions=one(keys.get("actions")), eef=one(keys.get("eef")))
+    return replace(parsed, read_gripper=False)
 
 
 def as_points3d(positions: Array) -> Array:
@@ -173,7 +177,16 @@ def load_episode(
             file=source.path,
             episode=ep.name,
         ) from None
-    signals = source.read(position, selection)
+    notes = []
+    try:
+        signals = source.read(position, selection)
+    except SourceError as e:
+        if selection.eef is not None or not selection.read_eef:
+            raise
+        # The labels read no positions (their keys record no eef): a default eef array
+        # that cannot be read only leaves the trajectory out.
+        signals = source.read(position, replace(selection, read_eef=False))
+        notes.append(f"the trajectory is not shown: {e}")
     if signals.frames != ep.frames:
         raise SourceError(
             f"the source has {signals.frames} frames, the labels {ep.frames} "
@@ -190,6 +203,7 @@ def load_episode(
         positions=positions,
         times=frame_times(source, position, ep.frames),
         cameras=[] if cameras is None else cameras.find(position, ep.name, ep.frames),
+        notes=notes,
     )
 
 

@@ -238,6 +238,9 @@ def run_view(opts: Options) -> None:
         episodes = [
             load_episode(labels, i, src, selection=selection, cameras=cameras) for i in positions
         ]
+        for ep in episodes:
+            for note in ep.notes:
+                warn(note)
         blueprint = blueprint_for(episodes)
         if opts.mode == "save":
             assert opts.save is not None
