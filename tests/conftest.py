@@ -100,3 +100,18 @@ def store_contents(
             arrays[name] = np.asarray(node[...])
             array_attrs[name] = dict(node.attrs.asdict())
     return dict(group.attrs.asdict()), array_attrs, arrays
+
+
+def interrupt_when_the_replaced_output_goes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A Ctrl-C while an output that ``--overwrite`` replaced (moved aside to
+    ``<out>.old-*``) is being removed, after the new output is in place."""
+    from skip_cli import labels
+
+    remove = labels._remove
+
+    def interrupted(path: Path) -> None:
+        if ".old-" in path.name:
+            raise KeyboardInterrupt
+        remove(path)
+
+    monkeypatch.setattr(labels, "_remove", interrupted)

@@ -15,7 +15,7 @@ import pytest
 
 from fixtures.make_fixtures import make_robomimic_many
 from skip_cli.labels import partial_path, read_manifest
-from tests.conftest import REPO
+from tests.conftest import REPO, interrupt_when_the_replaced_output_goes
 
 
 @pytest.fixture(scope="module")
@@ -144,14 +144,7 @@ def test_ctrl_c_after_the_rename_says_the_store_is_complete(
     out = tmp_path / "labels.zarr"
     args = [str(source), "--out", str(out), "--workers", "1", "--episodes", "0:20"]
     assert CliRunner().invoke(app, args).exit_code == 0
-    remove = labels._remove
-
-    def interrupted_on_the_old_store(path: Path) -> None:
-        if ".old-" in path.name:
-            raise KeyboardInterrupt
-        remove(path)
-
-    monkeypatch.setattr(labels, "_remove", interrupted_on_the_old_store)
+    interrupt_when_the_replaced_output_goes(monkeypatch)
     result = CliRunner().invoke(app, [*args, "--overwrite", "--episodes", "0:30"])
     assert result.exit_code == 130, result.output
     (line,) = result.stderr.strip().splitlines()

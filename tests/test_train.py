@@ -32,7 +32,7 @@ from skip_cli.train import (  # noqa: E402
     read_demonstrations,
     train,
 )
-from tests.conftest import REPO  # noqa: E402
+from tests.conftest import REPO, interrupt_when_the_replaced_output_goes  # noqa: E402
 
 Array = np.ndarray[Any, Any]
 TINY = ("--hidden", "32", "--layers", "1", "--device", "cpu", "--quiet")
@@ -575,14 +575,7 @@ def test_an_interrupt_while_the_old_policy_goes_leaves_the_new_one(
     policy = tmp_path / "policy"
     ok("--labels", fx["rm_labels"], "--out", policy, "--steps", 1, *TINY)
     old_config = (policy / "config.json").read_text()
-    remove = labels._remove
-
-    def interrupted_on_the_old_folder(path: Path) -> None:
-        if ".old-" in path.name:
-            raise KeyboardInterrupt
-        remove(path)
-
-    monkeypatch.setattr(labels, "_remove", interrupted_on_the_old_folder)
+    interrupt_when_the_replaced_output_goes(monkeypatch)
     result = cli("--labels", fx["rm_labels"], "--out", policy, "--steps", 2, "--overwrite", *TINY)
     assert result.exit_code == 130, result.output
     (line,) = result.stderr.strip().splitlines()

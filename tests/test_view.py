@@ -139,6 +139,15 @@ def recordings(path: Path, *, footer: bool = True) -> dict[str, Recording]:
     return out
 
 
+def time_axis(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The ``frame`` and ``time`` (seconds) of the one recording's ratio series."""
+    (rec,) = recordings(path).values()
+    assert rec.timelines == {"frame", "time"}
+    rb = rec.batches("/signals/ratio", static=False)[0]
+    seconds = rb.column("time").to_numpy().astype("timedelta64[ns]").astype(np.float64) / 1e9
+    return np.asarray(rb.column("frame").to_pylist()), seconds
+
+
 def blueprint_views(path: Path) -> list[tuple[str, str]]:
     """``(class identifier, space origin)`` of every view in the saved blueprint store."""
     reader = RrdReader(path)
@@ -471,11 +480,8 @@ def test_time_from_a_recorded_fps(fx: dict[str, Path], tmp_path: Path) -> None:
     lab = annotate(src, tmp_path / "labels.zarr")
     out = tmp_path / "fps.rrd"
     ok("demo_2", "--labels", lab, "--save", out)
-    (rec,) = recordings(out).values()
-    assert rec.timelines == {"frame", "time"}
-    rb = rec.batches("/signals/ratio", static=False)[0]
-    seconds = rb.column("time").to_numpy().astype("timedelta64[ns]").astype(np.float64) / 1e9
-    np.testing.assert_allclose(seconds, np.asarray(rb.column("frame").to_pylist()) / 20.0)
+    frames, seconds = time_axis(out)
+    np.testing.assert_allclose(seconds, frames / 20.0)
 
 
 def test_time_from_mcap_log_times(tmp_path: Path) -> None:
@@ -488,11 +494,7 @@ def test_time_from_mcap_log_times(tmp_path: Path) -> None:
     lab = annotate(folder, tmp_path / "labels.zarr")
     out = tmp_path / "mcap.rrd"
     ok("1", "--labels", lab, "--save", out)
-    (rec,) = recordings(out).values()
-    assert rec.timelines == {"frame", "time"}
-    rb = rec.batches("/signals/ratio", static=False)[0]
-    seconds = rb.column("time").to_numpy().astype("timedelta64[ns]").astype(np.float64) / 1e9
-    frames = np.asarray(rb.column("frame").to_pylist())
+    frames, seconds = time_axis(out)
     np.testing.assert_allclose(seconds, frames * PERIOD_NS / 1e9)
 
 
