@@ -335,6 +335,26 @@ def test_external_npz_of_wrong_length_or_values(
     )
 
 
+def test_a_concatenated_mask_may_be_a_column(fx: dict[str, Path], tmp_path: Path) -> None:
+    """(N, 1) as an npz member may be (T, 1): the same labels as (N,); (N, 2) is refused."""
+    from skip_cli import labels
+
+    flat = (np.arange(350) % 5 < 2).astype(np.uint8)
+    stores = []
+    for name, mask in (("flat", flat), ("column", flat[:, None])):
+        np.save(tmp_path / f"{name}.npy", mask)
+        out = tmp_path / f"{name}.zarr"
+        args = [str(fx["robomimic"]), "--out", str(out), "--workers", "1", "--quiet",
+                "--labeler", "external", "--external", str(tmp_path / f"{name}.npy")]  # fmt: skip
+        assert CliRunner().invoke(app, args).exit_code == 0
+        stores.append(labels.open(out))
+    for a, b in zip(*stores, strict=True):
+        np.testing.assert_array_equal(a.key, b.key)
+    np.save(tmp_path / "two.npy", np.stack([flat, flat], axis=1))
+    refused(fx["robomimic"], "--labeler", "external", "--external", tmp_path / "two.npy",
+            out=tmp_path / "o.zarr", names=("two.npy", "(N,) or (N, 1)", "(350, 2)"))  # fmt: skip
+
+
 def test_external_npy_of_wrong_length(fx: dict[str, Path], tmp_path: Path) -> None:
     np.save(tmp_path / "masks.npy", np.zeros(349, dtype=np.uint8))
     refused(

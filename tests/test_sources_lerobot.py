@@ -360,6 +360,21 @@ def test_unknown_codebase_version(fx: dict[str, Path], tmp_path: Path) -> None:
     refused(root, tmp_path / "o.zarr", "codebase_version", "v1.6")
 
 
+@pytest.mark.parametrize(
+    ("name", "field", "value"),
+    [("lerobot_v21", "data_path", 5), ("lerobot_v30", "data_path", ["a"]),
+     ("lerobot_v21", "chunks_size", "many"), ("lerobot_v21", "chunks_size", -2)],
+)  # fmt: skip
+def test_info_fields_of_the_wrong_kind_are_one_line(
+    name: str, field: str, value: object, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    root = shutil.copytree(fx[name], tmp_path / "info")
+    info = json.loads((root / "meta" / "info.json").read_text())
+    info[field] = value
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    refused(root, tmp_path / "o.zarr", "info.json", f"key {field}", repr(value))
+
+
 def test_selected_column_missing_is_an_error(fx: dict[str, Path]) -> None:
     with open_source(fx["lerobot_v21"]) as src, pytest.raises(SourceError, match="no such array"):
         src.read(0, KeySelection.parse(eef="observation.eef"))

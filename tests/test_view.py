@@ -548,6 +548,8 @@ def test_unknown_episode(robomimic_labels: Path, tmp_path: Path) -> None:
     refused("demo_99", "--labels", robomimic_labels, "--save", out, says="demo_99")
     refused("episode_4", "--labels", robomimic_labels, "--save", out, says="out of range")
     refused("7", "--labels", robomimic_labels, "--save", out, says="out of range")
+    line = refused(" ", "--labels", robomimic_labels, "--save", out, says="selection is empty")
+    assert str(robomimic_labels) in line, line
     assert not out.exists()
 
 

@@ -157,9 +157,10 @@ class External:
     def length(self, opened: Any) -> int:
         """Entries of a concatenated mask array."""
         shape = tuple(opened.shape)
-        if len(shape) != 1:
+        if not (len(shape) == 1 or (len(shape) == 2 and shape[1] == 1)):
+            # (N, 1) as an npz member may be (T, 1).
             raise SourceError(
-                f"the concatenated mask must be 1-D, got shape {shape}",
+                f"the concatenated mask must have shape (N,) or (N, 1), got {shape}",
                 file=self.path,
                 key="--external",
             )

@@ -42,7 +42,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from skip_cli._core import KEYWORDS
-from skip_cli.exceptions import DataError
+from skip_cli.exceptions import DataError, ParameterError
 from skip_cli.selectors import select_episodes
 from skip_cli.sources.base import SourceError
 
@@ -1121,7 +1121,7 @@ class Labels:
         """Positions of the episodes a selection (names, ``N``, ``A:B``, comma lists) names."""
         try:
             return select_episodes(self.names, spec, holder="the labels store")
-        except DataError as e:
+        except (DataError, ParameterError) as e:  # ParameterError: an empty selection
             raise SourceError(str(e), file=str(self.path)) from None
 
     def episode(self, which: str | int) -> LabeledEpisode:

@@ -127,7 +127,13 @@ class LeRobotSource(Source):
 
     def _data_path(self, default: str) -> str:
         template = self._info.get("data_path") or default
-        return str(template)
+        if not isinstance(template, str):
+            raise SourceError(
+                f"data_path is {template!r}, not a path template",
+                file=str(self._root / INFO),
+                key="data_path",
+            )
+        return template
 
     def _v2_episodes(self) -> list[Episode]:
         listing = self._root / V2_EPISODES
@@ -137,7 +143,14 @@ class LeRobotSource(Source):
             raise SourceError("no meta/episodes.jsonl (LeRobot v2.x)", file=self.path) from None
         except OSError as e:
             raise SourceError(f"cannot read: {e}", file=str(listing)) from None
-        chunks = int(self._info.get("chunks_size") or 1000)
+        chunks = self._info.get("chunks_size") or 1000
+        if not _is_index(chunks) or chunks == 0:
+            raise SourceError(
+                f"chunks_size is {chunks!r}, not a positive integer",
+                file=str(self._root / INFO),
+                key="chunks_size",
+            )
+        chunks = int(chunks)
         template = self._data_path(V2_DATA_PATH)
         out = []
         for number, line in enumerate(lines, 1):
