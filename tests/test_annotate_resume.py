@@ -367,3 +367,29 @@ def test_writer_resumes_across_chunks(
     second.append_many(eps[cut:])
     second.finish(**finish, created=manifest["created"])
     assert_same_store(got, want, created=run["created"])
+
+
+def test_a_second_run_to_the_same_output_is_refused(source: Path, tmp_path: Path) -> None:
+    """Two runs to one --out would write into one <out>.partial (the second removed the
+    first's store under it): while one holds it, the other is refused, resume or not."""
+    import fcntl
+    import os
+
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(source, "--out", out, kill="1").returncode == -signal.SIGKILL
+    partial = labels.partial_path(out)
+    before = sorted(p.name for p in partial.rglob("*"))
+    fd = os.open(partial, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as the running writer holds it
+        for extra in ([], ["--resume"], ["--overwrite"]):
+            refused = skip_annotate(source, "--out", out, *extra)
+            assert refused.returncode == 2, refused.stderr
+            (line,) = refused.stderr.strip().splitlines()
+            assert f"{partial}: another run is writing it" in line, line
+        assert sorted(p.name for p in partial.rglob("*")) == before
+    finally:
+        os.close(fd)
+    # Let go of (the writer ended, however it ended), the store resumes.
+    assert skip_annotate(source, "--out", out, "--resume").returncode == 0
+    assert out.is_dir() and not partial.exists()

@@ -30,6 +30,7 @@ import os
 import shutil
 import time
 import uuid
+import weakref
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -135,6 +136,38 @@ def _remove(path: Path) -> None:
         shutil.rmtree(path)
     elif path.exists() or path.is_symlink():
         path.unlink()
+
+
+def _lock(folder: Path) -> int | None:
+    """An exclusive lock on ``folder``: ``flock`` on a descriptor of it, released when the
+    descriptor is closed or the process ends, however it ends (None where the platform has
+    no ``flock``). An :class:`OutputError` where another process holds it."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on the platforms this project supports
+        return None
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise OutputError(
+            f"{folder}: another run is writing it; wait for that run to end, or give another --out"
+        ) from None
+    return fd
+
+
+def _unlock(fd: int | None) -> None:
+    if fd is not None:
+        os.close(fd)
+
+
+def check_not_in_use(out: str | os.PathLike[str]) -> None:
+    """An :class:`OutputError` where another run is writing ``<out>.partial`` (two runs to
+    one output would write into one store)."""
+    partial = partial_path(out)
+    if partial.is_dir() and not partial.is_symlink():
+        _unlock(_lock(partial))
 
 
 def put_in_place(partial: Path, out: Path, *, then: Callable[[], object] | None = None) -> None:
@@ -542,12 +575,23 @@ class LabelsWriter:
         """Rows of each column durable at the last checkpoint."""
         check_output(self.out, overwrite=overwrite)
         if resume is None:
-            if self.partial.exists() or self.partial.is_symlink():
+            if self.partial.is_dir() and not self.partial.is_symlink():
+                # Another run's store is never removed under it.
+                old = _lock(self.partial)
+                try:
+                    _remove(self.partial)
+                finally:
+                    _unlock(old)
+            elif self.partial.exists() or self.partial.is_symlink():
                 _remove(self.partial)
             self.partial.parent.mkdir(parents=True, exist_ok=True)
             group = zarr.open_group(str(self.partial), mode="w", zarr_format=3)
         else:
             group = zarr.open_group(str(self.partial), mode="r+", zarr_format=3)
+        # Held until the store is in place or abandoned (or this process ends): a second
+        # run to the same output is refused instead of writing into this store.
+        self.release = weakref.finalize(self, _unlock, _lock(self.partial))
+        """Let go of the store's lock (once; finish and abort do)."""
         self._group = group
         # One thread writes every chunk, in order; no zarr array is written concurrently.
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="labels-writer")
@@ -858,9 +902,12 @@ class LabelsWriter:
             self.checkpoint(force=True)
         _test_kill("before-rename")
         check_output(self.out, overwrite=self.overwrite)
-        put_in_place(
-            self.partial, self.out, then=lambda: (self.out / MANIFEST).unlink(missing_ok=True)
-        )
+        try:
+            put_in_place(
+                self.partial, self.out, then=lambda: (self.out / MANIFEST).unlink(missing_ok=True)
+            )
+        finally:
+            self.release()
         return self.out
 
     def _columns(self) -> list[_Column]:
@@ -876,8 +923,11 @@ class LabelsWriter:
     def abort(self) -> None:
         """Remove ``<out>.partial`` (nothing is left behind on bad input)."""
         self._executor.shutdown(wait=True, cancel_futures=True)
-        if self.partial.exists() or self.partial.is_symlink():
-            _remove(self.partial)
+        try:
+            if self.partial.exists() or self.partial.is_symlink():
+                _remove(self.partial)
+        finally:
+            self.release()
 
 
 def is_labels_store(path: Path) -> bool:

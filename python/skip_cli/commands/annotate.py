@@ -213,7 +213,14 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         signals_used,
     )
     from skip_cli.exceptions import ParameterError
-    from skip_cli.labels import LabelsWriter, check_output, is_labels_store, partial_path, utc_now
+    from skip_cli.labels import (
+        LabelsWriter,
+        check_not_in_use,
+        check_output,
+        is_labels_store,
+        partial_path,
+        utc_now,
+    )
     from skip_cli.sources import KeySelection, open_source, source_sha256, source_size
 
     started = time.perf_counter()
@@ -251,6 +258,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         inputs=inputs,
         replaces=("a labels store", is_labels_store),
     )
+    check_not_in_use(opts.out)
     ext = None if opts.external is None else External.from_path(opts.external)
 
     src = open_source(opts.source)
@@ -374,6 +382,8 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         stop_hashing.set()  # a finished hash is unaffected; an abandoned one stops at once
         hasher.shutdown(wait=True, cancel_futures=True)
         src.close()
+        if writer is not None:
+            writer.release()  # an interrupted run's store, left to --resume, is free again
     seconds = time.perf_counter() - started
     stats = writer.stats()
     return {
