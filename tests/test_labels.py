@@ -407,3 +407,23 @@ def test_a_relative_source_path_missing_from_here_says_it_is_relative(
     with pytest.raises(SourceError, match="is gone; pass --source") as given:
         lab.check_source("elsewhere.hdf5")
     assert "relative to the folder" not in str(given.value)
+
+
+def test_a_filesystem_without_locks_writes_unguarded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """flock fails with ENOLCK on some network filesystems: the run goes on without the
+    lock that refuses a second run (it failed before any write)."""
+    import errno
+    import fcntl
+
+    def no_locks(fd: int, operation: int) -> None:
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    fx = make_fixtures(tmp_path / "fx")
+    out = tmp_path / "labels.zarr"
+    result = CliRunner().invoke(app, [str(fx["robomimic"]), "--out", str(out), "--quiet",
+                                      "--workers", "1"])  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    assert len(labels.open(out)) == 4

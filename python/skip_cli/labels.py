@@ -140,8 +140,10 @@ def _remove(path: Path) -> None:
 
 def _lock(folder: Path) -> int | None:
     """An exclusive lock on ``folder``: ``flock`` on a descriptor of it, released when the
-    descriptor is closed or the process ends, however it ends (None where the platform has
-    no ``flock``). An :class:`OutputError` where another process holds it."""
+    descriptor is closed or the process ends, however it ends. None where there is no lock
+    to take: no ``flock`` on the platform, or a filesystem without locks (some network
+    filesystems), where runs go unguarded as before. An :class:`OutputError` where
+    another process holds it."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not on the platforms this project supports
@@ -154,6 +156,9 @@ def _lock(folder: Path) -> int | None:
         raise OutputError(
             f"{folder}: another run is writing it; wait for that run to end, or give another --out"
         ) from None
+    except OSError:  # ENOLCK, EOPNOTSUPP: the filesystem keeps no locks
+        os.close(fd)
+        return None
     return fd
 
 
