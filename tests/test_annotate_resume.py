@@ -393,3 +393,50 @@ def test_a_second_run_to_the_same_output_is_refused(source: Path, tmp_path: Path
     # Let go of (the writer ended, however it ended), the store resumes.
     assert skip_annotate(source, "--out", out, "--resume").returncode == 0
     assert out.is_dir() and not partial.exists()
+
+
+def test_the_lock_covers_a_linked_store_and_an_interrupted_rival(
+    source: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """<out>.partial as a link to a folder is guarded as the folder is; a run interrupted
+    while another writes the store leaves that store alone (it removed it as its own)."""
+    import fcntl
+    import os
+
+    from typer.testing import CliRunner
+
+    from skip_cli.commands import annotate as command
+
+    out = tmp_path / "labels.zarr"
+    target = tmp_path / "elsewhere"
+    assert skip_annotate(source, "--out", out, kill="1").returncode == -signal.SIGKILL
+    labels.partial_path(out).rename(target)
+    labels.partial_path(out).symlink_to(target)
+    before = sorted(p.name for p in target.rglob("*"))
+    fd = os.open(target, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        refused = skip_annotate(source, "--out", out)
+        assert refused.returncode == 2 and "another run is writing it" in refused.stderr
+
+        # An interrupt before this run wrote anything: the rival's store stays.
+        def interrupted(opts: object) -> None:
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(command, "run_annotate", interrupted)
+        result = CliRunner().invoke(command.app, [str(source), "--out", str(out)])
+        assert result.exit_code == 130
+        assert "another run is writing" in result.stderr, result.stderr
+        assert sorted(p.name for p in target.rglob("*")) == before
+    finally:
+        os.close(fd)
+
+
+def test_a_new_writer_of_a_store_takes_over_from_an_old_one_in_this_process(
+    tmp_path: Path,
+) -> None:
+    """A cell run again in a notebook: the first writer, still alive, holds the lock."""
+    first = labels.LabelsWriter(tmp_path / "labels.zarr")
+    second = labels.LabelsWriter(tmp_path / "labels.zarr")
+    second.abort()
+    assert first is not second and not labels.partial_path(tmp_path / "labels.zarr").exists()

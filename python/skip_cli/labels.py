@@ -171,8 +171,14 @@ def check_not_in_use(out: str | os.PathLike[str]) -> None:
     """An :class:`OutputError` where another run is writing ``<out>.partial`` (two runs to
     one output would write into one store)."""
     partial = partial_path(out)
-    if partial.is_dir() and not partial.is_symlink():
+    if partial.is_dir():  # a folder, or a link to one (the lock is on the folder)
         _unlock(_lock(partial))
+
+
+_HELD: dict[str, weakref.finalize[Any, Any]] = {}
+"""The lock each live :class:`LabelsWriter` of this process holds, by its store's real
+path: a new writer of the same store supersedes an old one (a cell run again in a
+notebook), which would otherwise hold the lock until collected."""
 
 
 def put_in_place(partial: Path, out: Path, *, then: Callable[[], object] | None = None) -> None:
@@ -579,9 +585,13 @@ class LabelsWriter:
         self._synced: list[int] = []
         """Rows of each column durable at the last checkpoint."""
         check_output(self.out, overwrite=overwrite)
+        stale = _HELD.pop(os.path.realpath(self.partial), None)
+        if stale is not None:
+            stale()
         if resume is None:
-            if self.partial.is_dir() and not self.partial.is_symlink():
-                # Another run's store is never removed under it.
+            if self.partial.is_dir():
+                # Another run's store (or the folder a link points to) is never removed
+                # under it.
                 old = _lock(self.partial)
                 try:
                     _remove(self.partial)
@@ -590,13 +600,28 @@ class LabelsWriter:
             elif self.partial.exists() or self.partial.is_symlink():
                 _remove(self.partial)
             self.partial.parent.mkdir(parents=True, exist_ok=True)
-            group = zarr.open_group(str(self.partial), mode="w", zarr_format=3)
-        else:
-            group = zarr.open_group(str(self.partial), mode="r+", zarr_format=3)
+            try:
+                # Made here, not by zarr (whose mode "w" would remove a folder another run
+                # made and locked meanwhile): one run makes it, the other is refused.
+                os.mkdir(self.partial)
+            except FileExistsError:
+                raise OutputError(
+                    f"{self.partial}: another run is writing it; wait for that run to end, or "
+                    "give another --out"
+                ) from None
         # Held until the store is in place or abandoned (or this process ends): a second
         # run to the same output is refused instead of writing into this store.
         self.release = weakref.finalize(self, _unlock, _lock(self.partial))
         """Let go of the store's lock (once; finish and abort do)."""
+        _HELD[os.path.realpath(self.partial)] = self.release
+        try:
+            if resume is None:
+                group = zarr.open_group(str(self.partial), mode="w-", zarr_format=3)
+            else:
+                group = zarr.open_group(str(self.partial), mode="r+", zarr_format=3)
+        except BaseException:
+            self.release()
+            raise
         self._group = group
         # One thread writes every chunk, in order; no zarr array is written concurrently.
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="labels-writer")

@@ -177,12 +177,26 @@ def annotate(
         fail(COMMAND, f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
     except KeyboardInterrupt as e:
         from skip_cli._interrupt import InterruptedAfterWriting
-        from skip_cli.labels import kept_episodes, partial_path, read_manifest
+        from skip_cli.labels import (
+            OutputError,
+            check_not_in_use,
+            kept_episodes,
+            partial_path,
+            read_manifest,
+        )
 
+        try:
+            check_not_in_use(opts.out)
+            theirs = False
+        except OutputError:
+            theirs = True
         if isinstance(e, InterruptedAfterWriting):
             left = f"{opts.out} was written in full"
             if e.leftover is not None:
                 left += f"; the store it replaced may be left in {e.leftover}"
+        elif theirs:
+            # Another run is writing the store: it is that run's, not this one's.
+            left = f"nothing was written (another run is writing {partial_path(opts.out)})"
         elif kept_episodes(read_manifest(opts.out)) == 0:
             # Interrupted before an episode was made durable: nothing to resume.
             shutil.rmtree(partial_path(opts.out), ignore_errors=True)
