@@ -18,6 +18,7 @@ __all__ = [
     "binary_like_many",
     "high_ratio",
     "relabel_chunks",
+    "signals_used",
 ]
 
 __version__: str
@@ -90,6 +91,7 @@ def binary_like_many(
     column: npt.NDArray[np.float64], starts: npt.NDArray[np.int64]
 ) -> npt.NDArray[np.bool_]: ...
 def high_ratio(actions: npt.NDArray[Any], window: int) -> _F64: ...
+def signals_used(params: _Params) -> tuple[bool, bool]: ...
 def bend_score(positions: npt.NDArray[Any], window: int) -> _F64: ...
 def relabel_chunks(
     actions: npt.NDArray[Any], t_star: npt.NDArray[np.int64], horizon: int

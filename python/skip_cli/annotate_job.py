@@ -86,16 +86,12 @@ def check_params(params: dict[str, Any]) -> None:
 
 
 def signals_used(params: dict[str, Any]) -> tuple[bool, bool]:
-    """Whether the labels read the end-effector positions and the gripper signal, as the
-    core decides (``Params::uses_positions``, ``uses_gripper``): the bend term and the stop
-    keyframes read positions, the keyframe term the gripper, the keyframes labeler both."""
-    labeler = params.get("labeler", "msk")
-    bend, keyframes = params.get("use_bend", True), params.get("use_keyframes", True)
-    if labeler == "keyframes":
-        return True, True
-    if labeler == "msk":
-        return bool(bend or keyframes), bool(keyframes)
-    return False, False
+    """Whether the labels read the end-effector positions and the gripper signal: the
+    core's own rule (the bend term and the stop keyframes read positions, the keyframe term
+    the gripper, the keyframes labeler both)."""
+    from skip_cli import _core, _msk
+
+    return _msk.signals_used(_core.params_of(params))
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ import numpy as np
 
 from skip_cli.exceptions import first_line
 from skip_cli.sources.base import SourceError
+from skip_cli.sources.hdf5 import H5_ERRORS
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -286,7 +287,7 @@ def source_fps(source: Source) -> float | None:
         elif source.format == "zarr":
             with _zarr_root(path) as root:
                 return _fps_from_attrs(dict(root.attrs))
-    except (OSError, KeyError, ValueError, RuntimeError):  # RuntimeError: damaged metadata
+    except (KeyError, ValueError, *H5_ERRORS):  # a damaged file: no fps
         return None
     return None
 
@@ -357,7 +358,7 @@ class CameraFinder:
         damaged image chunk is found only here: skip-annotate never reads images)."""
         try:
             found = self._find(position, name, frames)
-        except (RuntimeError, OSError, KeyError, UnicodeDecodeError) as e:  # h5py, damaged
+        except (KeyError, *H5_ERRORS) as e:  # a damaged HDF5 file
             raise SourceError(
                 f"cannot list the image streams: {first_line(e)}",
                 file=self.source.path,

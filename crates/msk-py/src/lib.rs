@@ -454,6 +454,15 @@ fn bend_score<'py>(
     per_frame(py, "positions", positions, window, msk_core::bend)
 }
 
+/// Whether labels of `params` read the end-effector positions and the gripper signal
+/// (`Params::uses_positions`, `uses_gripper`): what skip-annotate reads of a source.
+#[pyfunction]
+#[pyo3(signature = (params))]
+fn signals_used(params: RawParams) -> PyResult<(bool, bool)> {
+    let params = params.resolve()?;
+    Ok((params.uses_positions(), params.uses_gripper()))
+}
+
 type ChunksTuple<'py> = (Bound<'py, PyArray3<f64>>, Bound<'py, PyArray2<bool>>);
 
 /// Chunk targets (T, H, d) and masks (T, H) from `t_star` (SPEC section 4).
@@ -494,5 +503,6 @@ fn _msk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(high_ratio, m)?)?;
     m.add_function(wrap_pyfunction!(bend_score, m)?)?;
     m.add_function(wrap_pyfunction!(relabel_chunks, m)?)?;
+    m.add_function(wrap_pyfunction!(signals_used, m)?)?;
     Ok(())
 }

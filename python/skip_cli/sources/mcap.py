@@ -498,8 +498,12 @@ class McapSource(FilePerEpisode):
         try:
             return super().read(episode, sel)
         finally:
-            # An episode is read once: keep memory to the episode being read.
-            self._series = {k: v for k, v in self._series.items() if k[0] != episode}
+            self._forget(episode)
+
+    def _forget(self, episode: int) -> None:
+        """Drop the series read of ``episode``: an episode is read once, so memory is kept
+        to the episode being read."""
+        self._series = {k: v for k, v in self._series.items() if k[0] != episode}
 
     def frame_times(self, episode: int) -> Array | None:
         """The log times of the action messages (the frames), in seconds from the first."""
@@ -508,7 +512,7 @@ class McapSource(FilePerEpisode):
         try:
             ns = self._series[(episode, clock)].times
         finally:
-            self._series = {k: v for k, v in self._series.items() if k[0] != episode}
+            self._forget(episode)
         if len(ns) == 0:
             return None
         seconds: Array = (ns - ns[0]).astype(np.float64) / 1e9
