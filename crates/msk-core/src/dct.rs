@@ -555,6 +555,112 @@ fn add_high_energy_fixed<M: MulAdd, const FOLD: usize>(
     }
 }
 
+/// The taps of the W = 16 kernel, folded twice (see [`high_block16`]).
+struct Taps16 {
+    /// k = 9, 11, 13, 15 over the differences `d_n`, n < 8.
+    odd: [[f64; 8]; 4],
+    /// k = 12 over `u_n`, k = 10 and 14 over `w_n`, n < 4.
+    k12: [f64; 4],
+    twice: [[f64; 4]; 2],
+    /// k = 8 at n = 0: its taps over `u_n` are this times +1, -1, -1, +1 (cos(pi/4) times
+    /// the signs of cos(pi (2n+1) / 4)).
+    k8: f64,
+}
+
+impl Taps16 {
+    fn new() -> Self {
+        let b = |k: usize, n: usize| basis(k, n, 16);
+        Self {
+            odd: [9, 11, 13, 15].map(|k| std::array::from_fn(|n| b(k, n))),
+            k12: std::array::from_fn(|n| b(12, n)),
+            twice: [10, 14].map(|k| std::array::from_fn(|n| b(k, n))),
+            k8: b(8, 0),
+        }
+    }
+}
+
+/// The high-band energy of frames `t0..t0+L` for W = 16, added to `high`. The basis is
+/// folded on its symmetries twice: `s_n, d_n = v_n +- v_{15-n}` (odd k take `d`, even k
+/// `s`), then `u_n, w_n = s_n +- s_{7-n}`, n < 4 (k = 8 and 12 take `u`, k = 10 and 14 `w`),
+/// and k = 8, whose taps are one value up to sign, is a sum times one product: 53 products
+/// for the 8 high coefficients and their squares, against 72 folded once.
+#[inline(always)]
+fn high_block16<M: MulAdd, const L: usize>(
+    taps: &Taps16,
+    pad: &[f64],
+    t0: usize,
+    high: &mut [f64],
+) {
+    let x = &pad[t0..t0 + 15 + L];
+    let mut odd = [[0.0_f64; L]; 4];
+    let mut twice = [[0.0_f64; L]; 2];
+    let mut k12 = [0.0_f64; L];
+    let mut k8 = [0.0_f64; L];
+    for n in 0..4 {
+        let (v0, v15) = (&x[n..n + L], &x[15 - n..15 - n + L]);
+        let (v7, v8) = (&x[7 - n..7 - n + L], &x[8 + n..8 + n + L]);
+        let mut u = [0.0_f64; L];
+        let mut w = [0.0_f64; L];
+        let mut d = [0.0_f64; L];
+        let mut d7 = [0.0_f64; L];
+        for l in 0..L {
+            let (s, s7) = (v0[l] + v15[l], v7[l] + v8[l]);
+            d[l] = v0[l] - v15[l];
+            d7[l] = v7[l] - v8[l];
+            u[l] = s + s7;
+            w[l] = s - s7;
+        }
+        for (a, row) in odd.iter_mut().zip(&taps.odd) {
+            for l in 0..L {
+                a[l] = M::madd(d7[l], row[7 - n], M::madd(d[l], row[n], a[l]));
+            }
+        }
+        for (a, row) in twice.iter_mut().zip(&taps.twice) {
+            for l in 0..L {
+                a[l] = M::madd(w[l], row[n], a[l]);
+            }
+        }
+        for l in 0..L {
+            k12[l] = M::madd(u[l], taps.k12[n], k12[l]);
+            k8[l] = if n == 0 || n == 3 {
+                k8[l] + u[l]
+            } else {
+                k8[l] - u[l]
+            };
+        }
+    }
+    let out = &mut high[t0..t0 + L];
+    for l in 0..L {
+        let x8 = taps.k8 * k8[l];
+        // The squares in k order, summed in pairs, then as a tree: a short dependency chain.
+        let p0 = M::madd(odd[0][l], odd[0][l], x8 * x8);
+        let p1 = M::madd(odd[1][l], odd[1][l], twice[0][l] * twice[0][l]);
+        let p2 = M::madd(odd[2][l], odd[2][l], k12[l] * k12[l]);
+        let p3 = M::madd(odd[3][l], odd[3][l], twice[1][l] * twice[1][l]);
+        out[l] += (p0 + p2) + (p1 + p3);
+    }
+}
+
+/// [`high_block16`] over every frame of one padded column.
+#[inline(always)]
+fn add_high_energy16<M: MulAdd>(taps: &Taps16, pad: &[f64], high: &mut [f64]) {
+    let t_len = high.len();
+    let mut t0 = 0;
+    if M::WIDE {
+        while t0 + 2 * LANES <= t_len {
+            high_block16::<M, { 2 * LANES }>(taps, pad, t0, high);
+            t0 += 2 * LANES;
+        }
+    }
+    while t0 + LANES <= t_len {
+        high_block16::<M, LANES>(taps, pad, t0, high);
+        t0 += LANES;
+    }
+    for t in t0..t_len {
+        high_block16::<M, 1>(taps, pad, t, high);
+    }
+}
+
 /// The folded taps of an even window of `2 * FOLD` frames as a fixed-size table.
 fn fixed_taps<const FOLD: usize>(hb: &HighBasis) -> [[f64; FOLD]; FOLD] {
     let mut taps = [[0.0; FOLD]; FOLD];
@@ -586,7 +692,17 @@ fn add_high_energy_columns<M: MulAdd>(
     }
     match hb.w {
         8 => fixed!(4),
-        16 => fixed!(8),
+        16 => {
+            // Built here rather than kept in `hb`: its entries are cosines of constants, which
+            // the compiler folds, so the kernel multiplies by constants (7% faster than taps
+            // read through `hb`).
+            let taps = Taps16::new();
+            for col in vel.chunks_exact(t_len) {
+                pad_clamped(col, hb.w, &mut s.pad);
+                add_sq::<M>(&s.pad, &mut s.sq);
+                add_high_energy16::<M>(&taps, &s.pad, high);
+            }
+        }
         _ => {
             for col in vel.chunks_exact(t_len) {
                 pad_clamped(col, hb.w, &mut s.pad);
@@ -674,9 +790,17 @@ pub fn high_ratio_from_velocity(
     } else {
         energies_dispatch(hb, vel, t_len, ratio, &mut total, s);
     }
+    ratio_of_energies_dispatch(ratio, &total);
+    s.col = total;
+}
+
+/// `ratio[t] = high[t] / total[t]` in place (`ratio` holds `high`), with step 4's two zero
+/// rules.
+#[inline(always)]
+fn ratio_of_energies<M: MulAdd>(ratio: &mut [f64], total: &[f64]) {
     let max_total = total.iter().copied().fold(0.0_f64, f64::max);
     let floor = 1e-12 * max_total;
-    for (r, &tot) in ratio.iter_mut().zip(&total) {
+    for (r, &tot) in ratio.iter_mut().zip(total) {
         let v = if max_total > 0.0 && tot > floor {
             *r / tot
         } else {
@@ -684,8 +808,9 @@ pub fn high_ratio_from_velocity(
         };
         *r = if v <= 1e-12 { 0.0 } else { v };
     }
-    s.col = total;
 }
+
+dispatch!(fn ratio_of_energies_dispatch(ratio: &mut [f64], total: &[f64]) => ratio_of_energies);
 
 /// The same ratio summed window by window with [`dct2_naive`]; slow, for tests.
 pub fn high_ratio_naive(vel_rows: &DMatrix<f64>, w: usize) -> Vec<f64> {

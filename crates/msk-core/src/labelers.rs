@@ -148,7 +148,7 @@ impl Workspace {
         }
         if let Some(p) = &ep.positions {
             let mut diffs = std::mem::take(&mut self.buf);
-            velocities(p, &mut diffs, &mut self.scratch.col);
+            velocities(p, &mut diffs);
             speeds(&diffs, t_len, &mut self.speed);
             self.buf = diffs;
         } else {
@@ -165,7 +165,7 @@ impl Workspace {
     pub fn annotate(&mut self, ep: &Episode<'_>, params: &Params) -> Result<EpisodeLabels> {
         validate_episode(ep, params)?;
         let t_len = ep.actions.rows();
-        velocities(&ep.actions, &mut self.vel, &mut self.scratch.col);
+        velocities(&ep.actions, &mut self.vel);
         let mut out = EpisodeLabels {
             ratio: vec![0.0; t_len],
             bend: vec![0.0; t_len],
@@ -323,7 +323,7 @@ pub fn high_ratio(actions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
     crate::params::check_window(window)?;
     actions.check_finite("actions")?;
     Ok(with_workspace(window, |ws| {
-        velocities(actions, &mut ws.vel, &mut ws.scratch.col);
+        velocities(actions, &mut ws.vel);
         let mut ratio = vec![0.0; actions.rows()];
         ws.ratio_into(&mut ratio);
         ratio

@@ -1,6 +1,7 @@
 //! Borrowed (T, d) signals in f32 or f64, read as f64.
 
 use crate::error::{MskError, Result};
+use crate::simd::{dispatch, MulAdd};
 
 /// The samples of a signal, borrowed in the caller's dtype.
 #[derive(Debug, Clone, Copy)]
@@ -158,6 +159,12 @@ impl<'a> Signal<'a> {
         }
     }
 
+    /// Step 1 of SPEC section 2 as columns, in one pass over the samples: column c of `out`
+    /// (length T x d, column-major) is `v[0] = 0`, `v[t] = a[t, c] - a[t-1, c]`.
+    pub fn velocity_columns_into(&self, out: &mut [f64]) {
+        velocity_columns_dispatch(self.data, self.rows, self.cols, out);
+    }
+
     /// Frames `[lo, hi)` as a signal of their own (clamped to the signal's frames).
     #[must_use]
     pub fn slice_rows(&self, lo: usize, hi: usize) -> Signal<'a> {
@@ -184,3 +191,35 @@ impl<'a> Signal<'a> {
         }
     }
 }
+
+/// [`Signal::velocity_columns_into`], built for each instruction set (`M` only picks it).
+#[inline(always)]
+fn velocity_columns<M: MulAdd>(data: Data<'_>, rows: usize, cols: usize, out: &mut [f64]) {
+    #[inline(always)]
+    fn run<F: Copy + Into<f64>>(x: &[F], rows: usize, cols: usize, out: &mut [f64]) {
+        if rows == 0 || cols == 0 {
+            return;
+        }
+        let later = x.get(cols..).unwrap_or(&[]).chunks_exact(cols);
+        for (c, o) in out.chunks_exact_mut(rows).enumerate().take(cols) {
+            o[0] = 0.0;
+            for (v, (now, before)) in o[1..]
+                .iter_mut()
+                .zip(later.clone().zip(x.chunks_exact(cols)))
+            {
+                *v = now[c].into() - before[c].into();
+            }
+        }
+    }
+    match data {
+        Data::F32(x) => run(x, rows, cols, out),
+        Data::F64(x) => run(x, rows, cols, out),
+    }
+}
+
+dispatch!(fn velocity_columns_dispatch(
+    data: Data<'_>,
+    rows: usize,
+    cols: usize,
+    out: &mut [f64],
+) => velocity_columns);

@@ -5,22 +5,10 @@ use crate::signal::Signal;
 use crate::simd::{dispatch, MulAdd};
 
 /// Step 1 as columns: `v[0] = 0`, `v[t] = a[t] - a[t-1]`, column c at `[c*T, (c+1)*T)`.
-pub fn velocities(a: &Signal<'_>, out: &mut Vec<f64>, col: &mut Vec<f64>) {
-    let t_len = a.rows();
+pub fn velocities(a: &Signal<'_>, out: &mut Vec<f64>) {
     out.clear();
-    out.resize(t_len * a.cols(), 0.0);
-    if t_len == 0 {
-        return;
-    }
-    col.clear();
-    col.resize(t_len * a.cols(), 0.0);
-    a.columns_into(col);
-    for (v, x) in out.chunks_exact_mut(t_len).zip(col.chunks_exact(t_len)) {
-        v[0] = 0.0;
-        for ((o, &x1), &x0) in v[1..].iter_mut().zip(&x[1..]).zip(x.iter()) {
-            *o = x1 - x0;
-        }
-    }
+    out.resize(a.rows() * a.cols(), 0.0);
+    a.velocity_columns_into(out);
 }
 
 /// `speed[t] = ||x[t] - x[t-1]||` for t >= 1 and `speed[0] = 0`, from difference columns

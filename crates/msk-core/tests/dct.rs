@@ -245,3 +245,17 @@ fn still_actions_give_zero_ratio() {
     let r = high_ratio(&Signal::new("actions", &a[..], 20, 2).unwrap(), 16).unwrap();
     assert!(r.iter().all(|&x| x == 0.0));
 }
+
+#[test]
+fn fixed_window_kernels_match_naive_for_every_short_length() {
+    // W = 8 and 16 run register blocks of 8 and 4 frames and a last loop of single frames:
+    // every length up to 40 meets each of them, and their ends.
+    let mut rng = Rng::new(11);
+    for w in [8, 16] {
+        for t in 1..=40 {
+            for d in [1, 2, 7] {
+                check_fast_against_naive(t, d, w, &mut rng);
+            }
+        }
+    }
+}

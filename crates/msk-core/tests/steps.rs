@@ -22,11 +22,7 @@ fn show(m: &[bool]) -> String {
 fn velocities_start_at_zero() {
     let a = [1.0, 10.0, 3.0, 12.0, 6.0, 15.0];
     let mut v = Vec::new();
-    velocities(
-        &Signal::new("a", &a[..], 3, 2).unwrap(),
-        &mut v,
-        &mut Vec::new(),
-    );
+    velocities(&Signal::new("a", &a[..], 3, 2).unwrap(), &mut v);
     // Column-major: column 0 then column 1.
     assert_eq!(v, vec![0.0, 2.0, 3.0, 0.0, 2.0, 3.0]);
 }
