@@ -165,6 +165,15 @@ impl<'a> Signal<'a> {
         velocity_columns_dispatch(self.data, self.rows, self.cols, out);
     }
 
+    /// Every column as f64, edge-padded: `out` (length `(front + T + back) x d`) holds per
+    /// column `front` copies of its first sample, its T samples and `back` copies of its
+    /// last, so that the windows of SPEC section 2, step 2 are contiguous slices.
+    pub fn padded_columns_into(&self, front: usize, back: usize, out: &mut Vec<f64>) {
+        out.clear();
+        out.resize((front + self.rows + back) * self.cols, 0.0);
+        padded_columns_dispatch(self.data, self.rows, self.cols, front, back, out);
+    }
+
     /// Frames `[lo, hi)` as a signal of their own (clamped to the signal's frames).
     #[must_use]
     pub fn slice_rows(&self, lo: usize, hi: usize) -> Signal<'a> {
@@ -223,3 +232,51 @@ dispatch!(fn velocity_columns_dispatch(
     cols: usize,
     out: &mut [f64],
 ) => velocity_columns);
+
+/// [`Signal::padded_columns_into`], built for each instruction set (`M` only picks it).
+#[inline(always)]
+fn padded_columns<M: MulAdd>(
+    data: Data<'_>,
+    rows: usize,
+    cols: usize,
+    front: usize,
+    back: usize,
+    out: &mut [f64],
+) {
+    #[inline(always)]
+    fn run<F: Copy + Into<f64>>(
+        x: &[F],
+        rows: usize,
+        cols: usize,
+        front: usize,
+        back: usize,
+        out: &mut [f64],
+    ) {
+        if rows == 0 || cols == 0 {
+            return;
+        }
+        let len = front + rows + back;
+        for (c, o) in out.chunks_exact_mut(len).enumerate().take(cols) {
+            let (head, rest) = o.split_at_mut(front);
+            let (body, tail) = rest.split_at_mut(rows);
+            for (v, row) in body.iter_mut().zip(x.chunks_exact(cols)) {
+                *v = row[c].into();
+            }
+            head.fill(body[0]);
+            tail.fill(body[rows - 1]);
+        }
+    }
+    match data {
+        Data::F32(x) => run(x, rows, cols, front, back, out),
+        Data::F64(x) => run(x, rows, cols, front, back, out),
+    }
+}
+
+dispatch!(fn padded_columns_dispatch(
+    data: Data<'_>,
+    rows: usize,
+    cols: usize,
+    front: usize,
+    back: usize,
+    out: &mut [f64],
+) => padded_columns);

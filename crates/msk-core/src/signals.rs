@@ -1,6 +1,6 @@
 //! Per-frame signals of SPEC section 2: velocities (step 1), speeds, the bend score (step 6).
 
-use crate::dct::{pad_clamped, Scratch, TABLE_MAX_WINDOW};
+use crate::dct::{Scratch, TABLE_MAX_WINDOW};
 use crate::signal::Signal;
 use crate::simd::{dispatch, MulAdd};
 
@@ -243,16 +243,10 @@ fn bend_score_as(p: &Signal<'_>, w: usize, out: &mut Vec<f64>, s: &mut Scratch, 
         return;
     }
     let mut pads = std::mem::take(&mut s.acc);
-    pads.clear();
-    s.col.resize(t_len, 0.0);
-    for c in 0..p.cols() {
-        p.column_into(c, &mut s.col);
-        if long {
-            pads.extend_from_slice(&s.col);
-        } else {
-            pad_clamped(&s.col, w, &mut s.pad);
-            pads.extend_from_slice(&s.pad);
-        }
+    if long {
+        p.padded_columns_into(0, 0, &mut pads);
+    } else {
+        p.padded_columns_into(w / 2, w - 1 - w / 2, &mut pads);
     }
     let mut path = std::mem::take(&mut s.sum);
     path.resize(t_len, 0.0);
@@ -261,9 +255,18 @@ fn bend_score_as(p: &Signal<'_>, w: usize, out: &mut Vec<f64>, s: &mut Scratch, 
     } else {
         bend_sums_dispatch(&pads, t_len, w, out, &mut path, &mut s.sq);
     }
+    bend_of_sums_dispatch(out, &path, w);
+    s.acc = pads;
+    s.sum = path;
+}
+
+/// `b[t] = (dev[t] / W) / (path[t] / (W - 1))` in place (`bend` holds `dev`), 0 where the
+/// window's mean step is at most 1e-12 times the largest.
+#[inline(always)]
+fn bend_of_sums<M: MulAdd>(bend: &mut [f64], path: &[f64], w: usize) {
     let max_path = path.iter().copied().fold(0.0_f64, f64::max);
     let floor = 1e-12 * (max_path / (w - 1) as f64);
-    for (b, &l) in out.iter_mut().zip(&path) {
+    for (b, &l) in bend.iter_mut().zip(path) {
         let mean_step = l / (w - 1) as f64;
         *b = if max_path > 0.0 && mean_step > floor {
             (*b / w as f64) / mean_step
@@ -271,6 +274,6 @@ fn bend_score_as(p: &Signal<'_>, w: usize, out: &mut Vec<f64>, s: &mut Scratch, 
             0.0
         };
     }
-    s.acc = pads;
-    s.sum = path;
 }
+
+dispatch!(fn bend_of_sums_dispatch(bend: &mut [f64], path: &[f64], w: usize) => bend_of_sums);
