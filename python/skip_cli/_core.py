@@ -106,6 +106,8 @@ _I64 = 2**63
 
 def _int(name: str, value: Any) -> int:
     """An integer parameter the core can take (a signed 64-bit value)."""
+    if type(value) is int and -_I64 <= value < _I64:
+        return value  # the common case, without the checks below
     if isinstance(value, (str, bytes)):
         raise ParameterError(f"{name} must be an integer, got {value!r}")
     try:
