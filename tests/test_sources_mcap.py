@@ -419,3 +419,30 @@ def test_labelbox_copy_without_action_topic_is_refused(tmp_path: Path) -> None:
         names=(first.name, "/commands", "no such array"),
     )
     assert "/joint_states" in line
+
+
+def test_frame_times_of_the_episode_just_read_decode_nothing_again(
+    fx: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """skip-view reads an episode, then asks for its time axis: the action messages' log
+    times come from that read, not from a second pass over the file."""
+    cold = McapSource(fx["ros2"]).frame_times(1)
+    assert cold is not None and len(cold) > 1
+    passes: list[list[str]] = []
+    load = McapSource._load
+
+    def counting(self: McapSource, episode: int, keys: list[str]) -> None:
+        if any((episode, k) not in self._series for k in keys):
+            passes.append(list(keys))  # a pass over the file's messages
+        load(self, episode, keys)
+
+    monkeypatch.setattr(McapSource, "_load", counting)
+    src = McapSource(fx["ros2"])
+    frames = src.read(1).frames
+    assert len(passes) == 1
+    np.testing.assert_array_equal(src.frame_times(1), cold)
+    assert len(passes) == 1, "frame_times read the file again"
+    assert len(cold) == frames
+    # Another episode's times are read as before.
+    other = src.frame_times(0)
+    assert other is not None and len(passes) == 2

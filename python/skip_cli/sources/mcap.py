@@ -373,6 +373,9 @@ class McapSource(FilePerEpisode):
         self._topics: dict[int, dict[str, Topic]] = {}
         self._series: dict[tuple[int, str], Series] = {}
         self._clock: dict[int, str] = {}
+        self._times: tuple[int, str, Array] | None = None
+        """The log times of the last episode read, by episode and clock topic, kept for
+        :meth:`frame_times` (skip-view asks for them after reading the episode)."""
         self._errors = _read_errors()
         self._decoders: dict[tuple[str, str, bytes], Callable[[bytes], Any]] = {}
 
@@ -496,7 +499,10 @@ class McapSource(FilePerEpisode):
         self._clock[episode] = actions
         self._load(episode, [actions, *others])
         try:
-            return super().read(episode, sel)
+            signals = super().read(episode, sel)
+            clock = self._series.get((episode, actions))
+            self._times = None if clock is None else (episode, actions, clock.times)
+            return signals
         finally:
             self._forget(episode)
 
@@ -508,11 +514,14 @@ class McapSource(FilePerEpisode):
     def frame_times(self, episode: int) -> Array | None:
         """The log times of the action messages (the frames), in seconds from the first."""
         clock = self._clock.get(episode) or self.action_topic(episode)
-        self._load(episode, [clock])
-        try:
-            ns = self._series[(episode, clock)].times
-        finally:
-            self._forget(episode)
+        if self._times is not None and self._times[:2] == (episode, clock):
+            ns = self._times[2]  # the episode just read: its messages are not decoded again
+        else:
+            self._load(episode, [clock])
+            try:
+                ns = self._series[(episode, clock)].times
+            finally:
+                self._forget(episode)
         if len(ns) == 0:
             return None
         seconds: Array = (ns - ns[0]).astype(np.float64) / 1e9
@@ -797,6 +806,7 @@ class McapSource(FilePerEpisode):
     def close(self) -> None:
         self._close_file()
         self._series = {}
+        self._times = None
 
 
 def _ends_with_magic(handle: Any) -> bool:
