@@ -440,3 +440,30 @@ def test_a_new_writer_of_a_store_takes_over_from_an_old_one_in_this_process(
     second = labels.LabelsWriter(tmp_path / "labels.zarr")
     second.abort()
     assert first is not second and not labels.partial_path(tmp_path / "labels.zarr").exists()
+
+
+def test_ctrl_c_while_the_writer_opens_blames_no_other_run(
+    source: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An interrupt inside ``LabelsWriter(...)``, after it locked the store: the half-opened
+    writer lets go of the lock, so the run says nothing was written, leaves nothing, and the
+    next run is not refused (it said another run was writing, and left the folder)."""
+    from typer.testing import CliRunner
+
+    from skip_cli.commands import annotate as command
+
+    out = tmp_path / "labels.zarr"
+    checkpoint = labels.LabelsWriter.checkpoint
+
+    def interrupted(self: labels.LabelsWriter, *, force: bool = False) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(labels.LabelsWriter, "checkpoint", interrupted)
+    result = CliRunner().invoke(command.app, [str(source), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 130, result.output
+    assert "interrupted; nothing was written" in result.stderr, result.stderr
+    assert "another run" not in result.stderr
+    assert not labels.partial_path(out).exists() and not out.exists()
+    monkeypatch.setattr(labels.LabelsWriter, "checkpoint", checkpoint)
+    assert skip_annotate(source, "--out", out).returncode == 0
+    assert out.is_dir()

@@ -171,6 +171,9 @@ def check_not_in_use(out: str | os.PathLike[str]) -> None:
     """An :class:`OutputError` where another run is writing ``<out>.partial`` (two runs to
     one output would write into one store)."""
     partial = partial_path(out)
+    held = _HELD.get(os.path.realpath(partial))
+    if held is not None and held.alive:
+        return  # this process's own writer holds it (an interrupt while it opened, say)
     if partial.is_dir():  # a folder, or a link to one (the lock is on the folder)
         _unlock(_lock(partial))
 
@@ -572,8 +575,6 @@ class LabelsWriter:
         run: Mapping[str, Any] | None = None,
         resume: Mapping[str, Any] | None = None,
     ) -> None:
-        import zarr
-
         self.out = Path(out)
         self.partial = partial_path(self.out)
         self.overwrite = overwrite
@@ -615,13 +616,24 @@ class LabelsWriter:
         """Let go of the store's lock (once; finish and abort do)."""
         _HELD[os.path.realpath(self.partial)] = self.release
         try:
-            if resume is None:
-                group = zarr.open_group(str(self.partial), mode="w-", zarr_format=3)
-            else:
-                group = zarr.open_group(str(self.partial), mode="r+", zarr_format=3)
+            self._open(resume)
         except BaseException:
+            # Whatever stopped it (a damaged manifest, a full disk, Ctrl-C): the lock and
+            # the writing thread go with the half-opened writer.
+            executor = self.__dict__.get("_executor")
+            if executor is not None:
+                executor.shutdown(wait=True)
             self.release()
             raise
+
+    def _open(self, resume: Mapping[str, Any] | None) -> None:
+        """Open the store (create its arrays, or take up the interrupted run's)."""
+        import zarr
+
+        if resume is None:
+            group = zarr.open_group(str(self.partial), mode="w-", zarr_format=3)
+        else:
+            group = zarr.open_group(str(self.partial), mode="r+", zarr_format=3)
         self._group = group
         # One thread writes every chunk, in order; no zarr array is written concurrently.
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="labels-writer")
