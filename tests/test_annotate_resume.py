@@ -6,6 +6,7 @@ first run's ``created``. Other parameters, another source or no partial run: exi
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 from pathlib import Path
@@ -168,22 +169,48 @@ def test_resume_refuses_other_parameters(source: Path, tmp_path: Path) -> None:
     assert not out.exists()
 
 
-def test_resume_refuses_a_run_killed_before_the_source_was_hashed(
-    source: Path, tmp_path: Path
+def test_a_run_killed_before_the_source_was_hashed_resumes_where_the_file_is_unchanged(
+    source: Path, reference: Path, tmp_path: Path
 ) -> None:
-    """The SHA-256 is computed beside the labeling; a run killed before it was recorded
-    cannot show the source is unchanged, so its partial store is not resumed."""
+    """The SHA-256 is computed beside the labeling, and a large file's may not be done when
+    the run stops: the manifest's size and modification time then show the file unchanged
+    (they were checked, and the run refused, whatever its line said)."""
     out = tmp_path / "labels.zarr"
     assert skip_annotate(source, "--out", out, kill="2").returncode == -signal.SIGKILL
     path = labels.partial_path(out) / MANIFEST
     manifest = json.loads(path.read_text())
+    assert manifest["source"]["mtime_ns"] == source.stat().st_mtime_ns
     manifest["source"]["sha256"] = None  # as a kill during a long hash leaves it
     path.write_text(json.dumps(manifest))
-    refused = skip_annotate(source, "--out", out, "--resume")
-    assert refused.returncode == 2
-    lines = refused.stderr.strip().splitlines()
-    assert len(lines) == 1 and "SHA-256 was recorded" in lines[0], lines
-    assert not out.exists() and json.loads(path.read_text()) == manifest
+    done = skip_annotate(source, "--out", out, "--resume")
+    assert done.returncode == 0, done.stderr
+    assert_same_store(out, reference, created=manifest["created"])
+
+
+def test_resume_refuses_a_run_killed_before_the_source_was_hashed_if_the_file_changed(
+    source: Path, tmp_path: Path
+) -> None:
+    """Without the SHA-256, a file modified since (or a manifest of an earlier version, which
+    recorded no modification time) cannot be shown unchanged: not resumed."""
+    src = tmp_path / "many.hdf5"
+    src.write_bytes(source.read_bytes())
+    for case in ("touched", "no mtime"):
+        out = tmp_path / f"{case}.zarr"
+        assert skip_annotate(src, "--out", out, kill="2").returncode == -signal.SIGKILL
+        path = labels.partial_path(out) / MANIFEST
+        manifest = json.loads(path.read_text())
+        manifest["source"]["sha256"] = None
+        if case == "touched":
+            st = src.stat()
+            os.utime(src, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
+        else:
+            del manifest["source"]["mtime_ns"]
+        path.write_text(json.dumps(manifest))
+        refused = skip_annotate(src, "--out", out, "--resume")
+        assert refused.returncode == 2, case
+        lines = refused.stderr.strip().splitlines()
+        assert len(lines) == 1 and "SHA-256 was recorded" in lines[0], (case, lines)
+        assert not out.exists() and json.loads(path.read_text()) == manifest
 
 
 def test_resume_refuses_another_source(source: Path, tmp_path: Path) -> None:
@@ -467,3 +494,40 @@ def test_ctrl_c_while_the_writer_opens_blames_no_other_run(
     monkeypatch.setattr(labels.LabelsWriter, "checkpoint", checkpoint)
     assert skip_annotate(source, "--out", out).returncode == 0
     assert out.is_dir()
+
+
+def test_ctrl_c_before_a_remote_source_is_hashed_promises_no_resume(
+    source: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where nothing but the SHA-256 could show the source unchanged (a remote file has no
+    modification time here) and the hash was not done, ``--resume`` would refuse the run:
+    its line says so instead of advising it, and leaves nothing."""
+    import threading
+
+    from typer.testing import CliRunner
+
+    import skip_cli.sources as sources
+    from skip_cli.commands import annotate as command
+
+    out = tmp_path / "labels.zarr"
+
+    def never_done(path: object, stop: threading.Event | None = None) -> str:
+        assert stop is not None
+        stop.wait()
+        return "0" * 64
+
+    checkpoint = labels.LabelsWriter.checkpoint
+
+    def interrupted_once_kept(self: labels.LabelsWriter, *, force: bool = False) -> None:
+        checkpoint(self, force=True)
+        if self.episodes:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sources, "source_mtime", lambda path: None)
+    monkeypatch.setattr(sources, "source_sha256", never_done)
+    monkeypatch.setattr(labels.LabelsWriter, "checkpoint", interrupted_once_kept)
+    result = CliRunner().invoke(command.app, [str(source), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 130, result.output
+    (line,) = result.stderr.strip().splitlines()
+    assert "nothing resumable was written" in line and "--resume" not in line, line
+    assert not labels.partial_path(out).exists() and not out.exists()

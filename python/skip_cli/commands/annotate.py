@@ -197,10 +197,17 @@ def annotate(
         elif theirs:
             # Another run is writing the store: it is that run's, not this one's.
             left = f"nothing was written (another run is writing {partial_path(opts.out)})"
-        elif kept_episodes(read_manifest(opts.out)) == 0:
+        elif kept_episodes(manifest := read_manifest(opts.out)) == 0:
             # Interrupted before an episode was made durable: nothing to resume.
             shutil.rmtree(partial_path(opts.out), ignore_errors=True)
             left = "nothing was written"
+        elif not _identified(manifest):
+            # --resume would refuse it: nothing shows the source unchanged.
+            shutil.rmtree(partial_path(opts.out), ignore_errors=True)
+            left = (
+                "nothing resumable was written (it stopped before the source's SHA-256 was "
+                "known); run again to start afresh"
+            )
         else:
             left = (
                 f"the unfinished output is left in {partial_path(opts.out)} "
@@ -235,7 +242,13 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         partial_path,
         utc_now,
     )
-    from skip_cli.sources import KeySelection, open_source, source_sha256, source_size
+    from skip_cli.sources import (
+        KeySelection,
+        open_source,
+        source_mtime,
+        source_sha256,
+        source_size,
+    )
 
     started = time.perf_counter()
     # The writer needs zarr (about 0.15 s of imports): import it on a thread, beside the
@@ -305,6 +318,8 @@ def run_annotate(opts: Options) -> dict[str, Any]:
                 "format": src.format,
                 "size": source_size(opts.source),
                 "sha256": None,
+                # What shows an unchanged file when the run stops before its SHA-256 is known.
+                "mtime_ns": source_mtime(opts.source),
             },
             "selectors": {
                 "actions": opts.actions,
@@ -452,6 +467,13 @@ def _kept_by_an_interrupted_run(opts: Options) -> int:
         return 0
 
 
+def _identified(manifest: dict[str, Any] | None) -> bool:
+    """True where an interrupted run's manifest records what ``--resume`` checks the source
+    against: its SHA-256, or a local file's modification time."""
+    recorded = (manifest or {}).get("source") or {}
+    return recorded.get("sha256") is not None or recorded.get("mtime_ns") is not None
+
+
 def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]:
     """The manifest of the interrupted run in ``<out>.partial``, checked against this
     command line and source (SPEC section 6); else an :class:`OutputError`."""
@@ -478,13 +500,16 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
     same = all(recorded.get(k) == mine[k] for k in ("path", "format", "size"))
     kept = kept_episodes(manifest)
     if same and recorded.get("sha256") is None and kept:
-        # Killed while the source was still being hashed: nothing shows it is unchanged.
-        raise OutputError(
-            f"{partial}: the interrupted run stopped before the source's SHA-256 was "
-            "recorded, so an unchanged source cannot be confirmed; run without --resume "
-            "to start again"
-        )
-    if same and kept:
+        # Stopped while the source was still being hashed: its size and modification time
+        # (a local file's, as rsync checks it) are what show it unchanged; this run's hash
+        # goes into the finished store.
+        if recorded.get("mtime_ns") is None or recorded.get("mtime_ns") != mine["mtime_ns"]:
+            raise OutputError(
+                f"{partial}: the interrupted run stopped before the source's SHA-256 was "
+                "recorded, so an unchanged source cannot be confirmed; run without --resume "
+                "to start again"
+            )
+    elif same and kept:
         same = recorded["sha256"] == digest.result()
     if not same:
         raise OutputError(

@@ -40,6 +40,7 @@ __all__ = [
     "open_source",
     "register",
     "source_exists",
+    "source_mtime",
     "source_sha256",
     "source_size",
 ]
@@ -223,6 +224,20 @@ def source_size(path: str | os.PathLike[str]) -> int:
     if p.is_dir():
         return sum(size for _, size in folder_files(p))
     return p.stat().st_size
+
+
+def source_mtime(path: str | os.PathLike[str]) -> int | None:
+    """The modification time (ns) of a local file; None for a folder or a remote URL. A
+    resume manifest records it beside the size, for a run interrupted before the file's
+    SHA-256 was known."""
+    path = _local(path)
+    if is_url(path):
+        return None
+    try:
+        st = Path(path).stat()
+    except OSError:
+        return None
+    return st.st_mtime_ns if Path(path).is_file() else None
 
 
 def source_sha256(path: str | os.PathLike[str], stop: threading.Event | None = None) -> str:
