@@ -143,3 +143,61 @@ def test_a_persistent_cluster_reads_the_file_now_at_the_path(tmp_path: Path) -> 
     here = skip_annotate(path, "--out", tmp_path / "here.zarr", "--workers", "1")
     assert here.returncode == 0, here.stderr
     assert_same_store(tmp_path / "again.zarr", tmp_path / "here.zarr")
+
+
+def test_relative_paths_reach_a_scheduler_whose_workers_run_elsewhere(tmp_path: Path) -> None:
+    """The source and ``--external`` given relative to where skip-annotate runs: a running
+    scheduler's workers (here in the test's own folder, not the command's) get them absolute
+    (they failed with 'no such file' for a file that exists)."""
+    import logging
+    import sys
+
+    import distributed
+    import h5py
+
+    work = tmp_path / "work"
+    work.mkdir()
+    make_robomimic_many(work / "source.hdf5", 4, seed=1)
+    with h5py.File(work / "source.hdf5", "r") as f:
+        masks = {name: np.arange(len(g["actions"])) % 3 == 0 for name, g in f["data"].items()}
+    np.savez(work / "masks.npz", **masks)
+    code = "from skip_cli.commands.annotate import main; main()"
+    external = ["--labeler", "external", "--external", "masks.npz"]
+
+    def annotate_here(out: str, *args: str) -> None:
+        done = subprocess.run(
+            [sys.executable, "-c", code, "source.hdf5", "--out", out, *external, *args, "--quiet"],
+            cwd=work,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert done.returncode == 0, done.stderr
+
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp://",
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.CRITICAL,
+    ) as cluster:
+        assert not (Path.cwd() / "source.hdf5").exists()  # the workers' folder
+        annotate_here("there.zarr", "--scheduler", cluster.scheduler_address)
+    annotate_here("here.zarr", "--workers", "1")
+    assert_same_store(work / "there.zarr", work / "here.zarr")
+
+
+def test_external_masks_gone_before_a_worker_reads_them_say_so(tmp_path: Path) -> None:
+    """Masks that are not at their path where a worker opens them: 'no such file', not that
+    the file is no .npz."""
+    from skip_cli.annotate_job import External
+    from skip_cli.sources import SourceError
+
+    path = tmp_path / "masks.npz"
+    np.savez(path, demo_0=np.zeros(3))
+    masks = External.from_path(str(path))
+    path.unlink()
+    with pytest.raises(SourceError, match="no such external mask file"):
+        masks.open()

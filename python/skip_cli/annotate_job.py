@@ -124,6 +124,9 @@ class External:
 
     def open(self) -> Any:
         """The opened mask container (an ``NpzFile``, a memory-mapped array or a zarr array)."""
+        if not Path(self.path).exists():
+            # Gone since the run checked it, or not at this path on a cluster's worker.
+            raise SourceError("no such external mask file", file=self.path, key="--external")
         if self.kind == "npz" and not zipfile.is_zipfile(self.path):
             # numpy would say the file holds pickled data and suggest allow_pickle.
             raise SourceError(

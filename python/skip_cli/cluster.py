@@ -15,6 +15,7 @@ running scheduler. Dask is imported only here.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import sys
@@ -34,6 +35,7 @@ from skip_cli.annotate_job import (
 )
 from skip_cli.annotate_job import annotate_tasks as _annotate_tasks
 from skip_cli.exceptions import ParameterError, SkipError, first_line, install_hint
+from skip_cli.sources.remote import is_url
 
 LOCAL = "local:"
 """The prefix of ``--scheduler local:N``."""
@@ -171,6 +173,15 @@ class ClusterResults(Results):
                 self._cluster.close()
 
 
+def _absolute(job: Job) -> Job:
+    """``job`` with its local source and external mask paths absolute."""
+    source = job.source if is_url(job.source) else os.path.abspath(job.source)
+    external = job.external
+    if external is not None:
+        external = dataclasses.replace(external, path=os.path.abspath(external.path))
+    return dataclasses.replace(job, source=source, external=external)
+
+
 def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
     """Label ``tasks`` on the cluster of ``scheduler`` (``local:N`` or an address); the
     results come back in the order given. Raises :class:`ClusterError` at once when the
@@ -217,6 +228,10 @@ def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
         if cluster is not None:
             cluster.close()
         raise
+    if n is None:
+        # The scheduler's workers may run in another folder (or on another machine that
+        # mounts the same paths): a relative path is made absolute here, where it was given.
+        job = _absolute(job)
     try:
         return ClusterResults(client, cluster, job, tasks)
     except BaseException:
