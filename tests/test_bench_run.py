@@ -184,14 +184,32 @@ def test_a_run_with_another_configuration_is_refused(
 ) -> None:
     src, _ = tiny_run
     out = tmp_path / "out"
-    copy_files(src, out, "run.json")
+    copy_files(src, out, "run.json", "results.json")
+    before = (out / "results.json").read_text()
     result = CliRunner().invoke(
         main,
         ["run", "--demos", "4", "--seeds", "1", "--episodes", "3", "--out", str(out)],
     )
     assert result.exit_code == 2
     assert "another configuration" in result.output and "demos" in result.output
-    assert not (out / "results.json").exists()
+    assert (out / "results.json").read_text() == before
+
+
+def test_a_configuration_that_finished_no_row_gives_way_to_another(
+    tiny_run: tuple[Path, list[dict[str, Any]]], tmp_path: Path
+) -> None:
+    """A run that failed before its first row (a --stride that leaves no samples, found
+    once the demonstrations exist) no longer binds the folder to its options: the corrected
+    command takes it over, and the failed run's work is dropped."""
+    src, _ = tiny_run
+    out = tmp_path / "out"
+    copy_files(src, out, "run.json")
+    (out / "work" / "pick-place-v3").mkdir(parents=True)
+    other = BenchConfig(**{**TINY.__dict__, "demos": 4})
+    bench_run.check_config(out, other)
+    stored = json.loads((out / "run.json").read_text())
+    assert stored["config"] == json.loads(json.dumps(other.identity()))
+    assert not (out / "work").exists()
 
 
 def test_a_folder_of_something_else_is_refused(tmp_path: Path) -> None:
@@ -217,6 +235,7 @@ def test_a_folder_of_something_else_is_refused(tmp_path: Path) -> None:
         (["--demos", "496"], "--demos must be at most 495"),
         (["--episodes", "10001"], "--episodes must be at most 10000"),
         (["--seeds", "1001"], "--seeds must be at most 1000"),
+        (["--device", "tpu"], "--device must be auto, cpu or cuda"),
     ],
 )
 def test_bad_options_exit_2(args: list[str], message: str, tmp_path: Path) -> None:
@@ -272,3 +291,15 @@ def test_report_averages_over_seeds() -> None:
     assert cell["steps"][:2] == pytest.approx((60.0, np.std([40.0, 60.0, 80.0])))
     assert cell["steps_success"] == pytest.approx((30.0, 10.0, 2))
     assert "| t | SkiP (msk) | 0.500 ± 0.408 | 60.0 ± 16.3 | 30.0 ± 10.0 |" in markdown(rows)
+
+
+def test_cuda_without_cuda_is_refused_before_anything_is_made(tmp_path: Path) -> None:
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: --device cuda is valid here")
+    args = ["run", "--demos", "3", "--seeds", "1", "--episodes", "2", "--steps", "2"]
+    result = CliRunner().invoke(main, [*args, "--device", "cuda", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2, result.output
+    assert "CUDA is not available" in result.output
+    assert not (tmp_path / "o").exists()

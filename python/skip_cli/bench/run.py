@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+import shutil
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -82,6 +84,8 @@ DEFAULT_LAYERS = 3
 DEFAULT_LR = 1e-3
 
 RESULTS_FILE = "results.json"
+WORK_DIR = "work"
+"""Demonstrations, labels and policies of each (task, seed), below ``DIR``."""
 CONFIG_FILE = "run.json"
 ROW_KEYS = (
     "task",
@@ -170,6 +174,9 @@ class BenchConfig:
                 )
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise ValueError(f"--lr must be positive, got {self.lr}")
+        text = self.device.strip().lower()
+        if text not in ("auto", "cpu", "cuda") and not re.fullmatch(r"cuda:\d+", text):
+            raise ValueError(f"--device must be auto, cpu or cuda, got {self.device!r}")
 
     def identity(self) -> dict[str, Any]:
         """What must agree for rows of two runs to belong to one table (all but tasks, seeds)."""
@@ -250,6 +257,12 @@ def check_config(out: Path, config: BenchConfig) -> None:
             stored = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as e:
             raise ValueError(f"{path}: cannot read: {e}") from None
+        if stored.get("config") != identity and not read_rows(out / RESULTS_FILE):
+            # No row of the old configuration was finished (it failed early, say on a
+            # --stride that leaves no samples): its work is dropped, and this one starts.
+            shutil.rmtree(out / WORK_DIR, ignore_errors=True)
+            (out / SEEDS_FILE).unlink(missing_ok=True)
+            stored = {"config": identity}
         if stored.get("config") != identity:
             old = stored.get("config") or {}
             diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
@@ -518,8 +531,10 @@ def run_bench(
     configured tasks and seeds. ``on_episode(done, total)`` follows the rollouts.
     """
     from skip_cli.bench.report import write_report
+    from skip_cli.train.policy import resolve_device
 
     config.check()
+    resolve_device(config.device)  # cuda without CUDA: before anything is written
     show = progress or _no_progress
     out.mkdir(parents=True, exist_ok=True)
     check_config(out, config)
@@ -532,7 +547,7 @@ def run_bench(
             missing = [m for m in METHODS if (task, seed, m) not in done]
             if not missing:
                 continue
-            work = out / "work" / task / f"seed{seed}"
+            work = out / WORK_DIR / task / f"seed{seed}"
             ctx = prepare_seed(config, task, seed, work, show)
             seed_meta[f"{task}/{seed}"] = {
                 "task": task,

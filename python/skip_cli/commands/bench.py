@@ -244,6 +244,12 @@ def run(
             name,
             f"{e.name or e} is not installed; install the extras: {install_hint('bench,train')}",
         )
+    from skip_cli.train.policy import resolve_device
+
+    try:
+        resolve_device(device)  # cuda without CUDA: before the folder is made
+    except ValueError as e:
+        fail(name, str(e))
     problem = _unwritable(out)
     if problem is not None:
         fail(name, f"cannot write {out}: {problem}")
