@@ -174,6 +174,9 @@ def demo_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     summary = json.loads(done.stdout)
     assert summary["demos"] == 3
     assert summary["seeds"][0] == 40
+    # Counts are integers in the JSON (they printed as 3.0).
+    for count in ("demos", "failed", "steps_min", "steps_max"):
+        assert type(summary[count]) is int, (count, summary[count])
     return out
 
 

@@ -23,6 +23,7 @@ from fixtures.make_fixtures import make_fixtures  # noqa: E402
 from skip_cli import labels  # noqa: E402
 from skip_cli.commands.annotate import app as annotate_app  # noqa: E402
 from skip_cli.commands.train import app  # noqa: E402
+from skip_cli.exceptions import ParameterError  # noqa: E402
 from skip_cli.sources import KeySelection, open_source  # noqa: E402
 from skip_cli.train import (  # noqa: E402
     SkipChunkDataset,
@@ -450,12 +451,28 @@ def test_auto_horizon_on_labels_without_key_segments(fx: dict[str, Path], tmp_pa
         (("--device", "tpu"), ("--device",)),
         (("--batch-size", "0"), ("--batch-size",)),
         (("--lr", "-1"), ("--lr",)),
+        # numpy's generators take no negative seed, torch's none past 2**63 - 1.
+        (("--seed", "-1"), ("--seed",)),
+        (("--seed", str(2**64)), ("--seed",)),
     ],
 )
 def test_bad_options(
     fx: dict[str, Path], tmp_path: Path, args: tuple[str, ...], names: tuple[str, ...]
 ) -> None:
     refused("--labels", fx["rm_labels"], "--out", tmp_path / "p", *args, names=names)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("steps", 2.5), ("epochs", 1.5), ("seed", -1), ("hidden", True), ("layers", 2.0)],
+)
+def test_train_options_of_the_api_are_checked_as_the_command_checks_them(
+    field: str, value: object
+) -> None:
+    """A step count of 2.5 trained a whole epoch (step == 2.5 never came), an epoch count
+    of 1.5 failed in ``range``, seed -1 in numpy: each a ParameterError naming the option."""
+    with pytest.raises(ParameterError, match=f"--{field}"):
+        TrainOptions(**{field: value}).check()  # type: ignore[arg-type]
 
 
 def test_existing_output_is_refused(fx: dict[str, Path], tmp_path: Path) -> None:

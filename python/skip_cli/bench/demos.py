@@ -434,15 +434,16 @@ def replay(
 
 
 def summarize(demo_set: DemoSet) -> dict[str, float]:
-    """Steps and inner steps per demonstration (mean, min, max) and the failure count."""
-    steps = np.array([d.steps for d in demo_set.demos], dtype=np.float64)
-    sims = np.array([d.sim_steps for d in demo_set.demos], dtype=np.float64)
+    """Steps and inner steps per demonstration (mean, min, max) and the failure count: the
+    counts and the extremes as integers, the means as floats."""
+    steps = np.array([d.steps for d in demo_set.demos], dtype=np.int64)
+    sims = np.array([d.sim_steps for d in demo_set.demos], dtype=np.int64)
     return {
-        "demos": float(len(demo_set.demos)),
-        "failed": float(len(demo_set.failed_seeds)),
+        "demos": len(demo_set.demos),
+        "failed": len(demo_set.failed_seeds),
         "steps_mean": float(steps.mean()),
-        "steps_min": float(steps.min()),
-        "steps_max": float(steps.max()),
+        "steps_min": int(steps.min()),
+        "steps_max": int(steps.max()),
         "sim_steps_mean": float(sims.mean()),
     }
 

@@ -102,9 +102,23 @@ class TrainOptions:
             ("steps", self.steps),
             ("batch-size", self.batch_size),
             ("hidden", self.hidden),
+            ("layers", self.layers),
+            ("seed", self.seed),
+        ):
+            # bool is an int, and a float of an integer value is still no count.
+            if value is not None and (type(value) is bool or not isinstance(value, int)):
+                raise ParameterError(f"--{name} must be an integer, got {value!r}")
+        for name, value in (
+            ("epochs", self.epochs),
+            ("steps", self.steps),
+            ("batch-size", self.batch_size),
+            ("hidden", self.hidden),
         ):
             if value is not None and value < 1:
                 raise ParameterError(f"--{name} must be at least 1, got {value}")
+        if not 0 <= self.seed < 2**63:
+            # numpy's generators take no negative seed, torch's none past 2**63 - 1.
+            raise ParameterError(f"--seed must lie in [0, 2**63), got {self.seed}")
         if self.layers < 0:
             raise ParameterError(f"--layers must be at least 0, got {self.layers}")
         if not (math.isfinite(self.lr) and self.lr > 0):
