@@ -475,6 +475,27 @@ def test_train_options_of_the_api_are_checked_as_the_command_checks_them(
         TrainOptions(**{field: value}).check()  # type: ignore[arg-type]
 
 
+def test_an_output_that_cannot_be_written_is_refused_before_training(
+    fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Found only after the last training step, it was: checked first now."""
+    from skip_cli.train import loop
+
+    steps: list[object] = []
+
+    def no_training(*args: object, **kwargs: object) -> None:
+        steps.append(args)
+        raise AssertionError("the training set was built")
+
+    monkeypatch.setattr(loop, "SkipChunkDataset", no_training)
+    (tmp_path / "afile").write_text("keep")
+    refused("--labels", fx["rm_labels"], "--out", tmp_path / "afile" / "p", "--steps", 1, *TINY,
+            names=("cannot write the output", "is not a folder"))  # fmt: skip
+    refused("--labels", fx["rm_labels"], "--out", "/proc/skip-train-policy", "--steps", 1, *TINY,
+            names=("cannot write the output",))  # fmt: skip
+    assert (tmp_path / "afile").read_text() == "keep" and not steps
+
+
 def test_existing_output_is_refused(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "p"
     out.mkdir()

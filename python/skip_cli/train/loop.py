@@ -278,6 +278,7 @@ def train(
     inputs: list[str | os.PathLike[str]] = [demos.labels, *([read_path] if read_path else [])]
     # Once every input is known, so that an input given as the output is said as such.
     check_output(out_path, overwrite=overwrite, inputs=inputs, replaces=_REPLACES)
+    _check_writable(out_path)
     train_eps, val_eps = split_episodes(len(demos), opts.val_fraction, opts.seed)
     train_ds = SkipChunkDataset(
         demos, horizon=opts.horizon, dense=opts.dense, stride=opts.stride, episodes=train_eps
@@ -443,6 +444,23 @@ def train(
         shutil.rmtree(partial, ignore_errors=True)
         raise
     return out_path
+
+
+def _check_writable(out: Path) -> None:
+    """An :class:`OutputError` before training where the policy folder could not be made
+    (it was found only after the last step): a folder is made and removed in the nearest
+    existing folder above ``out``, which is left as it was."""
+    import tempfile
+
+    above = out.absolute().parent
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise OutputError(f"{out}: cannot write the output: {above} is not a folder")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".skip-train-probe-", dir=above))
+    except OSError as e:
+        raise OutputError(f"{out}: cannot write the output: {e.strerror or e}") from None
 
 
 __all__ = [
