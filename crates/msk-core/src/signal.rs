@@ -220,9 +220,53 @@ fn velocity_columns<M: MulAdd>(data: Data<'_>, rows: usize, cols: usize, out: &m
             }
         }
     }
+    /// Frames per block of the fixed-width path: each column's 8 differences are one store.
+    const BLOCK: usize = 8;
+    /// [`run`] for `D` columns, in blocks of [`BLOCK`] frames: the slices of a block have a
+    /// length known to the compiler, so the gathers of a column run without bounds checks.
+    #[inline(always)]
+    fn run_fixed<F: Copy + Into<f64>, const D: usize>(x: &[F], rows: usize, out: &mut [f64]) {
+        if rows == 0 {
+            return;
+        }
+        let mut t = 1;
+        while t + BLOCK <= rows {
+            let now = &x[t * D..(t + BLOCK) * D];
+            let before = &x[(t - 1) * D..(t - 1 + BLOCK) * D];
+            for (c, col) in out.chunks_exact_mut(rows).enumerate().take(D) {
+                let mut v = [0.0_f64; BLOCK];
+                for (i, o) in v.iter_mut().enumerate() {
+                    *o = now[i * D + c].into() - before[i * D + c].into();
+                }
+                col[t..t + BLOCK].copy_from_slice(&v);
+            }
+            t += BLOCK;
+        }
+        for (c, col) in out.chunks_exact_mut(rows).enumerate().take(D) {
+            col[0] = 0.0;
+            for (o, i) in col[t..].iter_mut().zip(t..rows) {
+                *o = x[i * D + c].into() - x[(i - 1) * D + c].into();
+            }
+        }
+    }
+    macro_rules! by_width {
+        ($x:expr) => {
+            match cols {
+                1 => run_fixed::<_, 1>($x, rows, out),
+                2 => run_fixed::<_, 2>($x, rows, out),
+                3 => run_fixed::<_, 3>($x, rows, out),
+                4 => run_fixed::<_, 4>($x, rows, out),
+                5 => run_fixed::<_, 5>($x, rows, out),
+                6 => run_fixed::<_, 6>($x, rows, out),
+                7 => run_fixed::<_, 7>($x, rows, out),
+                8 => run_fixed::<_, 8>($x, rows, out),
+                _ => run($x, rows, cols, out),
+            }
+        };
+    }
     match data {
-        Data::F32(x) => run(x, rows, cols, out),
-        Data::F64(x) => run(x, rows, cols, out),
+        Data::F32(x) => by_width!(x),
+        Data::F64(x) => by_width!(x),
     }
 }
 

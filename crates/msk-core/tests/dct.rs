@@ -249,11 +249,12 @@ fn still_actions_give_zero_ratio() {
 #[test]
 fn fixed_window_kernels_match_naive_for_every_short_length() {
     // W = 8 and 16 run register blocks of 8 and 4 frames and a last loop of single frames:
-    // every length up to 40 meets each of them, and their ends.
+    // every length up to 40 meets each of them, and their ends; the velocities are taken
+    // in blocks of 8 frames for up to 8 columns, by a plain loop past that.
     let mut rng = Rng::new(11);
     for w in [8, 16] {
         for t in 1..=40 {
-            for d in [1, 2, 7] {
+            for d in [1, 2, 7, 8, 9] {
                 check_fast_against_naive(t, d, w, &mut rng);
             }
         }
