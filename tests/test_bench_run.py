@@ -195,21 +195,42 @@ def test_a_run_with_another_configuration_is_refused(
     assert (out / "results.json").read_text() == before
 
 
-def test_a_configuration_that_finished_no_row_gives_way_to_another(
-    tiny_run: tuple[Path, list[dict[str, Any]]], tmp_path: Path
+def test_a_run_that_fails_before_its_first_row_leaves_no_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A run that failed before its first row (a --stride that leaves no samples, found
-    once the demonstrations exist) no longer binds the folder to its options: the corrected
-    command takes it over, and the failed run's work is dropped."""
-    src, _ = tiny_run
+    """An input error found once the demonstrations exist (a --stride that leaves no
+    samples): the folder it made goes, so that the corrected command is not refused as
+    another configuration (it was, and only --overwrite got past it)."""
+
+    def no_samples(*args: object, **kwargs: object) -> None:
+        raise ValueError("no training samples: ... with --stride 500")
+
+    monkeypatch.setattr(bench_run, "train_policy", no_samples)
+    args = ["run", "--demos", "3", "--seeds", "1", "--episodes", "2", "--steps", "2",
+            "--device", "cpu", "--quiet"]  # fmt: skip
     out = tmp_path / "out"
-    copy_files(src, out, "run.json")
-    (out / "work" / "pick-place-v3").mkdir(parents=True)
-    other = BenchConfig(**{**TINY.__dict__, "demos": 4})
-    bench_run.check_config(out, other)
-    stored = json.loads((out / "run.json").read_text())
-    assert stored["config"] == json.loads(json.dumps(other.identity()))
-    assert not (out / "work").exists()
+    result = CliRunner().invoke(main, [*args, "--stride", "500", "--out", str(out)])
+    assert result.exit_code == 2 and "no training samples" in result.output, result.output
+    assert not out.exists()
+    # A folder the user made stays, empty.
+    out.mkdir()
+    result = CliRunner().invoke(main, [*args, "--stride", "500", "--out", str(out)])
+    assert result.exit_code == 2 and out.is_dir() and not any(out.iterdir())
+    # A folder that held a run is left as it was.
+    (out / "run.json").write_text(json.dumps({"format": "x", "config": {}}))
+    (out / "work").mkdir()
+    result = CliRunner().invoke(main, [*args, "--out", str(out)])
+    assert result.exit_code == 2 and "another configuration" in result.output
+    assert sorted(p.name for p in out.iterdir()) == ["run.json", "work"]
+
+
+def test_a_run_json_of_another_shape_is_one_line(tmp_path: Path) -> None:
+    (tmp_path / "run.json").write_text("[]")
+    result = CliRunner().invoke(
+        main, ["run", "--demos", "3", "--seeds", "1", "--quiet", "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 2, result.output
+    assert "not a skip-bench configuration" in result.output
 
 
 def test_a_folder_of_something_else_is_refused(tmp_path: Path) -> None:

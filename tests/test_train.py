@@ -464,7 +464,14 @@ def test_bad_options(
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("steps", 2.5), ("epochs", 1.5), ("seed", -1), ("hidden", True), ("layers", 2.0)],
+    [
+        ("steps", 2.5),
+        ("epochs", 1.5),
+        ("seed", -1),
+        ("seed", None),
+        ("hidden", True),
+        ("layers", 2.0),
+    ],
 )
 def test_train_options_of_the_api_are_checked_as_the_command_checks_them(
     field: str, value: object
@@ -473,6 +480,10 @@ def test_train_options_of_the_api_are_checked_as_the_command_checks_them(
     of 1.5 failed in ``range``, seed -1 in numpy: each a ParameterError naming the option."""
     with pytest.raises(ParameterError, match=f"--{field}"):
         TrainOptions(**{field: value}).check()  # type: ignore[arg-type]
+
+
+def test_numpy_integers_are_integer_options() -> None:
+    TrainOptions(seed=np.int64(3), steps=np.int64(10), hidden=np.int32(8)).check()  # type: ignore[arg-type]
 
 
 def test_an_output_that_cannot_be_written_is_refused_before_training(
@@ -493,6 +504,9 @@ def test_an_output_that_cannot_be_written_is_refused_before_training(
             names=("cannot write the output", "is not a folder"))  # fmt: skip
     refused("--labels", fx["rm_labels"], "--out", "/proc/skip-train-policy", "--steps", 1, *TINY,
             names=("cannot write the output",))  # fmt: skip
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    refused("--labels", fx["rm_labels"], "--out", tmp_path / "dangling" / "p", "--steps", 1,
+            *TINY, names=("is a broken link",))  # fmt: skip
     assert (tmp_path / "afile").read_text() == "keep" and not steps
 
 

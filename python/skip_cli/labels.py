@@ -171,9 +171,6 @@ def check_not_in_use(out: str | os.PathLike[str]) -> None:
     """An :class:`OutputError` where another run is writing ``<out>.partial`` (two runs to
     one output would write into one store)."""
     partial = partial_path(out)
-    held = _HELD.get(os.path.realpath(partial))
-    if held is not None and held.alive:
-        return  # this process's own writer holds it (an interrupt while it opened, say)
     if partial.is_dir():  # a folder, or a link to one (the lock is on the folder)
         _unlock(_lock(partial))
 

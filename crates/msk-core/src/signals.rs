@@ -19,6 +19,13 @@ pub fn speeds(diffs: &[f64], t_len: usize, out: &mut Vec<f64>) {
     if t_len == 0 {
         return;
     }
+    speeds_dispatch(diffs, t_len, out);
+}
+
+/// [`speeds`] into `out` (T zeros), built for each instruction set (its sums are separate
+/// multiplies and adds in every build, as they always were).
+#[inline(always)]
+fn speeds_of<M: MulAdd>(diffs: &[f64], t_len: usize, out: &mut [f64]) {
     for col in diffs.chunks_exact(t_len) {
         for (o, &d) in out.iter_mut().zip(col) {
             *o += d * d;
@@ -28,6 +35,8 @@ pub fn speeds(diffs: &[f64], t_len: usize, out: &mut Vec<f64>) {
         *o = o.sqrt();
     }
 }
+
+dispatch!(fn speeds_dispatch(diffs: &[f64], t_len: usize, out: &mut [f64]) => speeds_of);
 
 /// Frames per register block of the fixed-width deviation kernel.
 const LANES: usize = 4;

@@ -48,6 +48,7 @@ import numpy as np
 
 from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED
 from skip_cli.bench.env import EVAL_SEED_START, TASKS, WrapperSettings, evaluation_seeds
+from skip_cli.exceptions import SkipError
 
 if TYPE_CHECKING:
     from skip_cli.bench.env import AbsoluteTargetEnv
@@ -257,12 +258,8 @@ def check_config(out: Path, config: BenchConfig) -> None:
             stored = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as e:
             raise ValueError(f"{path}: cannot read: {e}") from None
-        if stored.get("config") != identity and not read_rows(out / RESULTS_FILE):
-            # No row of the old configuration was finished (it failed early, say on a
-            # --stride that leaves no samples): its work is dropped, and this one starts.
-            shutil.rmtree(out / WORK_DIR, ignore_errors=True)
-            (out / SEEDS_FILE).unlink(missing_ok=True)
-            stored = {"config": identity}
+        if not isinstance(stored, dict):
+            raise ValueError(f"{path}: not a skip-bench configuration")
         if stored.get("config") != identity:
             old = stored.get("config") or {}
             diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
@@ -530,13 +527,45 @@ def run_bench(
     recomputed. Then ``results.md`` and ``sr_steps.png`` are written from every row of the
     configured tasks and seeds. ``on_episode(done, total)`` follows the rollouts.
     """
-    from skip_cli.bench.report import write_report
     from skip_cli.train.policy import resolve_device
 
     config.check()
     resolve_device(config.device)  # cuda without CUDA: before anything is written
     show = progress or _no_progress
+    made = not out.exists()
+    empty = made or not any(out.iterdir())
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        return _run_rows(config, out, show, on_episode)
+    except (ValueError, SkipError):
+        if empty and not (out / RESULTS_FILE).exists():
+            # An input error before the first row (a --stride that leaves no samples, found
+            # once the demonstrations exist): what this run wrote goes, so that the
+            # corrected command is not refused as another configuration.
+            if made:
+                shutil.rmtree(out, ignore_errors=True)
+            else:
+                for child in out.iterdir():
+                    _remove_entry(child)
+        raise
+
+
+def _remove_entry(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def _run_rows(
+    config: BenchConfig,
+    out: Path,
+    show: Progress,
+    on_episode: Callable[[int, int], None] | None,
+) -> list[dict[str, Any]]:
+    """:func:`run_bench` once the folder is there."""
+    from skip_cli.bench.report import write_report
+
     check_config(out, config)
     results = out / RESULTS_FILE
     rows = read_rows(results)

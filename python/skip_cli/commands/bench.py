@@ -250,6 +250,7 @@ def run(
         resolve_device(device)  # cuda without CUDA: before the folder is made
     except ValueError as e:
         fail(name, str(e))
+    existed = out.exists()
     problem = _unwritable(out)
     if problem is not None:
         fail(name, f"cannot write {out}: {problem}")
@@ -269,6 +270,8 @@ def run(
     except ConfigMismatchError as e:
         fail(name, str(e))
     except (SkipError, ValueError) as e:
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # made by the check above; the run left nothing in it
         fail(name, str(e))
     except RuntimeError as e:
         fail(name, str(e), code=1)

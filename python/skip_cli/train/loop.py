@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import os
 import shutil
 import time
@@ -97,16 +98,18 @@ class TrainOptions:
         """Raise :class:`ParameterError` for options out of range."""
         if self.epochs is not None and self.steps is not None:
             raise ParameterError("--epochs and --steps exclude each other: give one")
-        for name, value in (
-            ("epochs", self.epochs),
-            ("steps", self.steps),
-            ("batch-size", self.batch_size),
-            ("hidden", self.hidden),
-            ("layers", self.layers),
-            ("seed", self.seed),
+        for name, value, optional in (
+            ("epochs", self.epochs, True),
+            ("steps", self.steps, True),
+            ("batch-size", self.batch_size, False),
+            ("hidden", self.hidden, False),
+            ("layers", self.layers, False),
+            ("seed", self.seed, False),
         ):
-            # bool is an int, and a float of an integer value is still no count.
-            if value is not None and (type(value) is bool or not isinstance(value, int)):
+            # Python's and NumPy's integers; not bool, nor a float of an integer value.
+            if value is None and optional:
+                continue
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
                 raise ParameterError(f"--{name} must be an integer, got {value!r}")
         for name, value in (
             ("epochs", self.epochs),
@@ -454,6 +457,8 @@ def _check_writable(out: Path) -> None:
 
     above = out.absolute().parent
     while not above.exists() and above != above.parent:
+        if above.is_symlink():  # a link to nothing: no folder can be made through it
+            raise OutputError(f"{out}: cannot write the output: {above} is a broken link")
         above = above.parent
     if not above.is_dir():
         raise OutputError(f"{out}: cannot write the output: {above} is not a folder")
