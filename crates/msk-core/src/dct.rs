@@ -661,13 +661,12 @@ fn add_high_energy16<M: MulAdd>(taps: &Taps16, pad: &[f64], high: &mut [f64]) {
     }
 }
 
-/// The folded taps of an even window of `2 * FOLD` frames as a fixed-size table.
-fn fixed_taps<const FOLD: usize>(hb: &HighBasis) -> [[f64; FOLD]; FOLD] {
-    let mut taps = [[0.0; FOLD]; FOLD];
-    for (row, src) in taps.iter_mut().zip(hb.taps.chunks_exact(FOLD)) {
-        row.copy_from_slice(src);
-    }
-    taps
+/// The folded taps of an even window of `2 * FOLD` frames as a fixed-size table: row j is
+/// high k = FOLD + j at n < FOLD. Built where it is used, from constants the compiler folds
+/// (as [`Taps16`]).
+#[inline(always)]
+fn fixed_taps<const FOLD: usize>() -> [[f64; FOLD]; FOLD] {
+    std::array::from_fn(|j| std::array::from_fn(|n| basis(FOLD + j, n, 2 * FOLD)))
 }
 
 /// The high-band energy of every column: the register-blocked kernel for the common even
@@ -682,7 +681,7 @@ fn add_high_energy_columns<M: MulAdd>(
 ) {
     macro_rules! fixed {
         ($fold:literal) => {{
-            let taps = fixed_taps::<$fold>(hb);
+            let taps = fixed_taps::<$fold>();
             for col in vel.chunks_exact(t_len) {
                 pad_clamped(col, hb.w, &mut s.pad);
                 add_sq::<M>(&s.pad, &mut s.sq);
