@@ -91,6 +91,27 @@ def test_existing_output_needs_overwrite(tmp_path: Path) -> None:
     assert out.read_bytes() == b"keep me"
 
 
+def test_overwrite_replaces_only_a_demonstrations_file(tmp_path: Path, demo_file: Path) -> None:
+    """Any file was replaced, a dataset included; a robomimic file that skip-bench did not
+    write is left too."""
+    import h5py
+
+    robomimic = tmp_path / "robomimic.hdf5"
+    with h5py.File(robomimic, "w") as f:
+        f.create_group("data").attrs["env_args"] = json.dumps({"env_name": "Lift", "type": 1})
+    notes = tmp_path / "notes.txt"
+    notes.write_bytes(b"keep me")
+    for out in (notes, robomimic):
+        before = out.read_bytes()
+        code, output = _run_cli("demos", "--out", str(out), "--overwrite")
+        assert code == 2, output
+        assert "is not a skip-bench demonstrations file" in output
+        assert out.read_bytes() == before
+    from skip_cli.commands.bench import is_demo_file
+
+    assert is_demo_file(demo_file)
+
+
 def test_an_output_nothing_can_be_written_to_is_refused_first(tmp_path: Path) -> None:
     """Checked before the demonstrations are generated, so no work is lost."""
     (tmp_path / "afile").write_text("keep")

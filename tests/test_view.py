@@ -654,14 +654,20 @@ def test_existing_output_needs_overwrite(robomimic_labels: Path, tmp_path: Path)
     out.write_text("keep me")
     refused("demo_0", "--labels", robomimic_labels, "--save", out, says="--overwrite")
     assert out.read_text() == "keep me"
-    ok("demo_0", "--labels", robomimic_labels, "--save", out, "--overwrite")
-    assert set(recordings(out)) == {"demo_0"}
+    # A file that is no recording (a dataset, notes named .rrd): --overwrite leaves it.
+    refused("demo_0", "--labels", robomimic_labels, "--save", out, "--overwrite",
+            says="is not a Rerun recording")  # fmt: skip
+    assert out.read_text() == "keep me"
+    out.unlink()
+    ok("demo_0", "--labels", robomimic_labels, "--save", out)
+    ok("demo_2", "--labels", robomimic_labels, "--save", out, "--overwrite")
+    assert set(recordings(out)) == {"demo_2"}
     # A folder is no recording: --overwrite leaves it.
     folder = tmp_path / "keep"
     folder.mkdir()
     (folder / "file.txt").write_text("mine")
     refused("demo_0", "--labels", robomimic_labels, "--save", folder, "--overwrite",
-            says="is not a file (a recording)")  # fmt: skip
+            says="is not a Rerun recording")  # fmt: skip
     assert (folder / "file.txt").read_text() == "mine"
 
 

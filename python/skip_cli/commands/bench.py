@@ -104,6 +104,12 @@ def demos(
         fail(name, f"{out} exists; pass --overwrite to replace it")
     if out.exists() and out.is_dir():
         fail(name, f"{out} is a directory")
+    if out.exists() and not is_demo_file(out):
+        fail(
+            name,
+            f"{out}: exists and is not a skip-bench demonstrations file; --overwrite replaces "
+            "only that (remove it yourself if it should go)",
+        )
     # Before the demonstrations are generated: a place nothing can be written is one line.
     problem = _unwritable(out.parent)
     if problem is not None:
@@ -297,6 +303,25 @@ def run(
     elif not quiet:
         print((out / "results.md").read_text(encoding="utf-8"))
         print(f"{len(rows)} rows in {out}/results.json; {seconds:.0f} s")
+
+
+def is_demo_file(path: Path) -> bool:
+    """True for an HDF5 file that ``skip-bench demos`` wrote (its ``data`` group's
+    ``env_args`` say ``metaworld-absolute``): what ``--overwrite`` may replace; a dataset
+    of anything else, robomimic's included, is never overwritten."""
+    try:
+        with path.open("rb") as f:
+            if f.read(8) != b"\x89HDF\r\n\x1a\n":
+                return False
+        import h5py
+
+        with h5py.File(path, "r") as h5:
+            data = h5.get("data")
+            env_args = data.attrs.get("env_args") if isinstance(data, h5py.Group) else None
+            record = json.loads(env_args) if isinstance(env_args, str | bytes) else None
+    except (OSError, ValueError, RuntimeError, ImportError):
+        return False
+    return isinstance(record, dict) and record.get("type") == "metaworld-absolute"
 
 
 def _unwritable(folder: Path) -> str | None:

@@ -181,8 +181,23 @@ def check_usage(opts: Options) -> None:
             opts.save,
             overwrite=opts.overwrite,
             inputs=inputs,
-            replaces=("a file (a recording)", lambda p: p.is_file()),
+            replaces=("a Rerun recording", is_recording),
         )
+
+
+RRD_MAGIC = b"RRF"
+"""The first bytes of a Rerun ``.rrd`` file (``RRF0``, ``RRF1``, ``RRF2``: its versions)."""
+
+
+def is_recording(path: Path) -> bool:
+    """True for a Rerun recording: what ``--save --overwrite`` may replace (any file was, a
+    dataset included)."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(4)
+    except OSError:
+        return False
+    return path.is_file() and len(head) == 4 and head.startswith(RRD_MAGIC)
 
 
 def require_rerun() -> None:
