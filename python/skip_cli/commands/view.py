@@ -177,12 +177,9 @@ def check_usage(opts: Options) -> None:
         inputs: list[str | os.PathLike[str]] = [opts.labels]
         if opts.source is not None:
             inputs.append(opts.source)
-        check_output(
-            opts.save,
-            overwrite=opts.overwrite,
-            inputs=inputs,
-            replaces=("a Rerun recording", is_recording),
-        )
+        # What --overwrite may replace is checked with every input known (run_view): a
+        # source the labels record is said to be an input, not to be no recording.
+        check_output(opts.save, overwrite=opts.overwrite, inputs=inputs)
 
 
 RRD_MAGIC = b"RRF"
@@ -241,7 +238,12 @@ def run_view(opts: Options) -> None:
     positions = chosen_episodes(labels, opts)
     source_path = labels.source_path() if opts.source is None else as_source(opts.source)
     if opts.save is not None:
-        check_output(opts.save, overwrite=opts.overwrite, inputs=(opts.labels, source_path))
+        check_output(
+            opts.save,
+            overwrite=opts.overwrite,
+            inputs=(opts.labels, source_path),
+            replaces=("a Rerun recording", is_recording),
+        )
     for message in labels.check_source(source_path, strict=opts.strict):
         warn(message)
     selection = selection_from_keys(labels.keys)
@@ -310,7 +312,9 @@ def save_rrd(
                 _save_one(ep, blueprint if k == 0 else None, part)
                 parts.append(part)
             merge_rrd(parts, partial)
-        check_output(out, overwrite=overwrite, inputs=inputs)
+        check_output(
+            out, overwrite=overwrite, inputs=inputs, replaces=("a Rerun recording", is_recording)
+        )
         os.replace(partial, out)
     finally:
         if parts_dir.exists():
