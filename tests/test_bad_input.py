@@ -633,3 +633,81 @@ def test_a_nan_in_an_unused_signal_is_no_error(
     refused(src, out=tmp_path / "o.zarr", names=(f"key {key}", "non-finite"))
     refused(src, "--labeler", "velocity", "--eef", key, out=tmp_path / "o.zarr",
             names=(f"key {key}", "non-finite"))  # fmt: skip
+
+
+def _robomimic_with(path: Path, make: Callable[[h5py.Group], None]) -> Path:
+    """A one-demo robomimic-layout file whose ``data/demo_0`` gets ``make``'s datasets."""
+    with h5py.File(path, "w") as f:
+        demo = f.create_group("data/demo_0")
+        demo.attrs["num_samples"] = 60
+        make(demo)
+    return path
+
+
+def test_an_hdf5_array_type_is_refused_not_read_as_garbage(tmp_path: Path) -> None:
+    """An ``H5T_ARRAY`` dataset (a (3,) float element per frame): numpy folds the element
+    shape into a float array, which was labeled from memory never filled in (exit 0)."""
+    element = np.dtype(("f8", (3,)))
+
+    def make(demo: h5py.Group) -> None:
+        demo.create_dataset("actions", shape=(60,), dtype=element)
+
+    src = _robomimic_with(tmp_path / "array_type.hdf5", make)
+    refused(src, out=tmp_path / "o.zarr", names=("demo_0", "actions", "must hold numbers"))
+
+
+def test_an_act_array_type_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path / "act"
+    folder.mkdir()
+    element = np.dtype(("f8", (3,)))
+    with h5py.File(folder / "episode_0.hdf5", "w") as f:
+        f.create_dataset("action", shape=(60,), dtype=element)
+        f.create_dataset("observations/qpos", data=np.zeros((60, 3)))
+    refused(folder, out=tmp_path / "o.zarr", names=("episode_0", "action", "must hold numbers"))
+
+
+def test_an_array_too_large_to_read_is_one_line(tmp_path: Path) -> None:
+    """Declared (10**7, 10**6) float64 (nothing written, chunked): a MemoryError traceback."""
+
+    def make(demo: h5py.Group) -> None:
+        demo.create_dataset("actions", shape=(10**7, 10**6), dtype="f8", chunks=(1, 1024))
+
+    src = _robomimic_with(tmp_path / "huge.hdf5", make)
+    refused(src, out=tmp_path / "o.zarr", names=("demo_0", "actions", "too large to read"))
+
+
+def test_an_unreadable_huge_array_is_reported_without_reading(tmp_path: Path) -> None:
+    """Rank 3 of a declared 10**12 bytes a frame: its rank is said, nothing is allocated."""
+
+    def make(demo: h5py.Group) -> None:
+        demo.create_dataset("actions", shape=(60, 10**6, 10**6), dtype="u1", chunks=(1, 1, 1024))
+
+    src = _robomimic_with(tmp_path / "huge3.hdf5", make)
+    refused(src, out=tmp_path / "o.zarr", names=("demo_0", "actions", "rank 3"))
+
+
+@pytest.mark.parametrize("key", ["data/action", "data/eef"])
+def test_a_zero_dimensional_zarr_array_is_refused(key: str, tmp_path: Path) -> None:
+    """A 0-d array was read as T values of memory never filled in (exit 0)."""
+    import zarr
+
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
+    if key == "data/action":
+        root.create_array("data/action", shape=(), dtype="f8")
+    else:
+        root.create_array("data/action", data=np.random.default_rng(0).normal(size=(150, 2)))
+        root.create_array(key, shape=(), dtype="f8")
+    root.create_array("meta/episode_ends", data=np.array([50, 100, 150]))
+    extra = ("--eef", key) if key != "data/action" else ()
+    refused(tmp_path / "s.zarr", *extra, out=tmp_path / "o.zarr", names=(key, "rank 0"))
+
+
+def test_a_huge_zarr_image_array_is_reported_without_reading(tmp_path: Path) -> None:
+    import zarr
+
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
+    root.create_array("data/action", data=np.random.default_rng(0).normal(size=(150, 2)))
+    root.create_array("data/img", shape=(150, 10**6, 10**6), dtype="u1", chunks=(1, 1, 1024))
+    root.create_array("meta/episode_ends", data=np.array([50, 100, 150]))
+    refused(tmp_path / "s.zarr", "--actions", "data/img", out=tmp_path / "o.zarr",
+            names=("data/img", "rank 3"))  # fmt: skip

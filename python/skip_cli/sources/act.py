@@ -107,6 +107,8 @@ class ActSource(FilePerEpisode):
             return load(dsid, self._fd)
         except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
             raise self.error(damaged(e), episode=episode, key=key) from None
+        except MemoryError as e:
+            raise self.error(str(e), episode=episode, key=key) from None
 
     def keys(self, episode: int) -> list[str]:
         f = self._handle(episode)

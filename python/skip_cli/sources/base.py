@@ -37,6 +37,24 @@ FINGER_JOINT_KEYS = re.compile(r"^(robot\d+_)?gripper_(qpos|pos)$")
 ``robot0_gripper_qpos``, Isaac Lab ``gripper_pos``): reduced to their mean absolute value."""
 
 
+def unread(dtype: Any, shape: tuple[int, ...]) -> Array:
+    """A stand-in for an array that is not read because it cannot be a signal (strings,
+    compounds, images, rank 0 or 3): its dtype and shape, for the caller's message, in no
+    memory at all (one value broadcast), whatever the declared size. An array type (HDF5
+    ``H5T_ARRAY``, a zarr v2 sub-array) stays one field: numpy would fold its element shape
+    into the array's and give a numeric array of the wrong shape."""
+    dtype = np.dtype(dtype)
+    if dtype.subdtype is not None:
+        dtype = np.dtype([("element", dtype)])
+    return np.broadcast_to(np.zeros((), dtype=dtype), shape)
+
+
+def too_large(shape: tuple[int, ...], dtype: Any) -> str:
+    """The message for an array whose declared size does not fit in memory."""
+    size = math.prod(shape) * np.dtype(dtype).itemsize
+    return f"too large to read: shape {shape} of {np.dtype(dtype)} is {size / 2**30:,.1f} GiB"
+
+
 def sum_is_finite(arr: Any) -> bool:
     """True when the float64 sum of ``arr`` is finite, so that it holds no NaN or Inf: one
     vectorised pass. False also where finite values overflow the sum, so a False calls for

@@ -29,6 +29,8 @@ from skip_cli.sources.base import (
     binary_like_many,
     natural_sorted,
     sum_is_finite,
+    too_large,
+    unread,
 )
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
@@ -107,9 +109,12 @@ def load(dsid: Any, fd: int | None = None) -> Array:
     # Each property access on a low-level id makes new HDF5 objects: read them once.
     dtype = dsid.dtype
     shape = dsid.shape
-    if dtype.kind not in "fiub" or len(shape) not in (1, 2):
-        return np.empty(shape, dtype=dtype if dtype.kind != "O" else object)
-    out = np.empty(shape, dtype=dtype)
+    if dtype.kind not in "fiub" or dtype.subdtype is not None or len(shape) not in (1, 2):
+        return unread(dtype if dtype.kind != "O" else object, shape)
+    try:
+        out = np.empty(shape, dtype=dtype)
+    except MemoryError:
+        raise MemoryError(too_large(shape, dtype)) from None
     if not out.size:
         return out
     if fd is not None and dtype.fields is None and dtype.subdtype is None:
@@ -289,6 +294,8 @@ class Hdf5Source(Source):
             return load(dsid, self._fd)
         except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
             raise self.error(damaged(e), episode=episode, key=key) from None
+        except MemoryError as e:
+            raise self.error(str(e), episode=episode, key=key) from None
 
     def keys(self, episode: int) -> list[str]:
         try:
@@ -387,7 +394,10 @@ class Hdf5Source(Source):
                 continue
             found, dtype, shape_tail = planned
             width = shape_tail[0] if shape_tail else 1
-            block = np.empty((bounds[-1], width), dtype=dtype)
+            try:
+                block = np.empty((bounds[-1], width), dtype=dtype)
+            except MemoryError:  # the episode's own read names it in the error
+                return None
             for j, dsid in enumerate(found):
                 part = block[bounds[j] : bounds[j + 1]]
                 try:

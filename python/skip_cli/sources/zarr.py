@@ -30,6 +30,7 @@ from skip_cli.sources.base import (
     _last_column,
     binary_like_many,
     sum_is_finite,
+    unread,
 )
 from skip_cli.sources.remote import is_url
 
@@ -303,12 +304,13 @@ class ZarrSource(Source):
         if arr is None:
             return None
         start, stop = self.span(episode)
-        kind = np.dtype(arr.dtype).kind if isinstance(arr.dtype, np.dtype) else "O"
-        if kind not in "fiub" or arr.ndim not in (1, 2):
-            # Report dtype and rank without reading (strings, images).
-            return np.empty(
-                (stop - start, *arr.shape[1:]), dtype=arr.dtype if kind != "O" else object
-            )
+        numpy_dtype = isinstance(arr.dtype, np.dtype)
+        kind = arr.dtype.kind if numpy_dtype else "O"
+        sub = numpy_dtype and arr.dtype.subdtype is not None
+        if kind not in "fiub" or sub or arr.ndim not in (1, 2):
+            # Report dtype and rank without reading (strings, images, rank 0).
+            shape = (stop - start, *arr.shape[1:]) if arr.ndim else ()
+            return unread(arr.dtype if kind != "O" else object, shape)
         if arr.shape[0] < stop:
             raise self.error(
                 f"holds {arr.shape[0]} rows but meta/episode_ends reaches {stop}",
