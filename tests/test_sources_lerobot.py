@@ -363,7 +363,9 @@ def test_unknown_codebase_version(fx: dict[str, Path], tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("name", "field", "value"),
     [("lerobot_v21", "data_path", 5), ("lerobot_v30", "data_path", ["a"]),
-     ("lerobot_v21", "chunks_size", "many"), ("lerobot_v21", "chunks_size", -2)],
+     ("lerobot_v21", "chunks_size", "many"), ("lerobot_v21", "chunks_size", -2),
+     # 0 was taken as unset (1000); a features list failed in dict() with a TypeError.
+     ("lerobot_v21", "chunks_size", 0), ("lerobot_v30", "features", [1, 2])],
 )  # fmt: skip
 def test_info_fields_of_the_wrong_kind_are_one_line(
     name: str, field: str, value: object, fx: dict[str, Path], tmp_path: Path
@@ -372,7 +374,46 @@ def test_info_fields_of_the_wrong_kind_are_one_line(
     info = json.loads((root / "meta" / "info.json").read_text())
     info[field] = value
     (root / "meta" / "info.json").write_text(json.dumps(info))
-    refused(root, tmp_path / "o.zarr", "info.json", f"key {field}", repr(value))
+    shown = repr(value) if field != "features" else "is a list"
+    refused(root, tmp_path / "o.zarr", "info.json", f"key {field}", shown)
+
+
+@pytest.mark.parametrize(
+    ("name", "template", "says"),
+    [
+        # An attribute of a field: an AttributeError traceback.
+        ("lerobot_v21", "data/chunk-{episode_chunk.foo}/x.parquet", "cannot be filled in"),
+        ("lerobot_v30", "data/chunk-{chunk_index.real.foo}/x.parquet", "cannot be filled in"),
+        # A file outside the dataset folder was read.
+        ("lerobot_v21", "/etc/hostname", "outside the dataset folder"),
+        ("lerobot_v30", "../../{chunk_index}/{file_index}.parquet", "outside the dataset folder"),
+    ],
+)
+def test_a_data_path_that_cannot_give_a_file_of_the_dataset_is_one_line(
+    name: str, template: str, says: str, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    root = shutil.copytree(fx[name], tmp_path / "info")
+    info = json.loads((root / "meta" / "info.json").read_text())
+    info["data_path"] = template
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    refused(root, tmp_path / "o.zarr", "info.json", "key data_path", says)
+
+
+@pytest.mark.parametrize(
+    ("damage", "says"),
+    [
+        (b"\xff\xfe not text\n", "cannot read"),  # a UnicodeDecodeError traceback
+        (b'["' * 100_000 + b"\n", "line 4"),  # json's RecursionError
+        (b'{"episode_index": 2.7, "length": 10}\n', "episode_index is 2.7"),  # truncated to 2
+    ],
+)
+def test_a_damaged_v21_episode_listing_is_one_line(
+    damage: bytes, says: str, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    root = shutil.copytree(fx["lerobot_v21"], tmp_path / "listing")
+    listing = root / "meta" / "episodes.jsonl"
+    listing.write_bytes(listing.read_bytes() + damage)
+    refused(root, tmp_path / "o.zarr", "episodes.jsonl", says)
 
 
 def test_selected_column_missing_is_an_error(fx: dict[str, Path]) -> None:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from skip_cli.exceptions import install_hint
+from skip_cli.exceptions import first_line, install_hint
 from skip_cli.sources.base import Array, KeySelection, Source, SourceError
 from skip_cli.sources.remote import filesystem, is_url
 
@@ -94,10 +94,19 @@ class LeRobotSource(Source):
             self._info: dict[str, Any] = json.loads(self._read_text(info_path))
         except FileNotFoundError:
             raise SourceError("no meta/info.json: not a LeRobot dataset", file=self.path) from None
-        except (OSError, ValueError) as e:
-            raise SourceError(f"cannot read as JSON: {e}", file=str(info_path)) from None
+        except (OSError, ValueError, RecursionError) as e:  # UnicodeDecodeError is a ValueError
+            raise SourceError(
+                f"cannot read as JSON: {first_line(e)}", file=str(info_path)
+            ) from None
         if not isinstance(self._info, dict):
             raise SourceError("must hold a JSON object", file=str(info_path))
+        features = self._info.get("features")
+        if features is not None and not isinstance(features, dict):
+            raise SourceError(
+                f"features is a {type(features).__name__}, not an object of feature names",
+                file=str(info_path),
+                key="features",
+            )
         self.version = str(self._info.get("codebase_version", ""))
         if self.version.startswith("v3"):
             episodes = self._v3_episodes()
@@ -135,15 +144,28 @@ class LeRobotSource(Source):
             )
         return template
 
+    def _inside(self, rel: str) -> Path:
+        """The data file ``rel`` (a filled-in ``data_path``) below the dataset folder; one
+        that leads out of it (absolute, or through ``..``) is an input error."""
+        path = Path(rel)
+        if path.is_absolute() or ".." in path.parts:
+            raise SourceError(
+                f"data_path gives {rel!r}, outside the dataset folder",
+                file=str(self._root / INFO),
+                key="data_path",
+            )
+        return self._root / path
+
     def _v2_episodes(self) -> list[Episode]:
         listing = self._root / V2_EPISODES
         try:
             lines = self._read_text(listing).splitlines()
         except FileNotFoundError:
             raise SourceError("no meta/episodes.jsonl (LeRobot v2.x)", file=self.path) from None
-        except OSError as e:
-            raise SourceError(f"cannot read: {e}", file=str(listing)) from None
-        chunks = self._info.get("chunks_size") or 1000
+        except (OSError, UnicodeDecodeError) as e:
+            raise SourceError(f"cannot read: {first_line(e)}", file=str(listing)) from None
+        chunks = self._info.get("chunks_size")
+        chunks = 1000 if chunks is None else chunks  # LeRobot's default; 0 is no size
         if not _is_index(chunks) or chunks == 0:
             raise SourceError(
                 f"chunks_size is {chunks!r}, not a positive integer",
@@ -158,22 +180,30 @@ class LeRobotSource(Source):
                 continue
             try:
                 row = json.loads(line)
-                index = int(row["episode_index"])
-                length = int(row["length"])
-            except (ValueError, KeyError, TypeError) as e:
+                index, length = row["episode_index"], row["length"]
+            except (ValueError, KeyError, TypeError, RecursionError) as e:
                 raise SourceError(
-                    f"line {number} is not an episode record with episode_index and length ({e})",
+                    f"line {number} is not an episode record with episode_index and length "
+                    f"({first_line(e)})",
                     file=str(listing),
                 ) from None
+            for name, value in (("episode_index", index), ("length", length)):
+                if not _is_index(value):
+                    raise SourceError(
+                        f"line {number}: {name} is {value!r}, not a non-negative integer",
+                        file=str(listing),
+                        key=name,
+                    )
+            index, length = int(index), int(length)
             try:
                 rel = template.format(episode_chunk=index // chunks, episode_index=index)
-            except (KeyError, IndexError, ValueError) as e:
+            except (KeyError, IndexError, ValueError, AttributeError) as e:
                 raise SourceError(
                     f"data_path {template!r} cannot be filled in: {e}",
                     file=str(self._root / INFO),
                     key="data_path",
                 ) from None
-            out.append(Episode(index=index, length=length, file=self._root / rel))
+            out.append(Episode(index=index, length=length, file=self._inside(rel)))
         return sorted(out, key=lambda e: e.index)
 
     def _v3_episodes(self) -> list[Episode]:
@@ -235,7 +265,7 @@ class LeRobotSource(Source):
                     )
                 try:
                     rel = template.format(chunk_index=chunk, file_index=file)
-                except (KeyError, IndexError, ValueError) as e:
+                except (KeyError, IndexError, ValueError, AttributeError) as e:
                     raise SourceError(
                         f"data_path {template!r} cannot be filled in: {e}",
                         file=str(self._root / INFO),
@@ -245,7 +275,7 @@ class LeRobotSource(Source):
                     Episode(
                         index=int(index),
                         length=int(length),
-                        file=self._root / rel,
+                        file=self._inside(rel),
                         start=int(start),
                     )
                 )
