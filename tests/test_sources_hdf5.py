@@ -65,6 +65,20 @@ def test_filter_key_naming_missing_demo(tmp_path: Path, fx: dict[str, Path]) -> 
         src.filter("odd")
 
 
+def test_filter_key_that_is_no_list_of_names(tmp_path: Path, fx: dict[str, Path]) -> None:
+    """A group (a TypeError traceback) or numbers under mask/: one line naming it."""
+    path = tmp_path / "f.hdf5"
+    path.write_bytes(fx["robomimic"].read_bytes())
+    with h5py.File(path, "a") as f:
+        f["mask"].create_group("grouped")
+        f["mask"].create_dataset("numbers", data=np.array([0, 1]))
+    with open_source(path) as src:
+        with pytest.raises(SourceError, match="mask/grouped.*is a group, not a list of demo"):
+            src.filter("grouped")
+        with pytest.raises(SourceError, match="mask/numbers.*of dtype int64"):
+            src.filter("numbers")
+
+
 def test_filter_key_on_a_format_without_masks(fx: dict[str, Path]) -> None:
     with open_source(fx["act"]) as src, pytest.raises(SourceError, match="robomimic"):
         src.filter("train")

@@ -510,9 +510,17 @@ class Hdf5Source(Source):
                 file=self.path,
                 key=f"mask/{filter_key}",
             )
+        names = mask[filter_key]
+        if not isinstance(names, h5py.Dataset) or names.dtype.kind not in "SOU":
+            what = "a group" if isinstance(names, h5py.Group) else f"of dtype {names.dtype}"
+            raise SourceError(
+                f"is {what}, not a list of demo names",
+                file=self.path,
+                key=f"mask/{filter_key}",
+            )
         listed = [
             v.decode() if isinstance(v, bytes) else str(v)
-            for v in np.asarray(mask[filter_key][()]).reshape(-1)
+            for v in np.asarray(names[()]).reshape(-1)
         ]
         position = {name: i for i, name in enumerate(self._names)}
         missing = [name for name in listed if name not in position]
