@@ -73,9 +73,9 @@ def test_filter_key_that_is_no_list_of_names(tmp_path: Path, fx: dict[str, Path]
         f["mask"].create_group("grouped")
         f["mask"].create_dataset("numbers", data=np.array([0, 1]))
     with open_source(path) as src:
-        with pytest.raises(SourceError, match="mask/grouped.*is a group, not a list of demo"):
+        with pytest.raises(SourceError, match=r"mask/grouped.*is a group, not a list of demo"):
             src.filter("grouped")
-        with pytest.raises(SourceError, match="mask/numbers.*of dtype int64"):
+        with pytest.raises(SourceError, match=r"mask/numbers.*of dtype int64"):
             src.filter("numbers")
 
 
