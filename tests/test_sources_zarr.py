@@ -222,3 +222,14 @@ def test_a_corrupt_chunk_is_left_to_zarr(tmp_path: Path) -> None:
     assert direct.read(0, 40) is None
     with pytest.raises(ValueError):
         arr[0:40]
+
+
+def test_a_file_that_is_no_zip_opened_as_zarr_is_one_error(tmp_path: Path) -> None:
+    """skip-view opens its --source in the format the labels record: a file that is no zip
+    raised an AttributeError from closing the zip store that never opened."""
+    from skip_cli.sources import SourceError, open_source
+
+    path = tmp_path / "notzip.zarr.zip"
+    path.write_text("not a zip")
+    with pytest.raises(SourceError, match="cannot read as a zarr store"):
+        open_source(path, format="zarr")

@@ -535,6 +535,9 @@ class ZarrSource(Source):
     def close(self) -> None:
         self._blocks = {}
         self._arrays = {}
-        if self._store is not None:
-            self._store.close()
-            self._store = None
+        store, self._store = self._store, None
+        if store is not None:
+            try:
+                store.close()
+            except AttributeError:  # zarr's ZipStore of a file that never opened as a zip
+                pass
