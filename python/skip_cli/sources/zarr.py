@@ -9,6 +9,7 @@ is kept, so consecutive episodes decode each chunk once and memory stays bounded
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import zipfile
@@ -537,7 +538,6 @@ class ZarrSource(Source):
         self._arrays = {}
         store, self._store = self._store, None
         if store is not None:
-            try:
+            # AttributeError: zarr's ZipStore of a file that never opened as a zip.
+            with contextlib.suppress(AttributeError):
                 store.close()
-            except AttributeError:  # zarr's ZipStore of a file that never opened as a zip
-                pass
