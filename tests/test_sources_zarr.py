@@ -128,6 +128,15 @@ def test_bad_episode_ends(ends: list[int], match: str, tmp_path: Path) -> None:
         open_source(tmp_path / "s.zarr")
 
 
+def test_unsigned_episode_ends_past_any_frame_count(tmp_path: Path) -> None:
+    """uint64 ends past 2**63 wrapped to negative int64 and were called an empty episode."""
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
+    root.create_array("data/action", data=np.zeros((100, 2)))
+    root.create_array("meta/episode_ends", data=np.array([50, 100, 2**63 + 5], dtype=np.uint64))
+    with pytest.raises(SourceError, match=r"episode_ends: holds 9223372036854775813, past any"):
+        open_source(tmp_path / "s.zarr")
+
+
 def test_episode_ends_beyond_the_data(tmp_path: Path) -> None:
     _store(tmp_path / "s.zarr", [10, 20], chunk=8, zarr_format=3)
     root = zarr.open_group(str(tmp_path / "s.zarr"), mode="a")

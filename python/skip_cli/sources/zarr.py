@@ -225,6 +225,12 @@ class ZarrSource(Source):
                 file=self.path,
                 key=ENDS_KEY,
             )
+        if ends.dtype.kind == "u" and ends.size and int(ends.max()) >= 2**63:
+            # Past any frame count (as int64 it would wrap to a negative end).
+            self.close()
+            raise SourceError(
+                f"holds {int(ends.max())}, past any frame count", file=self.path, key=ENDS_KEY
+            )
         ends = ends.astype(np.int64)
         if ends.size == 0:
             self.close()
