@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -51,6 +52,24 @@ def assert_same_store(two: Path, one: Path) -> None:
         assert got_arrays[name].dtype == want.dtype, name
         np.testing.assert_array_equal(got_arrays[name], want, err_msg=name)
     assert not Path(f"{two}.partial").exists()
+
+
+def in_process_cluster() -> Any:
+    """A running scheduler with one worker thread in this process (its folder is the
+    test's, not the command's), reached over TCP as a remote one is."""
+    import logging
+
+    import distributed
+
+    return distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp://",
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.CRITICAL,
+    )
 
 
 def test_local_cluster_of_two_equals_one_worker(source: Path, one: Path, tmp_path: Path) -> None:
@@ -118,22 +137,11 @@ def test_scheduler_and_workers_exclude_each_other(source: Path, tmp_path: Path) 
 def test_a_persistent_cluster_reads_the_file_now_at_the_path(tmp_path: Path) -> None:
     """Workers outlive a run on a cluster of one's own: the next run on the same path, which
     now holds another file, is labeled from that file, not from the one opened before."""
-    import logging
     import os
-
-    import distributed
 
     path = tmp_path / "source.hdf5"
     make_robomimic_many(path, 4, seed=1)
-    with distributed.LocalCluster(
-        n_workers=1,
-        threads_per_worker=1,
-        processes=False,
-        protocol="tcp://",
-        host="127.0.0.1",
-        dashboard_address=None,
-        silence_logs=logging.CRITICAL,
-    ) as cluster:
+    with in_process_cluster() as cluster:
         address = cluster.scheduler_address
         first = skip_annotate(path, "--out", tmp_path / "first.zarr", "--scheduler", address)
         assert first.returncode == 0, first.stderr
@@ -149,10 +157,8 @@ def test_relative_paths_reach_a_scheduler_whose_workers_run_elsewhere(tmp_path: 
     """The source and ``--external`` given relative to where skip-annotate runs: a running
     scheduler's workers (here in the test's own folder, not the command's) get them absolute
     (they failed with 'no such file' for a file that exists)."""
-    import logging
     import sys
 
-    import distributed
     import h5py
 
     work = tmp_path / "work"
@@ -174,15 +180,7 @@ def test_relative_paths_reach_a_scheduler_whose_workers_run_elsewhere(tmp_path: 
         )
         assert done.returncode == 0, done.stderr
 
-    with distributed.LocalCluster(
-        n_workers=1,
-        threads_per_worker=1,
-        processes=False,
-        protocol="tcp://",
-        host="127.0.0.1",
-        dashboard_address=None,
-        silence_logs=logging.CRITICAL,
-    ) as cluster:
+    with in_process_cluster() as cluster:
         assert not (Path.cwd() / "source.hdf5").exists()  # the workers' folder
         annotate_here("there.zarr", "--scheduler", cluster.scheduler_address)
     annotate_here("here.zarr", "--workers", "1")
