@@ -24,7 +24,7 @@ from skip_cli.commands.annotate import app
 from skip_cli.exceptions import ParameterError
 from skip_cli.selectors import Columns, Selector, split_topic
 from skip_cli.sources import KeySelection, SourceError, detect, open_source
-from skip_cli.sources.mcap import McapSource
+from skip_cli.sources.mcap import MCAP_MAGIC, McapSource
 from tests.conftest import DATA, need
 
 LBX = DATA / "lbx-franka-teach-mcap"
@@ -96,6 +96,9 @@ def test_split_topic() -> None:
     assert split_topic("/a.b.c", topics) == ("/a.b", ("c",))  # the longest topic wins
     assert split_topic("/a.c", topics) == ("/a", ("c",))
     assert split_topic("action", topics) == ("/action", ())
+    # A topic spelled as written wins over one reached by adding the leading '/'.
+    assert split_topic("action", ["action", "/action"]) == ("action", ())
+    assert split_topic("/action", ["action", "/action"]) == ("/action", ())
     assert split_topic("/tf.transforms.0.x", ["/tf"]) == ("/tf", ("transforms", "0", "x"))
     assert split_topic("/missing", topics) is None
     assert split_topic("/robot_states", topics) is None  # a prefix is not a topic
@@ -446,3 +449,70 @@ def test_frame_times_of_the_episode_just_read_decode_nothing_again(
     # Another episode's times are read as before.
     other = src.frame_times(0)
     assert other is not None and len(passes) == 2
+
+
+def _json_mcap(path: Path, frames: int = 40, schema: tuple[str, bytes] | None = None) -> Path:
+    """One episode of JSON ``/action`` messages in uncompressed chunks (or, with ``schema``,
+    of a channel of that ``ros2msg`` schema)."""
+    from mcap.writer import CompressionType, Writer
+
+    with path.open("wb") as f:
+        writer = Writer(f, compression=CompressionType.NONE)
+        writer.start(profile="", library="skip-cli tests")
+        if schema is None:
+            sid = writer.register_schema("t.Action", "jsonschema", b'{"type": "object"}')
+            channel = writer.register_channel("/action", "json", sid)
+        else:
+            sid = writer.register_schema(schema[0], "ros2msg", schema[1])
+            channel = writer.register_channel("/action", "cdr", sid)
+        for k in range(frames):
+            t = 1_000_000_000 + k * 50_000_000
+            data = json.dumps({"data": [0.25 * k, 0.5 + k, 1.75]}).encode()
+            writer.add_message(channel, t, data, t)
+        writer.finish()  # type: ignore[no-untyped-call]
+    return path
+
+
+def test_a_byte_flipped_in_an_uncompressed_chunk_is_refused(tmp_path: Path) -> None:
+    """The chunks' CRCs are checked: a changed digit was read as data (exit 0)."""
+    src = _json_mcap(tmp_path / "flip.mcap")
+    data = src.read_bytes()
+    at = data.index(b'"data": [0.75')
+    src.write_bytes(data[:at] + b'"data": [0.85' + data[at + len(b'"data": [0.75') :])
+    refused(
+        src,
+        tmp_path / "o.zarr",
+        names=("flip.mcap", "truncated or damaged", "crc validation failed"),
+    )
+
+
+def test_a_summary_that_miscounts_the_messages_is_refused(tmp_path: Path) -> None:
+    """The frame count (where --external masks fall) comes from the summary's statistics:
+    one that disagrees with the messages is a damaged file, not a count to trust."""
+    src = _json_mcap(tmp_path / "count.mcap")
+    with McapSource(src) as source:
+        assert source.frames(0) == 40
+        source.topics(0)["/action"].messages = 65  # as a damaged Statistics record says
+        with pytest.raises(
+            SourceError, match="counts 65 messages of topic /action, the file holds 40"
+        ):
+            source.read(0)
+
+
+def test_a_schema_the_ros2_parser_rejects_is_one_line(tmp_path: Path) -> None:
+    """mcap_ros2's parser printed two lines of its own before the error."""
+    src = _json_mcap(tmp_path / "schema.mcap", schema=("pkg/Vec", b"float64[ v\n$$$ ???"))
+    line = refused(src, tmp_path / "o.zarr", names=("schema.mcap", "cannot parse schema"))
+    assert "Error processing" not in line
+
+
+@pytest.mark.parametrize(
+    ("content", "says"),
+    [(b"just text, named .mcap", "not an MCAP file"), (MCAP_MAGIC, "truncated MCAP")],
+)
+def test_a_file_that_is_no_complete_mcap_says_which(
+    content: bytes, says: str, tmp_path: Path
+) -> None:
+    src = tmp_path / "x.mcap"
+    src.write_bytes(content)
+    refused(src, tmp_path / "o.zarr", names=("x.mcap", says))

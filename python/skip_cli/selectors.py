@@ -153,17 +153,21 @@ def split_topic(path: str, topics: Iterable[str]) -> tuple[str, tuple[str, ...]]
 
     ``topics`` are the topics a file holds. The longest topic equal to ``path`` or followed
     in it by ``.`` wins; a path without its leading ``/`` also matches (``action`` for
-    ``/action``). Raises :class:`ParameterError` for an empty field path component
-    (``/a..b``, ``/a.``).
+    ``/action``), where no topic matches it as written (a topic ``action`` beside
+    ``/action`` is taken by ``action``). Raises :class:`ParameterError` for an empty field
+    path component (``/a..b``, ``/a.``).
     """
+    names = list(topics)
     candidates = [path] if path.startswith("/") else [path, "/" + path]
     best: tuple[str, str] | None = None
-    for topic in topics:
-        for text in candidates:
+    for text in candidates:
+        for topic in names:
             if (text == topic or text.startswith(topic + ".")) and (
                 best is None or len(topic) > len(best[0])
             ):
                 best = (topic, text)
+        if best is not None:
+            break
     if best is None:
         return None
     topic, text = best

@@ -28,6 +28,8 @@ the same schemas; a file that differs is an input error naming it.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import os
@@ -39,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from skip_cli.exceptions import ParameterError, install_hint
+from skip_cli.exceptions import ParameterError, first_line, install_hint
 from skip_cli.selectors import split_topic
 from skip_cli.sources.base import (
     Array,
@@ -333,8 +335,9 @@ READ_ERRORS: tuple[type[BaseException], ...] = (
 def _read_errors() -> tuple[type[BaseException], ...]:
     """What a damaged or truncated file can raise while it is read."""
     from mcap.exceptions import McapError
+    from mcap.stream_reader import CRCValidationError
 
-    extra: list[type[BaseException]] = [McapError]
+    extra: list[type[BaseException]] = [McapError, CRCValidationError]
     try:
         import zstandard
 
@@ -398,21 +401,19 @@ class McapSource(FilePerEpisode):
             handle = path.open("rb")
         except OSError as e:
             raise self.error(f"cannot open: {e.strerror or e}", episode=episode) from None
-        if not _ends_with_magic(handle):
+        problem = _magic_problem(handle)
+        if problem is not None:
             handle.close()
-            raise self.error(
-                "truncated MCAP: the file does not end with the MCAP magic (cut off, or a "
-                "recording that was never finished)",
-                episode=episode,
-            )
+            raise self.error(problem, episode=episode)
         try:
-            reader = make_reader(handle)
+            # CRCs checked: a byte flipped in an uncompressed chunk was read as data.
+            reader = make_reader(handle, validate_crcs=True)
             summary = reader.get_summary()
             topics = self._topics_of(reader, summary)
         except self._errors as e:
             handle.close()
             raise self.error(
-                f"cannot read as MCAP (truncated or damaged?): {e or type(e).__name__}",
+                f"cannot read as MCAP (truncated or damaged?): {first_line(e) or type(e).__name__}",
                 episode=episode,
             ) from None
         self._open = McapFile(path=path, handle=handle, reader=reader, topics=topics)
@@ -630,7 +631,7 @@ class McapSource(FilePerEpisode):
                 except Exception as e:  # any decoder failure is bad input
                     raise self.error(
                         f"cannot decode message {n} of topic {topic} ({f.topics[topic].encoding}):"
-                        f" {e or type(e).__name__}",
+                        f" {first_line(e) or type(e).__name__}",
                         episode=episode,
                         key=topic,
                     ) from None
@@ -648,10 +649,20 @@ class McapSource(FilePerEpisode):
             raise
         except self._errors as e:
             raise self.error(
-                f"cannot read as MCAP (truncated or damaged?): {e or type(e).__name__}",
+                f"cannot read as MCAP (truncated or damaged?): {first_line(e) or type(e).__name__}",
                 episode=episode,
                 key=key,
             ) from None
+        for topic, n in count.items():
+            stated = f.topics[topic].messages
+            if stated is not None and stated != n:
+                # The frame count (and where --external masks fall) comes from the summary.
+                raise self.error(
+                    f"the summary section counts {stated} messages of topic {topic}, the "
+                    f"file holds {n} (a damaged summary)",
+                    episode=episode,
+                    key=topic,
+                )
         for key, (topic, _) in todo.items():
             self._series[(episode, key)] = Series(
                 topic=topic,
@@ -746,7 +757,11 @@ class McapSource(FilePerEpisode):
         if cached is not None:
             return cached
         try:
-            decoder = factory.decoder_for(enc, schema)
+            # mcap_ros2's parser prints what it rejects: the one error line says it.
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(
+                io.StringIO()
+            ):
+                decoder = factory.decoder_for(enc, schema)
         except Exception as e:  # a schema the decoder rejects is bad input
             raise self.error(
                 f"topic {info.name}: cannot parse schema {info.schema_name}: {e}",
@@ -809,16 +824,24 @@ class McapSource(FilePerEpisode):
         self._times = None
 
 
-def _ends_with_magic(handle: Any) -> bool:
-    """True when the file starts and ends with the MCAP magic (a complete file)."""
+def _magic_problem(handle: Any) -> str | None:
+    """Why the file is no complete MCAP file, by its magic at both ends; None when it is."""
     try:
         head = handle.read(len(MCAP_MAGIC))
-        handle.seek(-len(MCAP_MAGIC), os.SEEK_END)
+        size = handle.seek(0, os.SEEK_END)
+        handle.seek(max(0, size - len(MCAP_MAGIC)))
         tail = handle.read(len(MCAP_MAGIC))
         handle.seek(0)
-    except OSError:
-        return False
-    return bool(head == MCAP_MAGIC and tail == MCAP_MAGIC)
+    except OSError as e:
+        return f"cannot read: {e.strerror or e}"
+    if head != MCAP_MAGIC:
+        return "not an MCAP file: it does not start with the MCAP magic"
+    if size < 2 * len(MCAP_MAGIC) + 1 or tail != MCAP_MAGIC:
+        return (
+            "truncated MCAP: the file does not end with the MCAP magic (cut off, or a "
+            "recording that was never finished)"
+        )
+    return None
 
 
 def _add_channel(topics: dict[str, Topic], topic: Topic) -> None:
