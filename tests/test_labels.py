@@ -22,7 +22,7 @@ from fixtures.make_fixtures import make_fixtures
 from skip_cli import labels
 from skip_cli.commands.annotate import app
 from skip_cli.sources import SourceError
-from tests.conftest import assert_exact
+from tests.conftest import assert_exact, run_annotate
 
 
 @pytest.fixture(scope="module")
@@ -259,7 +259,44 @@ def _set(name: str, values: Any) -> Any:
     return lambda root: _edit_array(root, name, edit)
 
 
+def _replace(name: str, values: Any) -> Any:
+    """Rewrite array ``name`` as ``values(old)``: another dtype or rank; None makes it a group."""
+
+    def edit(root: Path) -> None:
+        import zarr
+
+        group = zarr.open_group(str(root), mode="r+")
+        old = group[name][...]
+        del group[name]
+        new = values(old)
+        if new is None:
+            group.create_group(name)
+        elif new.dtype.kind == "U":  # as the writer stores names: variable-length strings
+            group.create_array(name, shape=new.shape, dtype=str)[...] = new
+        else:
+            group.create_array(name, data=new)
+
+    return edit
+
+
+def _write(name: str, text: str) -> Any:
+    return lambda root: (root / name).write_text(text)
+
+
 HAND_EDITS: dict[str, tuple[Any, str]] = {
+    # Tracebacks before: a TypeError, a JSONDecodeError, an AttributeError, a TypeError.
+    "ends of rank 2": (_replace("episodes/ends", lambda v: v.reshape(-1, 1)), "rank 2"),
+    "t_star metadata unreadable": (_write("t_star/zarr.json", "{bad"), "cannot be opened"),
+    "t_star a group": (_replace("t_star", lambda v: None), "t_star is a group"),
+    "names a group": (_replace("episodes/name", lambda v: None), "episodes/name is a group"),
+    # Cast without a word before: t_star 30.9 was read, and trained on, as 30.
+    "t_star float": (_replace("t_star", lambda v: v.astype(np.float64) - 0.1), "t_star is float64"),
+    "key int8": (_replace("key", lambda v: v.astype(np.int8)), "key is int8"),
+    "ends float": (_replace("episodes/ends", lambda v: v + 0.5), "episodes/ends is float64"),
+    "names twice": (
+        _replace("episodes/name", lambda v: np.array([str(x) for x in [v[0], v[0], *v[2:]]])),
+        "holds 'demo_0' twice",
+    ),
     "no horizon": (lambda r: _edit_attrs(r, lambda a: a.pop("horizon")), "'horizon'"),
     "horizon text": (lambda r: _edit_attrs(r, lambda a: a.update(horizon="big")), "'horizon'"),
     "negative horizon": (lambda r: _edit_attrs(r, lambda a: a.update(horizon=-2)), "negative"),
@@ -295,6 +332,56 @@ def test_a_store_edited_by_hand_is_refused_on_open(edit: str, store: Path, tmp_p
         labels.open(broken)
     assert says in str(info.value), str(info.value)
     assert str(broken) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_root_attributes_that_are_no_mapping_are_one_error(store: Path, tmp_path: Path) -> None:
+    broken = Path(shutil.copytree(store, tmp_path / "broken.zarr"))
+    meta = json.loads((broken / "zarr.json").read_text())
+    meta["attributes"] = [1]
+    (broken / "zarr.json").write_text(json.dumps(meta))
+    with pytest.raises(SourceError, match="not a zarr labels store"):
+        labels.open(broken)
+
+
+@pytest.mark.parametrize(
+    ("name", "edit", "at"),
+    [
+        # A skip frame pointed at another frame than the next segment's start.
+        ("t_star", lambda v, e: v.__setitem__(e.start + 1, e.start + 4), "frame 1"),
+        ("next_key_start", lambda v, e: v.__setitem__(e.start, 5000), "frame 0"),
+        ("segments/bounds", lambda v, e: v.__setitem__((0, 1), v[0, 1] + 3), "segment 0"),
+    ],
+)
+def test_targets_that_disagree_with_the_key_mask_are_refused(
+    name: str, edit: Any, at: str, store: Path, tmp_path: Path
+) -> None:
+    """Every labeler's targets follow from its key mask (SPEC sections 2 and 4): a store
+    whose stored targets do not is damaged, and reading the episode says so."""
+    import zarr
+
+    broken = Path(shutil.copytree(store, tmp_path / "broken.zarr"))
+    first = labels.open(broken).episode(0)
+    assert not first.key[1], "the test needs frame 1 of the first episode to be a skip frame"
+    arr = zarr.open_array(str(broken / name), mode="r+")
+    values = arr[...]
+    edit(values, first)
+    arr[...] = values
+    reopened = labels.open(broken)
+    with pytest.raises(SourceError, match=f"{name} disagrees with the key mask at {at}"):
+        reopened.episode(0)
+    reopened.episode(1)  # the other episodes read as before
+
+
+def test_an_interrupted_runs_store_is_not_read_as_labels(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """``<out>.partial`` of a run killed before its rename holds every array: it was read
+    (and trained on) as a finished store."""
+    out = tmp_path / "labels.zarr"
+    killed = run_annotate(fx["robomimic"], "--out", out, kill="before-rename")
+    assert killed.returncode != 0
+    with pytest.raises(SourceError, match=r"interrupted skip-annotate run.*--resume"):
+        labels.open(labels.partial_path(out))
 
 
 def test_a_chunk_that_does_not_decode_is_one_error(store: Path, tmp_path: Path) -> None:

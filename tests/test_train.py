@@ -770,6 +770,14 @@ def test_damaged_labels_are_one_line(fx: dict[str, Path], tmp_path: Path) -> Non
     t_star[3] = 10**6
     refused("--labels", beyond, *TINY, "--epochs", 1, "--out", tmp_path / "b",
             names=("beyond.zarr", "t_star[3] = 1000000 lies outside"))  # fmt: skip
+    # In range, but not the next segment's start: it trained on the wrong targets.
+    shifted = Path(shutil.copytree(fx["rm_labels"], tmp_path / "shifted.zarr"))
+    key = zarr.open_array(str(shifted / "key"), mode="r")[...]
+    t_star = zarr.open_array(str(shifted / "t_star"), mode="r+")
+    skip = int(np.flatnonzero(~key[:-2])[0])
+    t_star[skip] = skip + 1 if t_star[skip] != skip + 1 else skip + 2
+    refused("--labels", shifted, *TINY, "--epochs", 1, "--out", tmp_path / "c",
+            names=("shifted.zarr", "t_star disagrees with the key mask"))  # fmt: skip
     short = Path(shutil.copytree(fx["rm_labels"], tmp_path / "short.zarr"))
     key = zarr.open_array(str(short / "key"), mode="r+")
     key.resize((key.shape[0] - 10,))

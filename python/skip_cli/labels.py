@@ -43,7 +43,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from skip_cli._core import KEYWORDS
-from skip_cli.exceptions import DataError, ParameterError
+from skip_cli.exceptions import DataError, ParameterError, first_line
 from skip_cli.selectors import select_episodes
 from skip_cli.sources.base import SourceError
 
@@ -70,6 +70,14 @@ FRAME_ARRAYS: dict[str, str] = {
     "t_star": "int64",
 }
 """Per-frame arrays and their stored dtypes."""
+_INDEX_DTYPES: dict[str, str] = {
+    "episodes/name": "str",
+    "episodes/ends": "int64",
+    "episodes/threshold": "float64",
+    "segments/bounds": "int64",
+    "segments/ends": "int64",
+}
+"""The episode and segment arrays' stored dtypes."""
 FRAME_CHUNK = 1 << 18
 EPISODE_CHUNK = 1 << 16
 SEGMENT_CHUNK = 1 << 16
@@ -1051,6 +1059,44 @@ class LabeledEpisode:
         return self.stop - self.start
 
 
+def relabel_problem(
+    key: np.ndarray[Any, Any],
+    t_star: np.ndarray[Any, Any],
+    next_key_start: np.ndarray[Any, Any] | None = None,
+    segments: np.ndarray[Any, Any] | None = None,
+) -> tuple[str, int] | None:
+    """The first of an episode's stored ``segments/bounds``, ``next_key_start`` and
+    ``t_star`` that disagrees with its ``key`` under SPEC sections 2 (step 9) and 4, with the
+    first frame (or segment) where it does; None where all agree. Every labeler's targets
+    follow from its key mask, so a store whose targets do not is damaged."""
+    k = np.asarray(key, dtype=bool)
+    frames = len(k)
+    before = np.concatenate([[False], k[:-1]])
+    after = np.concatenate([k[1:], [False]])
+    starts = np.flatnonzero(k & ~before)
+    if segments is not None:
+        want = np.stack([starts, np.flatnonzero(k & ~after)], axis=1)
+        got = np.asarray(segments).reshape(-1, 2)
+        if got.shape != want.shape:
+            return "segments/bounds", min(len(got), len(want))
+        wrong = np.flatnonzero((got != want).any(axis=1))
+        if wrong.size:
+            return "segments/bounds", int(wrong[0])
+    t = np.arange(frames)
+    at = np.searchsorted(starts, t, side="right")
+    nks = np.full(frames, -1, dtype=np.int64)
+    later = at < len(starts)
+    nks[later] = starts[at[later]]
+    fields = [("t_star", np.asarray(t_star), np.where(k | (nks < 0), t + 1, nks))]
+    if next_key_start is not None:
+        fields.insert(0, ("next_key_start", np.asarray(next_key_start), nks))
+    for name, got_field, want_field in fields:
+        wrong = np.flatnonzero(got_field != want_field)
+        if wrong.size:
+            return name, int(wrong[0])
+    return None
+
+
 class Labels:
     """A finished labels store opened read-only (see :func:`open`)."""
 
@@ -1060,16 +1106,23 @@ class Labels:
         self.path = Path(path)
         if not self.path.exists():
             raise SourceError("no such labels store", file=str(path))
+        if (self.path / MANIFEST).exists():
+            raise SourceError(
+                "the unfinished store of an interrupted skip-annotate run; finish it with the "
+                "same command and --resume, then read the store it puts in place",
+                file=str(path),
+            )
         try:
             group: Any = zarr.open_group(str(self.path), mode="r")
-        except (FileNotFoundError, ValueError, OSError, KeyError) as e:
-            raise SourceError(f"not a zarr labels store: {e}", file=str(path)) from None
+            self.attrs: dict[str, Any] = dict(group.attrs.asdict())
+        except (FileNotFoundError, ValueError, OSError, KeyError, TypeError) as e:
+            raise SourceError(f"not a zarr labels store: {first_line(e)}", file=str(path)) from None
         self._group: Any = group
-        self.attrs: dict[str, Any] = dict(group.attrs.asdict())
         if self.attrs.get("schema") != SCHEMA:
             raise SourceError(
                 f"not a {SCHEMA} store (schema {self.attrs.get('schema')!r})", file=str(path)
             )
+        self._check_arrays()
         try:
             self.names: list[str] = [str(n) for n in self._group["episodes/name"][...]]
             self.ends = np.asarray(self._group["episodes/ends"][...], dtype=np.int64)
@@ -1082,6 +1135,48 @@ class Labels:
         self._check_structure()
         self.starts = np.concatenate([[0], self.ends[:-1]]).astype(np.int64)
         self._by_name = {name: i for i, name in enumerate(self.names)}
+
+    def _check_arrays(self) -> None:
+        """Every array of SPEC section 5 is there, an array (not a group, with metadata that
+        reads), of its rank and of its kind of dtype: a float ``t_star`` was cast to whole
+        frames, and trained on, without a word."""
+        import zarr
+
+        integer, real, boolean = "iu", "f", "b"
+        wanted: dict[str, tuple[str, int]] = {
+            "key": (boolean, 1),
+            "ratio": (real, 1),
+            "bend": (real, 1),
+            "keyframe": (boolean, 1),
+            "next_key_start": (integer, 1),
+            "t_star": (integer, 1),
+            "episodes/name": ("TUO", 1),
+            "episodes/ends": (integer, 1),
+            "episodes/threshold": (real, 1),
+            "segments/bounds": (integer, 2),
+            "segments/ends": (integer, 1),
+        }
+        for name, (kinds, rank) in wanted.items():
+            try:
+                node = self._group[name]
+            except KeyError:
+                raise self._damaged(f"the array {name!r} is missing", name) from None
+            except (ValueError, TypeError, OSError) as e:  # its zarr.json does not read
+                raise self._damaged(
+                    f"the array {name!r} cannot be opened: {first_line(e)}", name
+                ) from None
+            if not isinstance(node, zarr.Array):
+                raise self._damaged(f"{name} is a group, not an array", name)
+            kind = getattr(node.dtype, "kind", "O")
+            if kind not in kinds or len(node.shape) != rank:
+                raise self._damaged(
+                    f"{name} is {node.dtype} of rank {len(node.shape)}; SPEC section 5 stores "
+                    f"it as {FRAME_ARRAYS.get(name, _INDEX_DTYPES.get(name))} of rank {rank}",
+                    name,
+                )
+
+    def _damaged(self, what: str, key: str | None = None) -> SourceError:
+        return SourceError(f"damaged labels store: {what}", file=str(self.path), key=key)
 
     def _check_structure(self) -> None:
         """The attributes and array shapes SPEC section 5 fixes, so that a store edited by
@@ -1116,6 +1211,11 @@ class Labels:
         for name, ends in (("episodes/ends", self.ends), ("segments/ends", self.segment_ends)):
             if count and (ends[0] < 0 or bool((np.diff(ends) < 0).any())):
                 raise bad(f"{name} must be non-negative and non-decreasing", name)
+        seen: set[str] = set()
+        for name in self.names:
+            if name in seen:
+                raise bad(f"episodes/name holds {name!r} twice", "episodes/name")
+            seen.add(name)
         frames = int(self.ends[-1]) if count else 0
         segments = int(self.segment_ends[-1]) if count else 0
         shapes: dict[str, tuple[int, ...]] = {name: (frames,) for name in FRAME_ARRAYS}
@@ -1220,7 +1320,7 @@ class Labels:
         seg_start = int(self.segment_ends[i - 1]) if i else 0
         seg_stop = int(self.segment_ends[i])
         rows = slice(start, stop)
-        return LabeledEpisode(
+        episode = LabeledEpisode(
             name=self.names[i],
             index=i,
             start=start,
@@ -1236,6 +1336,19 @@ class Labels:
             .reshape(-1, 2),
             threshold=float(self.thresholds[i]),
         )
+        problem = relabel_problem(
+            episode.key, episode.t_star, episode.next_key_start, episode.segments
+        )
+        if problem is not None:
+            name, at = problem
+            where = "segment" if name == "segments/bounds" else "frame"
+            raise SourceError(
+                f"damaged labels store: {name} disagrees with the key mask at {where} {at}",
+                file=str(self.path),
+                episode=episode.name,
+                key=name,
+            )
+        return episode
 
     def array(self, name: str) -> np.ndarray[Any, Any]:
         """A whole stored array by its path (``key``, ``episodes/ends``, ``segments/bounds``)."""

@@ -758,8 +758,9 @@ class McapSource(FilePerEpisode):
             return cached
         try:
             # mcap_ros2's parser prints what it rejects: the one error line says it.
-            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(
-                io.StringIO()
+            with (
+                contextlib.redirect_stdout(io.StringIO()),
+                contextlib.redirect_stderr(io.StringIO()),
             ):
                 decoder = factory.decoder_for(enc, schema)
         except Exception as e:  # a schema the decoder rejects is bad input

@@ -36,7 +36,7 @@ from torch.utils.data import Dataset
 
 from skip_cli import relabel_chunks
 from skip_cli.exceptions import ParameterError
-from skip_cli.labels import Labels
+from skip_cli.labels import Labels, relabel_problem
 from skip_cli.selectors import Selector
 from skip_cli.sources import KeySelection, Source, SourceError, as_source, open_source
 
@@ -228,6 +228,7 @@ def read_demonstrations(
     selection = KeySelection(actions=action_sel, read_eef=False, read_gripper=False)
 
     t_star_all = np.asarray(lab.array("t_star"), dtype=np.int64)
+    key_all = np.asarray(lab.array("key"), dtype=bool)
     src = open_source(path, format=lab.source.get("format"))
     try:
         position = {name: i for i, name in enumerate(src.episodes())}
@@ -293,6 +294,17 @@ def read_demonstrations(
                 t = int(wrong[0])
                 raise SourceError(
                     f"t_star[{t}] = {int(t_star[t])} lies outside ({t}, {frames}]: a damaged "
+                    "labels store",
+                    file=str(lab.path),
+                    episode=name,
+                    key="t_star",
+                )
+            # In range, but not the targets the key mask gives (a skip frame pointed at
+            # another frame than the next segment's start): trained on without a word.
+            problem = relabel_problem(key_all[start:stop], t_star)
+            if problem is not None:
+                raise SourceError(
+                    f"t_star disagrees with the key mask at frame {problem[1]}: a damaged "
                     "labels store",
                     file=str(lab.path),
                     episode=name,
