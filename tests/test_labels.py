@@ -305,6 +305,15 @@ HAND_EDITS: dict[str, tuple[Any, str]] = {
     "no labeler": (lambda r: _edit_attrs(r, lambda a: a.pop("labeler")), "'labeler'"),
     "no source": (lambda r: _edit_attrs(r, lambda a: a.pop("source")), "'source'"),
     "no stats": (lambda r: _edit_attrs(r, lambda a: a.pop("stats")), "'stats'"),
+    "no tool": (lambda r: _edit_attrs(r, lambda a: a.pop("tool")), "'tool'"),
+    "size text": (
+        lambda r: _edit_attrs(r, lambda a: a["source"].update(size=str(a["source"]["size"]))),
+        "source.size is '",
+    ),
+    "sha256 a number": (
+        lambda r: _edit_attrs(r, lambda a: a["source"].update(sha256=12)),
+        "source.sha256 is 12",
+    ),
     "names short": (
         lambda r: _edit_array(r, "episodes/name", lambda a: a.resize((a.shape[0] - 1,))),
         "episodes/name has 3 entries",

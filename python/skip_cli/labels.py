@@ -1193,6 +1193,7 @@ class Labels:
             "keys": (dict, "mapping"),
             "stats": (dict, "mapping"),
             "created": (str, "string"),
+            "tool": (dict, "mapping"),
         }
         for name, (kind, called) in kinds.items():
             value = self.attrs.get(name)
@@ -1200,6 +1201,13 @@ class Labels:
                 raise bad(f"the attribute {name!r} is missing or not a {called}", name)
         if self.attrs["horizon"] < 0:
             raise bad(f"horizon {self.attrs['horizon']} is negative", "horizon")
+        source = self.attrs["source"]
+        size, digest = source.get("size"), source.get("sha256")
+        if size is not None and (not isinstance(size, int) or isinstance(size, bool) or size < 0):
+            # Compared with the source's size now: a string said "86448 -> 86448 bytes".
+            raise bad(f"source.size is {size!r}, not a count of bytes", "source")
+        if digest is not None and not isinstance(digest, str):
+            raise bad(f"source.sha256 is {digest!r}, not a string", "source")
         count = len(self.ends)
         for name, arr in (
             ("episodes/name", self.names),
