@@ -391,6 +391,11 @@ def test_an_interrupted_runs_store_is_not_read_as_labels(
     assert killed.returncode != 0
     with pytest.raises(SourceError, match=r"interrupted skip-annotate run.*--resume"):
         labels.open(labels.partial_path(out))
+    # A finished store that kept its manifest (killed between the rename and removing it).
+    labels.partial_path(out).rename(out)
+    assert (out / labels.MANIFEST).exists()
+    store = labels.open(out)
+    assert store.episode(0).frames > 0
 
 
 def test_a_chunk_that_does_not_decode_is_one_error(store: Path, tmp_path: Path) -> None:

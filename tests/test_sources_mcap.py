@@ -499,6 +499,27 @@ def test_a_summary_that_miscounts_the_messages_is_refused(tmp_path: Path) -> Non
             source.read(0)
 
 
+def test_statistics_without_channel_counts_are_no_count(tmp_path: Path) -> None:
+    """The MCAP spec: an empty channel_message_counts map means the statistic is not
+    available; it was taken as 0 messages a channel, and the file refused as damaged."""
+    from mcap.writer import CompressionType, Writer
+
+    src = tmp_path / "nocounts.mcap"
+    with src.open("wb") as f:
+        writer = Writer(f, compression=CompressionType.NONE)
+        writer.start(profile="", library="skip-cli tests")
+        sid = writer.register_schema("t.Action", "jsonschema", b'{"type": "object"}')
+        channel = writer.register_channel("/action", "json", sid)
+        for k in range(30):
+            t = 1_000_000_000 + k * 50_000_000
+            writer.add_message(channel, t, json.dumps({"data": [0.1 * k, k]}).encode(), t)
+        writer._Writer__statistics.channel_message_counts.clear()  # type: ignore[attr-defined]
+        writer.finish()  # type: ignore[no-untyped-call]
+    with McapSource(src) as source:
+        assert source.topics(0)["/action"].messages is None
+        assert source.read(0).frames == 30
+
+
 def test_a_schema_the_ros2_parser_rejects_is_one_line(tmp_path: Path) -> None:
     """mcap_ros2's parser printed two lines of its own before the error."""
     src = _json_mcap(tmp_path / "schema.mcap", schema=("pkg/Vec", b"float64[ v\n$$$ ???"))

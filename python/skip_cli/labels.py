@@ -1106,7 +1106,9 @@ class Labels:
         self.path = Path(path)
         if not self.path.exists():
             raise SourceError("no such labels store", file=str(path))
-        if (self.path / MANIFEST).exists():
+        # Only a <out>.partial: a finished store may keep its manifest (a kill between
+        # putting the store in place and removing the manifest), and is complete.
+        if self.path.name.endswith(".partial") and (self.path / MANIFEST).exists():
             raise SourceError(
                 "the unfinished store of an interrupted skip-annotate run; finish it with the "
                 "same command and --resume, then read the store it puts in place",

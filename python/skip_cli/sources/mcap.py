@@ -435,6 +435,8 @@ class McapSource(FilePerEpisode):
             return seen
         stats = summary.statistics
         counts_by_id = dict(stats.channel_message_counts) if stats is not None else {}
+        if not counts_by_id:
+            stats = None  # "an empty map indicates this statistic is not available"
         out: dict[str, Topic] = {}
         for cid, channel in sorted(summary.channels.items()):
             schema = summary.schemas.get(channel.schema_id) if channel.schema_id else None
