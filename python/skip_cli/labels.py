@@ -42,7 +42,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from skip_cli._core import KEYWORDS
+from skip_cli._core import KEYWORDS, annotate
 from skip_cli.exceptions import DataError, ParameterError, first_line
 from skip_cli.selectors import select_episodes
 from skip_cli.sources.base import SourceError
@@ -1068,30 +1068,24 @@ def relabel_problem(
     """The first of an episode's stored ``segments/bounds``, ``next_key_start`` and
     ``t_star`` that disagrees with its ``key`` under SPEC sections 2 (step 9) and 4, with the
     first frame (or segment) where it does; None where all agree. Every labeler's targets
-    follow from its key mask, so a store whose targets do not is damaged."""
+    follow from its key mask, so a store whose targets do not is damaged. The targets the
+    mask gives are the core's own: its external labeler, given the mask, with no head."""
     k = np.asarray(key, dtype=bool)
-    frames = len(k)
-    before = np.concatenate([[False], k[:-1]])
-    after = np.concatenate([k[1:], [False]])
-    starts = np.flatnonzero(k & ~before)
+    want = annotate(
+        np.zeros((len(k), 1)), labeler="external", external=k.astype(np.float64), exclude_head=0.0
+    )
     if segments is not None:
-        want = np.stack([starts, np.flatnonzero(k & ~after)], axis=1)
         got = np.asarray(segments).reshape(-1, 2)
-        if got.shape != want.shape:
-            return "segments/bounds", min(len(got), len(want))
-        wrong = np.flatnonzero((got != want).any(axis=1))
+        if got.shape != want.segments.shape:
+            return "segments/bounds", min(len(got), len(want.segments))
+        wrong = np.flatnonzero((got != want.segments).any(axis=1))
         if wrong.size:
             return "segments/bounds", int(wrong[0])
-    t = np.arange(frames)
-    at = np.searchsorted(starts, t, side="right")
-    nks = np.full(frames, -1, dtype=np.int64)
-    later = at < len(starts)
-    nks[later] = starts[at[later]]
-    fields = [("t_star", np.asarray(t_star), np.where(k | (nks < 0), t + 1, nks))]
+    fields = [("t_star", t_star, want.t_star)]
     if next_key_start is not None:
-        fields.insert(0, ("next_key_start", np.asarray(next_key_start), nks))
+        fields.insert(0, ("next_key_start", next_key_start, want.next_key_start))
     for name, got_field, want_field in fields:
-        wrong = np.flatnonzero(got_field != want_field)
+        wrong = np.flatnonzero(np.asarray(got_field) != want_field)
         if wrong.size:
             return name, int(wrong[0])
     return None
@@ -1144,19 +1138,11 @@ class Labels:
         frames, and trained on, without a word."""
         import zarr
 
-        integer, real, boolean = "iu", "f", "b"
-        wanted: dict[str, tuple[str, int]] = {
-            "key": (boolean, 1),
-            "ratio": (real, 1),
-            "bend": (real, 1),
-            "keyframe": (boolean, 1),
-            "next_key_start": (integer, 1),
-            "t_star": (integer, 1),
-            "episodes/name": ("TUO", 1),
-            "episodes/ends": (integer, 1),
-            "episodes/threshold": (real, 1),
-            "segments/bounds": (integer, 2),
-            "segments/ends": (integer, 1),
+        # The kind of dtype each stored dtype admits: another implementation's int32 reads.
+        kinds_of = {"bool": "b", "float32": "f", "float64": "f", "int64": "iu", "str": "TUO"}
+        wanted = {
+            name: (kinds_of[dtype], 2 if name == "segments/bounds" else 1)
+            for name, dtype in {**FRAME_ARRAYS, **_INDEX_DTYPES}.items()
         }
         for name, (kinds, rank) in wanted.items():
             try:
@@ -1173,7 +1159,7 @@ class Labels:
             if kind not in kinds or len(node.shape) != rank:
                 raise self._damaged(
                     f"{name} is {node.dtype} of rank {len(node.shape)}; SPEC section 5 stores "
-                    f"it as {FRAME_ARRAYS.get(name, _INDEX_DTYPES.get(name))} of rank {rank}",
+                    f"it as {FRAME_ARRAYS.get(name) or _INDEX_DTYPES[name]} of rank {rank}",
                     name,
                 )
 
@@ -1183,9 +1169,7 @@ class Labels:
     def _check_structure(self) -> None:
         """The attributes and array shapes SPEC section 5 fixes, so that a store edited by
         hand is refused here, in one line, rather than read wrongly."""
-
-        def bad(what: str, key: str | None = None) -> SourceError:
-            return SourceError(f"damaged labels store: {what}", file=str(self.path), key=key)
+        bad = self._damaged
 
         kinds: dict[str, tuple[type, str]] = {
             "labeler": (str, "string"),
@@ -1231,10 +1215,7 @@ class Labels:
         shapes: dict[str, tuple[int, ...]] = {name: (frames,) for name in FRAME_ARRAYS}
         shapes["segments/bounds"] = (segments, 2)
         for name, shape in shapes.items():
-            try:
-                held = tuple(self._group[name].shape)
-            except KeyError:
-                raise bad(f"the array {name!r} is missing", name) from None
+            held = tuple(self._group[name].shape)  # there, an array: _check_arrays
             if held != shape:
                 raise bad(f"{name} has shape {held}, the episodes need {shape}", name)
 

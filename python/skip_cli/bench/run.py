@@ -34,6 +34,7 @@ labels and policies (a resumed run reuses finished ones).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import re
@@ -545,16 +546,12 @@ def run_bench(
             if made:
                 shutil.rmtree(out, ignore_errors=True)
             else:
+                from skip_cli.labels import _remove
+
                 for child in out.iterdir():
-                    _remove_entry(child)
+                    with contextlib.suppress(OSError):
+                        _remove(child)
         raise
-
-
-def _remove_entry(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path, ignore_errors=True)
-    else:
-        path.unlink(missing_ok=True)
 
 
 def _run_rows(

@@ -288,24 +288,19 @@ def read_demonstrations(
             obs_list.append(np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0])
             actions_list.append(np.ascontiguousarray(signals.actions, dtype=np.float64))
             t_star = t_star_all[start:stop]
-            # SPEC section 4: t < t_star[t] <= T (t + 1 inside segments, a start after t).
+            # SPEC section 4: t < t_star[t] <= T (t + 1 inside segments, a start after t),
+            # and in range, the targets the key mask gives (a skip frame pointed at another
+            # frame than the next segment's start was trained on without a word).
             wrong = np.flatnonzero((t_star <= np.arange(frames)) | (t_star > frames))
+            detail = None
             if wrong.size:
                 t = int(wrong[0])
+                detail = f"t_star[{t}] = {int(t_star[t])} lies outside ({t}, {frames}]"
+            elif (problem := relabel_problem(key_all[start:stop], t_star)) is not None:
+                detail = f"t_star disagrees with the key mask at frame {problem[1]}"
+            if detail is not None:
                 raise SourceError(
-                    f"t_star[{t}] = {int(t_star[t])} lies outside ({t}, {frames}]: a damaged "
-                    "labels store",
-                    file=str(lab.path),
-                    episode=name,
-                    key="t_star",
-                )
-            # In range, but not the targets the key mask gives (a skip frame pointed at
-            # another frame than the next segment's start): trained on without a word.
-            problem = relabel_problem(key_all[start:stop], t_star)
-            if problem is not None:
-                raise SourceError(
-                    f"t_star disagrees with the key mask at frame {problem[1]}: a damaged "
-                    "labels store",
+                    f"{detail}: a damaged labels store",
                     file=str(lab.path),
                     episode=name,
                     key="t_star",
