@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -39,9 +40,37 @@ def _children(pid: int) -> list[int]:
     return found
 
 
+def _batch_running(pid: int) -> bool:
+    """Whether ``pid`` or a process below it runs a batch in the core (its thread is named
+    ``msk-batch``)."""
+    for p in [pid, *_children(pid)]:
+        for comm in Path(f"/proc/{p}/task").glob("*/comm"):
+            try:
+                if comm.read_text().strip() == "msk-batch":
+                    return True
+            except OSError:
+                continue
+    return False
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` is a process that has not exited (a zombie has)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
 def interrupted_once_workers_start(out: Path, *args: object, workers: int) -> str:
     """Start skip-annotate in its own process group, send the group SIGINT as soon as
     ``workers`` processes have started below it, and return its standard error."""
+    return interrupted_once(out, *args, ready=lambda pid: len(_children(pid)) >= workers)
+
+
+def interrupted_once(out: Path, *args: object, ready: Callable[[int], bool]) -> str:
+    """Start skip-annotate in its own process group, send the group SIGINT as soon as
+    ``ready(pid)``, and return its standard error once it exits (failing, where it has not
+    within two minutes, or left a process below it running)."""
     code = "from skip_cli.commands.annotate import main; main()"
 
     def default_sigint() -> None:  # CI shells may start the tests with SIGINT ignored
@@ -58,11 +87,17 @@ def interrupted_once_workers_start(out: Path, *args: object, workers: int) -> st
     )
     try:
         deadline = time.monotonic() + 60
-        while len(_children(proc.pid)) < workers and proc.poll() is None:
-            assert time.monotonic() < deadline, "the workers never started"
+        while not ready(proc.pid) and proc.poll() is None:
+            assert time.monotonic() < deadline, "never ready to be interrupted"
             time.sleep(0.02)
+        below = _children(proc.pid)
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=120)
+        # Dying takes a moment (the resource tracker of the process pool, say).
+        deadline = time.monotonic() + 10
+        while [p for p in below if _alive(p)] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not [p for p in below if _alive(p)], "processes left running"
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -86,6 +121,19 @@ def test_ctrl_c_while_pool_workers_start(source: Path, tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
     err = interrupted_once_workers_start(out, source, "--workers", "2", workers=2)
     assert_one_line_and_nothing_half_done(err, out)
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_ctrl_c_stops_a_batch_that_a_huge_window_makes_take_hours(
+    source: Path, tmp_path: Path, workers: str
+) -> None:
+    """SPEC allows any window: at 2^40 one episode takes hours. A Ctrl-C stops the batch in
+    the core (one process) or ends the worker processes running one, instead of waiting."""
+    out = tmp_path / "labels.zarr"
+    args = [source, "--window", str(2**40), "--workers", workers]
+    err = interrupted_once(out, *args, ready=_batch_running)
+    assert_one_line_and_nothing_half_done(err, out)
+    assert err.strip() == "skip-annotate: interrupted; nothing was written"
 
 
 def test_ctrl_c_while_a_local_cluster_starts(source: Path, tmp_path: Path) -> None:

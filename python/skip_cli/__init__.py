@@ -12,7 +12,7 @@ from skip_cli._core import (
     high_ratio,
     relabel_chunks,
 )
-from skip_cli._msk import __version__
+from skip_cli._msk import Stop, __version__
 from skip_cli.exceptions import DataError, ParameterError, SkipError
 
 if TYPE_CHECKING:
@@ -43,6 +43,7 @@ __all__ = [
     "EpisodeLabels",
     "ParameterError",
     "SkipError",
+    "Stop",
     "__version__",
     "annotate",
     "annotate_many",

@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from skip_cli import _msk
+from skip_cli._msk import Stop
 from skip_cli.exceptions import DataError, ParameterError
 
 KEYWORDS = (
@@ -267,11 +268,16 @@ def annotate_many(
     use_keyframes: bool = True,
     labeler: str = "msk",
     external: Sequence[Any] | None = None,
+    stop: Stop | None = None,
 ) -> list[EpisodeLabels]:
     """Label many ``(actions, positions or None, gripper or None)`` episodes on all cores.
 
     Results come in input order. With the external labeler, ``external`` holds one mask per
     episode. An error names the episode's index.
+
+    A Ctrl-C (on the main thread) stops the batch within a fraction of a second and raises
+    ``KeyboardInterrupt``; from any other thread, :meth:`Stop.set` on the ``stop`` given
+    makes it raise :class:`~skip_cli.exceptions.Stopped`. Either way no labels come back.
     """
     params = _params(
         window, q, min_len, bend_cutoff, bend_q, bend_expand, keyframe_radius,
@@ -299,9 +305,9 @@ def annotate_many(
                 raise DataError(f"episode {i}: {e}") from None
     try:
         # The fast path: tuples of C-contiguous native f32/f64 arrays, taken as they are.
-        raw = _msk.annotate_many(eps, params, masks)
+        raw = _msk.annotate_many(eps, params, masks, stop)
     except _msk.NotNative:
-        raw = _msk.annotate_many(_episode_signals(eps), params, masks)
+        raw = _msk.annotate_many(_episode_signals(eps), params, masks, stop)
     return [_labels(t) for t in raw]
 
 

@@ -1,6 +1,6 @@
 """Type stubs of the Rust extension (crates/msk-py)."""
 
-from typing import Any, TypedDict
+from typing import Any, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
@@ -10,12 +10,15 @@ __all__ = [
     "NotNative",
     "ParameterError",
     "SkipError",
+    "Stop",
+    "Stopped",
     "__version__",
     "annotate",
     "annotate_block",
     "annotate_many",
     "bend_score",
     "binary_like_many",
+    "check_params",
     "high_ratio",
     "relabel_chunks",
     "signals_used",
@@ -27,6 +30,13 @@ class SkipError(ValueError): ...
 class ParameterError(SkipError): ...
 class DataError(SkipError): ...
 class NotNative(TypeError): ...
+class Stopped(RuntimeError): ...
+
+@final
+class Stop:
+    def __init__(self) -> None: ...
+    def set(self) -> None: ...
+    def is_set(self) -> bool: ...
 
 class _Params(TypedDict):
     window: int
@@ -65,6 +75,7 @@ def annotate_many(
     episodes: list[Any],
     params: _Params,
     external: list[_F64] | None = None,
+    stop: Stop | None = None,
 ) -> list[_Labels]: ...
 
 _Block = tuple[
@@ -86,10 +97,12 @@ def annotate_block(
     ends: npt.NDArray[np.int64],
     params: _Params,
     gripper_episodes: npt.NDArray[np.bool_] | None = None,
+    stop: Stop | None = None,
 ) -> _Block: ...
 def binary_like_many(
     column: npt.NDArray[np.float64], starts: npt.NDArray[np.int64]
 ) -> npt.NDArray[np.bool_]: ...
+def check_params(params: _Params) -> None: ...
 def high_ratio(actions: npt.NDArray[Any], window: int) -> _F64: ...
 def signals_used(params: _Params) -> tuple[bool, bool]: ...
 def bend_score(positions: npt.NDArray[Any], window: int) -> _F64: ...

@@ -36,6 +36,7 @@ import numpy as np
 
 from skip_cli._core import KEYWORDS
 from skip_cli._interrupt import sigint_deferred
+from skip_cli._msk import Stop
 from skip_cli.exceptions import DataError, ParameterError, SkipError, first_line
 from skip_cli.sources.base import (
     EpisodeSignals,
@@ -72,17 +73,15 @@ def default_params() -> dict[str, Any]:
 
 
 def check_params(params: dict[str, Any]) -> None:
-    """Raise :class:`ParameterError` for parameters the core refuses (before any work)."""
-    import skip_cli
+    """Raise :class:`ParameterError` for parameters the core refuses (before any work):
+    the checks and messages of every labeling call, without labeling (a probe episode took
+    seconds at a window of 10^8)."""
+    from skip_cli import _core, _msk
 
     unknown = set(params) - set(CORE_KEYWORDS)
     if unknown:
         raise ParameterError(f"unknown parameters: {', '.join(sorted(unknown))}")
-    probe = np.zeros((2, 1))
-    mask = np.zeros(2) if params.get("labeler") == "external" else None
-    # The core validates every parameter before it looks at data: a tiny probe episode
-    # gives exactly the core's checks and messages.
-    skip_cli.annotate(probe, external=mask, **params)
+    _msk.check_params(_core.params_of({**default_params(), **params}))
 
 
 def signals_used(params: dict[str, Any]) -> tuple[bool, bool]:
@@ -332,9 +331,12 @@ def label(source: Source, prep: Prepared, job: Job) -> EpisodeResult:
     return _result(prep, labels)
 
 
-def label_many(source: Source, preps: Sequence[Prepared], job: Job) -> list[EpisodeResult]:
+def label_many(
+    source: Source, preps: Sequence[Prepared], job: Job, stop: Stop | None = None
+) -> list[EpisodeResult]:
     """:func:`label` over consecutive episodes in one call of the core (Rayon threads, no
-    GIL); an error is re-raised by labeling episode by episode, so that it names its key."""
+    GIL); an error is re-raised by labeling episode by episode, so that it names its key.
+    Once ``stop`` is set, the call gives up with :class:`Stopped`."""
     import skip_cli
 
     external = None
@@ -344,6 +346,7 @@ def label_many(source: Source, preps: Sequence[Prepared], job: Job) -> list[Epis
         many = skip_cli.annotate_many(
             [(p.spectrum, p.signals.positions, p.signals.gripper) for p in preps],
             external=external,
+            stop=stop,
             **job.params,
         )
     except DataError:
@@ -451,10 +454,12 @@ def prepare_batch(
     return PreparedBlock(tasks, block, spectrum)
 
 
-def label_block(source: Source, prep: PreparedBlock, job: Job) -> ResultBatch:
+def label_block(
+    source: Source, prep: PreparedBlock, job: Job, stop: Stop | None = None
+) -> ResultBatch:
     """Run the core once over a block (Rayon threads, no GIL) and keep its concatenated
     outputs; an error is re-raised by labeling episode by episode, so that it names its
-    episode and key."""
+    episode and key. Once ``stop`` is set, the call gives up with :class:`Stopped`."""
     from skip_cli import _core, _msk
 
     block = prep.signals
@@ -468,6 +473,7 @@ def label_block(source: Source, prep: PreparedBlock, job: Job) -> ResultBatch:
             np.ascontiguousarray(block.ends, dtype=np.int64),
             params,
             None if mask is None else np.ascontiguousarray(mask, dtype=bool),
+            stop,
         )
     except DataError:
         for i, task in enumerate(prep.tasks):
@@ -494,12 +500,12 @@ def label_block(source: Source, prep: PreparedBlock, job: Job) -> ResultBatch:
 
 
 def label_batch(
-    source: Source, prep: list[Prepared] | PreparedBlock, job: Job
+    source: Source, prep: list[Prepared] | PreparedBlock, job: Job, stop: Stop | None = None
 ) -> Sequence[EpisodeResult]:
     """:func:`label_block` or :func:`label_many`, whichever ``prep`` needs."""
     if isinstance(prep, PreparedBlock):
-        return label_block(source, prep, job)
-    return label_many(source, prep, job)
+        return label_block(source, prep, job, stop)
+    return label_many(source, prep, job, stop)
 
 
 def annotate_tasks(
@@ -684,7 +690,20 @@ def _drain(
     finally:
         for fut in pending:
             fut.cancel()
+        if any(not fut.done() for fut in pending):
+            _terminate_workers(pool)
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """End the workers of a run left early (an error, Ctrl-C) rather than wait for the
+    batches they are running, which a large window can make take hours. A worker only
+    reads and labels (this process writes), so nothing is left half-done; the pool then
+    shuts down as after any worker's death. (``ProcessPoolExecutor`` gains its own
+    ``terminate_workers`` in Python 3.14.)"""
+    processes: dict[int, Any] = getattr(pool, "_processes", None) or {}
+    for process in list(processes.values()):
+        process.terminate()
 
 
 HERE_BATCH = 128
@@ -695,7 +714,9 @@ def _run_here(
     job: Job, tasks: Sequence[Task], source: Source | None
 ) -> Iterator[Sequence[EpisodeResult]]:
     """Read on this thread while a second thread runs the core (which drops the GIL and uses
-    every core through Rayon) on the previous batch."""
+    every core through Rayon) on the previous batch. Leaving early (an error, Ctrl-C, the
+    caller closing the iterator) stops the batch in the core at once: a window that makes
+    a batch take minutes does not hold the exit up."""
     from concurrent.futures import ThreadPoolExecutor
 
     from skip_cli.sources import open_source
@@ -705,21 +726,25 @@ def _run_here(
     opened = None if job.external is None else job.external.open()
     pending: deque[Future[Sequence[EpisodeResult]]] = deque()
     core = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msk-core")
+    stop = Stop()
     try:
         for i in range(0, len(tasks), HERE_BATCH):
             try:
                 preps = prepare_batch(src, tasks[i : i + HERE_BATCH], job, opened)
+            except KeyboardInterrupt:
+                raise  # no waiting for the batch in the core: it is stopped below
             except BaseException:
                 # An earlier batch's error comes first (episodes are reported in order).
                 while pending:
                     pending.popleft().result()
                 raise
-            pending.append(core.submit(label_batch, src, preps, job))
+            pending.append(core.submit(label_batch, src, preps, job, stop))
             while len(pending) > 1:
                 yield pending.popleft().result()
         while pending:
             yield pending.popleft().result()
     finally:
+        stop.set()  # every batch is done already unless this generator is left early
         core.shutdown(wait=True, cancel_futures=True)
         if own:
             src.close()

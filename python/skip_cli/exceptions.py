@@ -1,10 +1,11 @@
 """The exceptions skip-cli raises for bad parameters and bad data.
 
 Every one is a ``ValueError``; the Rust core's errors arrive as :class:`ParameterError` or
-:class:`DataError`.
+:class:`DataError`. :class:`Stopped` (a ``RuntimeError``) is no input error: a batch given up
+because its :class:`skip_cli.Stop` was set.
 """
 
-from skip_cli._msk import DataError, ParameterError, SkipError
+from skip_cli._msk import DataError, ParameterError, SkipError, Stopped
 
 
 def first_line(e: BaseException) -> str:
@@ -23,4 +24,4 @@ def install_hint(extras: str) -> str:
     )
 
 
-__all__ = ["DataError", "ParameterError", "SkipError", "first_line", "install_hint"]
+__all__ = ["DataError", "ParameterError", "SkipError", "Stopped", "first_line", "install_hint"]

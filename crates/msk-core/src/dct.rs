@@ -10,6 +10,7 @@ use std::f64::consts::PI;
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut};
 
 use crate::simd::{dispatch, MulAdd};
+use crate::stop::{stopped, Stop};
 
 /// `alpha_k` of the orthonormal DCT-II of length `w`.
 fn alpha(k: usize, w: usize) -> f64 {
@@ -236,6 +237,7 @@ pub fn energies_unfolded_in(
     let span = rows.min(t_len + 64).max(1);
     let block = (budget / span.max(kb)).clamp(16, GENERAL_BLOCK);
     let mut table = DMatrix::<f64>::zeros(rows, kb);
+    let stop = s.stop.clone();
     let back = &mut s.diff;
     let samples = &mut s.pad;
     let coefficients = &mut s.acc;
@@ -252,6 +254,9 @@ pub fn energies_unfolded_in(
         }
         let mut t0 = 0;
         while t0 < t_len {
+            if stopped(stop.as_ref()) {
+                return;
+            }
             let b = (t_len - t0).min(block);
             // The back block's sum of the basis, per k of the group and frame of the block.
             back.clear();
@@ -315,6 +320,19 @@ pub struct Scratch {
     pub(crate) acc: Vec<f64>,
     pub(crate) sq: Vec<f64>,
     pub(crate) col: Vec<f64>,
+    /// The batch's stop flag, which the kernels whose time grows with W look at between
+    /// blocks of frames (what they leave in their outputs then is never returned).
+    pub(crate) stop: Option<Stop>,
+}
+
+impl Scratch {
+    /// Buffers whose kernels leave off once `stop` is set (see [`Stop`]).
+    pub fn stopping(stop: Stop) -> Self {
+        Self {
+            stop: Some(stop),
+            ..Self::default()
+        }
+    }
 }
 
 /// `out[i] = x[clamp(i - front, 0, T-1)]` for i in 0..T+W-1: the windows of step 2 become
@@ -439,13 +457,14 @@ fn add_high_energy_gemm<M: MulAdd>(
     sum: &mut Vec<f64>,
     diff: &mut Vec<f64>,
     acc: &mut Vec<f64>,
+    stop: Option<&Stop>,
 ) {
     let w = hb.w;
     let fold = w / 2;
     let (rows, n_even, n_odd) = (hb.even.nrows(), hb.even.ncols(), hb.odd.ncols());
     let block = gemm_block(w);
     let mut t0 = 0;
-    while t0 < high.len() {
+    while t0 < high.len() && !stopped(stop) {
         let b = (high.len() - t0).min(block);
         sum.resize(b * rows, 0.0);
         diff.resize(b * fold, 0.0);
@@ -714,6 +733,7 @@ fn add_high_energy_columns<M: MulAdd>(
                         &mut s.sum,
                         &mut s.diff,
                         &mut s.acc,
+                        s.stop.as_ref(),
                     );
                 } else {
                     add_high_energy::<M>(hb, &s.pad, high, &mut s.sum, &mut s.diff, &mut s.acc);

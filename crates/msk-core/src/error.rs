@@ -84,6 +84,9 @@ pub enum MskError {
         got: usize,
         expected: usize,
     },
+    /// A batch whose [`crate::Stop`] was set before it finished.
+    #[error("stopped before the labels were finished")]
+    Stopped,
     /// An error inside one episode of a batch.
     #[error("episode {index}: {error}")]
     InEpisode { index: usize, error: Box<MskError> },

@@ -11,6 +11,7 @@ use crate::segments::{dilate_into, drop_short_runs, next_key_start, segments, t_
 use crate::signal::Signal;
 use crate::signals::{bend_score, speeds, velocities};
 use crate::stats::quantile;
+use crate::stop::{stopped, Stop};
 
 /// The inputs of one episode (SPEC section 1).
 #[derive(Debug, Clone, Copy)]
@@ -131,6 +132,14 @@ impl Workspace {
             speed: Vec::new(),
             mask: Vec::new(),
         }
+    }
+
+    /// A workspace for windows of `w` frames whose long kernels leave off once `stop` is
+    /// set (see [`Stop`]).
+    fn stopping(w: usize, stop: Option<&Stop>) -> Self {
+        let mut ws = Self::new(w);
+        ws.scratch.stop = stop.cloned();
+        ws
     }
 
     /// Step 4 over velocity columns already in `self.vel`, into `ratio` (length T).
@@ -298,14 +307,31 @@ pub fn annotate(ep: &Episode<'_>, params: &Params) -> Result<EpisodeLabels> {
 /// Labels many episodes on all of Rayon's threads; results in input order. The first
 /// failing episode (in input order) is reported with its index.
 pub fn annotate_many(episodes: &[Episode<'_>], params: &Params) -> Result<Vec<EpisodeLabels>> {
+    annotate_many_until(episodes, params, None)
+}
+
+/// [`annotate_many`] that gives up with [`MskError::Stopped`] once `stop` is set.
+pub fn annotate_many_until(
+    episodes: &[Episode<'_>],
+    params: &Params,
+    stop: Option<&Stop>,
+) -> Result<Vec<EpisodeLabels>> {
     params.validate()?;
     let results: Vec<Result<EpisodeLabels>> = episodes
         .par_iter()
         .map_init(
-            || Workspace::new(params.window),
-            |ws, ep| ws.annotate(ep, params),
+            || Workspace::stopping(params.window, stop),
+            |ws, ep| {
+                if stopped(stop) {
+                    return Err(MskError::Stopped);
+                }
+                ws.annotate(ep, params)
+            },
         )
         .collect();
+    if stopped(stop) {
+        return Err(MskError::Stopped);
+    }
     results
         .into_iter()
         .enumerate()
@@ -436,6 +462,15 @@ struct Part<'o> {
 /// [`annotate`] on each episode, concatenated). The first failing episode (in order) is
 /// reported with its index.
 pub fn annotate_block(block: &Block<'_>, params: &Params) -> Result<BlockLabels> {
+    annotate_block_until(block, params, None)
+}
+
+/// [`annotate_block`] that gives up with [`MskError::Stopped`] once `stop` is set.
+pub fn annotate_block_until(
+    block: &Block<'_>,
+    params: &Params,
+    stop: Option<&Stop>,
+) -> Result<BlockLabels> {
     params.validate()?;
     if params.labeler == Labeler::External {
         return Err(MskError::ExternalMissing);
@@ -501,8 +536,11 @@ pub fn annotate_block(block: &Block<'_>, params: &Params) -> Result<BlockLabels>
     let results: Vec<Result<(Vec<[i64; 2]>, f64)>> = parts
         .into_par_iter()
         .map_init(
-            || Workspace::new(params.window),
+            || Workspace::stopping(params.window, stop),
             |ws, part| {
+                if stopped(stop) {
+                    return Err(MskError::Stopped);
+                }
                 let hi = part.lo + part.key.len();
                 let labels = ws.annotate(&block.episode(part.index, part.lo, hi), params)?;
                 for (o, &v) in part.ratio.iter_mut().zip(&labels.ratio) {
@@ -519,6 +557,9 @@ pub fn annotate_block(block: &Block<'_>, params: &Params) -> Result<BlockLabels>
             },
         )
         .collect();
+    if stopped(stop) {
+        return Err(MskError::Stopped);
+    }
     out.segment_counts.reserve(results.len());
     out.threshold.reserve(results.len());
     for (index, r) in results.into_iter().enumerate() {

@@ -23,12 +23,14 @@ pub mod signal;
 pub mod signals;
 mod simd;
 pub mod stats;
+mod stop;
 
 pub use error::{MskError, Result};
 pub use labelers::{
-    annotate, annotate_block, annotate_many, bend, high_ratio, Block, BlockLabels, Episode,
-    EpisodeLabels, Workspace,
+    annotate, annotate_block, annotate_block_until, annotate_many, annotate_many_until, bend,
+    high_ratio, Block, BlockLabels, Episode, EpisodeLabels, Workspace,
 };
 pub use params::{Labeler, Params};
 pub use relabel::{relabel_chunks, Chunks};
 pub use signal::{Data, Signal};
+pub use stop::Stop;

@@ -3,6 +3,7 @@
 use crate::dct::{Scratch, TABLE_MAX_WINDOW};
 use crate::signal::Signal;
 use crate::simd::{dispatch, MulAdd};
+use crate::stop::{stopped, Stop};
 
 /// Step 1 as columns: `v[0] = 0`, `v[t] = a[t] - a[t-1]`, column c at `[c*T, (c+1)*T)`.
 pub fn velocities(a: &Signal<'_>, out: &mut Vec<f64>) {
@@ -178,6 +179,9 @@ fn bend_sums<M: MulAdd>(
     }
 }
 
+/// Frames of a window between two looks of [`bend_sums_clamped`] at its stop flag.
+const STOP_EVERY: usize = 1 << 14;
+
 /// [`bend_sums`] for windows past [`TABLE_MAX_WINDOW`], from the unpadded position columns
 /// (`cols` columns of `t_len` values): the window's frames are found by clamping, so memory
 /// does not grow with W, and its path length is the sum of the steps between the distinct
@@ -189,6 +193,7 @@ pub fn bend_sums_clamped(
     dev: &mut [f64],
     path: &mut [f64],
     step: &mut Vec<f64>,
+    stop: Option<&Stop>,
 ) {
     let front = w / 2;
     let last = (w - 1) as f64;
@@ -210,6 +215,9 @@ pub fn bend_sums_clamped(
         let mut acc = 0.0;
         // The two ends lie on the chord (SPEC step 6: they deviate by 0).
         for n in 1..w - 1 {
+            if n % STOP_EVERY == 1 && stopped(stop) {
+                return;
+            }
             let f = n as f64 / last;
             let jn = frame(t, n);
             let mut sq = 0.0;
@@ -260,7 +268,7 @@ fn bend_score_as(p: &Signal<'_>, w: usize, out: &mut Vec<f64>, s: &mut Scratch, 
     let mut path = std::mem::take(&mut s.sum);
     path.resize(t_len, 0.0);
     if long {
-        bend_sums_clamped(&pads, t_len, w, out, &mut path, &mut s.sq);
+        bend_sums_clamped(&pads, t_len, w, out, &mut path, &mut s.sq, s.stop.as_ref());
     } else {
         bend_sums_dispatch(&pads, t_len, w, out, &mut path, &mut s.sq);
     }

@@ -5,6 +5,9 @@
 // pyo3 hands #[pyfunction] arguments over by value.
 #![allow(clippy::needless_pass_by_value)]
 
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::time::Duration;
+
 use msk_core::{EpisodeLabels, Labeler, MskError, Params, Signal};
 use numpy::ndarray::Array3;
 use numpy::{
@@ -12,7 +15,7 @@ use numpy::{
     PyReadonlyArrayDyn, PyUntypedArrayMethods,
 };
 use pyo3::create_exception;
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
@@ -35,6 +38,13 @@ create_exception!(
     "Signals that cannot be labeled: NaN or Inf, mismatched lengths, zero width, ..."
 );
 
+create_exception!(
+    _msk,
+    Stopped,
+    PyRuntimeError,
+    "A batch given up because its Stop was set: it returns no labels."
+);
+
 /// The core error, carried to the one place that turns it into a Python exception.
 struct PyMskError(MskError);
 
@@ -47,7 +57,9 @@ impl From<MskError> for PyMskError {
 impl From<PyMskError> for PyErr {
     fn from(e: PyMskError) -> Self {
         let msg = e.0.to_string();
-        if e.0.is_parameter_error() {
+        if e.0 == MskError::Stopped {
+            Stopped::new_err(msg)
+        } else if e.0.is_parameter_error() {
             ParameterError::new_err(msg)
         } else {
             DataError::new_err(msg)
@@ -236,16 +248,91 @@ fn annotate<'py>(
     labels_to_py(py, labels)
 }
 
+/// A flag that stops a batch (`annotate_many`, `annotate_block`) from another thread: once
+/// set, the batch starts no further episode, its kernels whose time grows with the window
+/// leave off between blocks of frames, and it raises `Stopped`.
+#[pyclass(module = "skip_cli._msk", name = "Stop", frozen)]
+struct PyStop(msk_core::Stop);
+
+#[pymethods]
+impl PyStop {
+    #[new]
+    fn new() -> Self {
+        Self(msk_core::Stop::new())
+    }
+
+    /// Ask the batches that hold this flag to stop.
+    fn set(&self) {
+        self.0.set();
+    }
+
+    /// Whether `set` was called.
+    fn is_set(&self) -> bool {
+        self.0.is_set()
+    }
+}
+
+/// The name of the thread that runs a batch (as `top -H` and `/proc/<pid>/task/*/comm`
+/// show it; Rayon's threads, when this thread starts them, inherit it).
+const BATCH_THREAD: &str = "msk-batch";
+
+/// How often a batch run from Python looks at the interpreter's signals.
+const SIGNAL_POLL: Duration = Duration::from_millis(50);
+
+/// Runs a batch without the GIL on a thread of its own while this thread looks at Python's
+/// signals every [`SIGNAL_POLL`]: where a handler raises (Ctrl-C on the main thread, which
+/// is the only thread that runs them), `stop` is set, the batch gives up, and that
+/// exception is raised. Without it a Ctrl-C waited for the whole batch.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    stop: &msk_core::Stop,
+    work: impl FnOnce() -> T + Send,
+) -> PyResult<T> {
+    py.detach(|| {
+        std::thread::scope(|scope| {
+            let (done, result) = mpsc::channel();
+            std::thread::Builder::new()
+                .name(BATCH_THREAD.to_owned())
+                .spawn_scoped(scope, move || done.send(work()))
+                .map_err(|e| PyRuntimeError::new_err(format!("cannot start a thread: {e}")))?;
+            loop {
+                match result.recv_timeout(SIGNAL_POLL) {
+                    Ok(out) => return Ok(out),
+                    Err(RecvTimeoutError::Timeout) => {
+                        #[allow(clippy::redundant_closure_for_method_calls)] // lifetimes
+                        let signals = Python::attach(|py| py.check_signals());
+                        if let Err(e) = signals {
+                            stop.set();
+                            drop(result.recv());
+                            return Err(e);
+                        }
+                    }
+                    // The batch thread died; the scope raises its panic on leaving.
+                    Err(RecvTimeoutError::Disconnected) => {
+                        return Err(PyRuntimeError::new_err("the labeling thread failed"));
+                    }
+                }
+            }
+        })
+    })
+}
+
+/// The flag a batch runs under: the caller's, or one of its own for [`interruptible`].
+fn stop_of(stop: Option<&Bound<'_, PyStop>>) -> msk_core::Stop {
+    stop.map_or_else(msk_core::Stop::new, |s| s.get().0.clone())
+}
+
 /// Labels many `(actions, positions | None, gripper | None)` episodes on all cores; results
 /// in input order. Raises `NotNative` where an episode is not such a tuple of arrays that
 /// [`Array::native`] takes as they are.
 #[pyfunction]
-#[pyo3(signature = (episodes, params, external=None))]
+#[pyo3(signature = (episodes, params, external=None, stop=None))]
 fn annotate_many<'py>(
     py: Python<'py>,
     episodes: Vec<Bound<'py, PyAny>>,
     params: RawParams,
     external: Option<Vec<PyReadonlyArray1<'py, f64>>>,
+    stop: Option<&Bound<'py, PyStop>>,
 ) -> PyResult<Vec<LabelsTuple<'py>>> {
     let params = params.resolve()?;
     if let Some(masks) = &external {
@@ -292,9 +379,11 @@ fn annotate_many<'py>(
         };
         eps.push(episode().map_err(|e| in_episode(py, i, &e))?);
     }
-    let labels = py
-        .detach(|| msk_core::annotate_many(&eps, &params))
-        .map_err(PyMskError)?;
+    let stop = stop_of(stop);
+    let labels = interruptible(py, &stop, || {
+        msk_core::annotate_many_until(&eps, &params, Some(&stop))
+    })?
+    .map_err(PyMskError)?;
     labels.into_iter().map(|l| labels_to_py(py, l)).collect()
 }
 
@@ -325,7 +414,7 @@ type BlockTuple<'py> = (
 /// and the thresholds per episode. `gripper_episodes` marks the episodes whose `g` is
 /// `gripper` (all when None).
 #[pyfunction]
-#[pyo3(signature = (actions, positions, gripper, ends, params, gripper_episodes=None))]
+#[pyo3(signature = (actions, positions, gripper, ends, params, gripper_episodes=None, stop=None))]
 fn annotate_block<'py>(
     py: Python<'py>,
     actions: &Bound<'py, PyAny>,
@@ -334,6 +423,7 @@ fn annotate_block<'py>(
     ends: PyReadonlyArray1<'py, i64>,
     params: RawParams,
     gripper_episodes: Option<PyReadonlyArray1<'py, bool>>,
+    stop: Option<&Bound<'py, PyStop>>,
 ) -> PyResult<BlockTuple<'py>> {
     let params = params.resolve()?;
     let a = Array::extract("actions", actions)?;
@@ -362,9 +452,11 @@ fn annotate_block<'py>(
         gripper_episodes: mask,
         ends: &ends,
     };
-    let l = py
-        .detach(|| msk_core::annotate_block(&block, &params))
-        .map_err(PyMskError)?;
+    let stop = stop_of(stop);
+    let l = interruptible(py, &stop, || {
+        msk_core::annotate_block_until(&block, &params, Some(&stop))
+    })?
+    .map_err(PyMskError)?;
     let segments = segments_to_py(py, l.segments)?;
     Ok((
         l.ratio.into_pyarray(py),
@@ -454,6 +546,15 @@ fn bend_score<'py>(
     per_frame(py, "positions", positions, window, msk_core::bend)
 }
 
+/// Raises the core's `ParameterError` for parameters it refuses, as any labeling call would
+/// before it looks at data (and without labeling anything, whatever the window).
+#[pyfunction]
+#[pyo3(signature = (params))]
+fn check_params(params: RawParams) -> PyResult<()> {
+    params.resolve()?.validate().map_err(PyMskError)?;
+    Ok(())
+}
+
 /// Whether labels of `params` read the end-effector positions and the gripper signal
 /// (`Params::uses_positions`, `uses_gripper`): what skip-annotate reads of a source.
 #[pyfunction]
@@ -495,11 +596,14 @@ fn _msk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ParameterError", m.py().get_type::<ParameterError>())?;
     m.add("DataError", m.py().get_type::<DataError>())?;
     m.add("NotNative", m.py().get_type::<NotNative>())?;
+    m.add("Stopped", m.py().get_type::<Stopped>())?;
+    m.add_class::<PyStop>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(annotate, m)?)?;
     m.add_function(wrap_pyfunction!(annotate_many, m)?)?;
     m.add_function(wrap_pyfunction!(annotate_block, m)?)?;
     m.add_function(wrap_pyfunction!(binary_like_many, m)?)?;
+    m.add_function(wrap_pyfunction!(check_params, m)?)?;
     m.add_function(wrap_pyfunction!(high_ratio, m)?)?;
     m.add_function(wrap_pyfunction!(bend_score, m)?)?;
     m.add_function(wrap_pyfunction!(relabel_chunks, m)?)?;

@@ -1,0 +1,147 @@
+//! `Stop`: a batch gives up early, with `MskError::Stopped` and never labels, once its
+//! flag is set, even inside one episode whose window makes it take hours.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a failing test should stop loudly
+mod common;
+
+use std::sync::mpsc;
+use std::thread;
+use std::time::Duration;
+
+use common::Rng;
+use msk_core::dct::{high_ratio_from_velocity, HighBasis, Scratch};
+use msk_core::signals::bend_score;
+use msk_core::{
+    annotate_block, annotate_block_until, annotate_many, annotate_many_until, Block, Episode,
+    MskError, Params, Signal, Stop,
+};
+
+/// A window that no episode here could finish in a test's lifetime: only the stop ends it.
+const HOURS: usize = 1 << 40;
+
+fn params(window: usize) -> Params {
+    Params {
+        window,
+        ..Params::default()
+    }
+}
+
+/// Runs `work` on a thread, sets `stop` once it has run for a moment, and returns what the
+/// work returned, failing (rather than hanging) when it does not return within a minute.
+fn stopped_while_running<R: Send + 'static>(
+    stop: &Stop,
+    work: impl FnOnce() -> R + Send + 'static,
+) -> R {
+    let (done, result) = mpsc::channel();
+    thread::spawn(move || done.send(work()).unwrap());
+    thread::sleep(Duration::from_millis(200));
+    assert!(
+        result.try_recv().is_err(),
+        "the work finished before the stop"
+    );
+    stop.set();
+    result
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the work did not stop within a minute of its stop being set")
+}
+
+#[test]
+fn a_stop_not_set_changes_nothing() {
+    let mut rng = Rng::new(3);
+    let (a, p) = (rng.walk(120, 3), rng.walk(120, 3));
+    let a = Signal::new("actions", &a[..], 120, 3).unwrap();
+    let p = Signal::new("positions", &p[..], 120, 3).unwrap();
+    let eps = vec![
+        Episode {
+            positions: Some(p),
+            ..Episode::new(a)
+        };
+        3
+    ];
+    let stop = Stop::new();
+    // Each kernel: the W = 16 one, the matrix products, and the unfolded one past the table.
+    for w in [16, 40, 4100] {
+        let params = params(w);
+        assert_eq!(
+            annotate_many_until(&eps, &params, Some(&stop)).unwrap(),
+            annotate_many(&eps, &params).unwrap()
+        );
+    }
+}
+
+#[test]
+fn a_stop_set_before_the_batch_labels_nothing() {
+    let a: Vec<f64> = (0..600).map(|t| f64::from(t).sin()).collect();
+    let a = Signal::new("actions", &a[..], 600, 1).unwrap();
+    let stop = Stop::new();
+    stop.set();
+    let eps = [Episode::new(a.slice_rows(0, 300)); 3];
+    assert_eq!(
+        annotate_many_until(&eps, &params(16), Some(&stop)),
+        Err(MskError::Stopped)
+    );
+    let block = Block {
+        actions: a,
+        positions: None,
+        gripper: None,
+        gripper_episodes: None,
+        ends: &[200, 600],
+    };
+    assert_eq!(
+        annotate_block_until(&block, &params(16), Some(&stop)),
+        Err(MskError::Stopped)
+    );
+    assert!(annotate_block(&block, &params(16)).is_ok());
+}
+
+#[test]
+fn a_batch_stops_inside_an_episode_of_a_huge_window() {
+    let mut rng = Rng::new(5);
+    let a: &'static [f64] = Box::leak(rng.walk(120, 3).into_boxed_slice());
+    let stop = Stop::new();
+    let inside = stop.clone();
+    let got = stopped_while_running(&stop, move || {
+        let a = Signal::new("actions", a, 120, 3).unwrap();
+        annotate_many_until(&[Episode::new(a)], &params(HOURS), Some(&inside))
+    });
+    assert_eq!(got, Err(MskError::Stopped));
+
+    let stop = Stop::new();
+    let inside = stop.clone();
+    let got = stopped_while_running(&stop, move || {
+        let block = Block {
+            actions: Signal::new("actions", a, 120, 3).unwrap(),
+            positions: None,
+            gripper: None,
+            gripper_episodes: None,
+            ends: &[120],
+        };
+        annotate_block_until(&block, &params(HOURS), Some(&inside))
+    });
+    assert_eq!(got, Err(MskError::Stopped));
+}
+
+#[test]
+fn the_kernels_that_grow_with_the_window_look_at_the_stop() {
+    let mut rng = Rng::new(7);
+    let cols: &'static [f64] = Box::leak(rng.walk(150, 2).into_boxed_slice());
+    // The matrix-product kernel of the tabulated windows, on an episode long enough to take
+    // many blocks, and the unfolded one past the table.
+    for (w, t) in [(4096, 1 << 17), (HOURS, 150)] {
+        let long: &'static [f64] = Box::leak(Rng::new(9).vec(t).into_boxed_slice());
+        let stop = Stop::new();
+        let mut s = Scratch::stopping(stop.clone());
+        stopped_while_running(&stop, move || {
+            let hb = HighBasis::new(w);
+            let mut ratio = vec![0.0; t];
+            high_ratio_from_velocity(&hb, long, t, &mut ratio, &mut s);
+        });
+    }
+    // The bend score of a window past the table.
+    let stop = Stop::new();
+    let mut s = Scratch::stopping(stop.clone());
+    stopped_while_running(&stop, move || {
+        let p = Signal::new("positions", cols, 150, 2).unwrap();
+        let mut out = Vec::new();
+        bend_score(&p, HOURS, &mut out, &mut s);
+    });
+}
