@@ -53,6 +53,13 @@ def _batch_running(pid: int) -> bool:
     return False
 
 
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
 def _alive(pid: int) -> bool:
     """Whether ``pid`` is a process that has not exited (a zombie has)."""
     try:
@@ -117,10 +124,60 @@ def assert_one_line_and_nothing_half_done(err: str, out: Path) -> None:
         assert read_manifest(out) is not None and str(partial) in lines[0]
 
 
-def test_ctrl_c_while_pool_workers_start(source: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("window", ["16", str(2**40)])
+def test_ctrl_c_while_pool_workers_start(source: Path, tmp_path: Path, window: str) -> None:
+    """At a huge window the batches the starting workers took run for hours: they are
+    ended, not waited for."""
     out = tmp_path / "labels.zarr"
-    err = interrupted_once_workers_start(out, source, "--workers", "2", workers=2)
+    args = [source, "--workers", "2", "--window", window]
+    err = interrupted_once_workers_start(out, *args, workers=2)
     assert_one_line_and_nothing_half_done(err, out)
+
+
+def test_ctrl_c_while_the_last_batch_runs_in_a_worker(tmp_path: Path) -> None:
+    """The batch waited on when the Ctrl-C comes (here the last, the only one left) has its
+    worker ended too."""
+    import h5py
+    import numpy as np
+
+    path = tmp_path / "two.hdf5"
+    rng = np.random.default_rng(0)
+    with h5py.File(path, "w") as f:
+        for i, frames in enumerate([10, 100_000]):  # the second takes hours at W = 5000
+            f[f"data/demo_{i}/actions"] = np.cumsum(rng.normal(size=(frames, 3)), 0)
+    out = tmp_path / "labels.zarr"
+    since: list[float] = []
+
+    def first_written(pid: int) -> bool:
+        """Three seconds after the batches start: the first (10 frames) is long done."""
+        if not since and _batch_running(pid):
+            since.append(time.monotonic())
+        return bool(since) and time.monotonic() > since[0] + 3
+
+    args = [path, "--workers", "2", "--window", "5000"]
+    err = interrupted_once(out, *args, ready=first_written)
+    assert_one_line_and_nothing_half_done(err, out)
+
+
+def test_closing_results_never_iterated_ends_the_workers(source: Path) -> None:
+    import threading
+
+    from skip_cli.annotate_job import Job, Task, default_params, run
+
+    job = Job(source=str(source), format="hdf5", params={**default_params(), "window": 2**40})
+    results = run(job, [Task(i) for i in range(8)], workers=2)
+    deadline = time.monotonic() + 60
+    while not _batch_running(os.getpid()):
+        assert time.monotonic() < deadline, "no batch started"
+        time.sleep(0.02)
+    # The pool's workers (this process's resource tracker lives on, as it should).
+    below = [p for p in _children(os.getpid()) if "resource_tracker" not in _cmdline(p)]
+    assert below
+    closing = threading.Thread(target=results.close, daemon=True)
+    closing.start()
+    closing.join(60)
+    assert not closing.is_alive(), "close() waited for the running batches"
+    assert not [p for p in below if _alive(p)]
 
 
 @pytest.mark.parametrize("workers", ["1", "2"])

@@ -554,6 +554,53 @@ def test_error_in_a_worker_process_leaves_nothing(tmp_path: Path) -> None:
     assert fingerprint(path) == before
 
 
+@pytest.mark.parametrize("episodes", [12, 1])
+def test_a_bad_episode_is_found_at_once_whatever_the_window(tmp_path: Path, episodes: int) -> None:
+    """The episode a batch failed on is found by the core's checks alone: the episodes
+    before it were labeled again one by one, which at a window of 2^40 takes hours each."""
+    path = tmp_path / "late.hdf5"
+    with h5py.File(path, "w") as f:
+        rng = np.random.default_rng(3)
+        for i in range(episodes):
+            a = rng.normal(size=(30, 3))
+            if i == episodes - 1:
+                a[4, 1] = np.nan
+            f[f"data/demo_{i}/actions"] = a
+    out = tmp_path / "o.zarr"
+    argv = [str(path), "--out", str(out), "--workers", "1", "--window", str(2**40)]
+    code = "from skip_cli.commands.annotate import main; main()"
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *argv],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 2, proc.stderr
+    line = proc.stderr.strip()
+    assert "\n" not in line and f"episode demo_{episodes - 1}" in line and "NaN" in line, line
+    assert not out.exists() and not Path(str(out) + ".partial").exists()
+
+
+def test_label_many_finds_the_bad_episode_without_labeling_the_others(
+    fx: dict[str, Path],
+) -> None:
+    """The per-episode path (sources read episode by episode) finds it the same way."""
+    from skip_cli.annotate_job import Job, Prepared, Task, default_params, label_many, prepare
+    from skip_cli.sources import SourceError, open_source
+
+    params = {**default_params(), "window": 2**40}
+    job = Job(source=str(fx["robomimic"]), format="hdf5", params=params)
+    with open_source(fx["robomimic"]) as src:
+        preps = [prepare(src, Task(i), job) for i in range(3)]
+        bad = preps[2].spectrum.copy()
+        bad[3, 0] = np.inf
+        preps[2] = Prepared(preps[2].task, preps[2].signals, bad, None)
+        with pytest.raises(SourceError, match="Inf"):
+            label_many(src, preps, job)
+
+
 @pytest.mark.parametrize(
     ("kind", "blocked", "extra"),
     [("lerobot", "pyarrow", "skip-cli[lerobot]"), ("ros2", "mcap", "skip-cli[mcap]")],

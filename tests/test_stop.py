@@ -124,3 +124,72 @@ def test_ctrl_c_on_the_main_thread_ends_a_call_that_takes_hours() -> None:
             proc.kill()
             proc.wait()
     assert proc.returncode == 0 and out == "interrupted\n"
+
+
+def _python(code: str, *, interrupt_after: float | None = None) -> tuple[int, str, str]:
+    """Run ``code`` in a fresh interpreter (SIGINT at its default, and sent once it prints
+    ``started`` and ``interrupt_after`` seconds pass, where given); fails where it has not
+    ended within a minute."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    try:
+        if interrupt_after is not None:
+            assert proc.stdout is not None and proc.stdout.readline() == "started\n"
+            time.sleep(interrupt_after)
+            proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, out, err
+
+
+_EPISODE = "import numpy as np, skip_cli, threading, time\n" + (
+    "a = np.cumsum(np.random.default_rng(0).normal(size=(150, 3)), 0)\n"
+)
+
+
+def test_ctrl_c_leaves_the_callers_stop_as_it_was() -> None:
+    code = _EPISODE + (
+        "stop = skip_cli.Stop()\n"
+        "print('started', flush=True)\n"
+        "try:\n"
+        f"    skip_cli.annotate_many([(a, a, None)], window={HOURS}, stop=stop)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', stop.is_set(), flush=True)\n"
+        "print(len(skip_cli.annotate_many([(a, a, None)], stop=stop)[0].key))\n"
+    )
+    rc, out, err = _python(code, interrupt_after=0.5)
+    assert (rc, out) == (0, "interrupted False\n150\n"), err
+
+
+def test_a_stop_from_another_thread_ends_a_call_on_the_main_thread() -> None:
+    code = _EPISODE + (
+        "stop = skip_cli.Stop()\n"
+        "threading.Timer(0.5, stop.set).start()\n"
+        "try:\n"
+        f"    skip_cli.annotate_many([(a, a, None)], window={HOURS}, stop=stop)\n"
+        "except skip_cli.exceptions.Stopped as e:\n"
+        "    print(e)\n"
+    )
+    rc, out, err = _python(code)
+    assert (rc, out) == (0, "stopped before the labels were finished\n"), err
+
+
+def test_a_batch_on_a_daemon_thread_may_outlive_the_interpreter() -> None:
+    """A batch off the main thread never takes the GIL again: the interpreter exiting
+    under it is no panic."""
+    code = _EPISODE + (
+        f"run = lambda: skip_cli.annotate_many([(a, a, None)], window={HOURS})\n"
+        "threading.Thread(target=run, daemon=True).start()\n"
+        "time.sleep(0.5)\n"
+        "print('exiting', flush=True)\n"
+    )
+    rc, out, err = _python(code)
+    assert (rc, out) == (0, "exiting\n") and "panic" not in err, err

@@ -58,6 +58,25 @@ def ok(*args: object) -> Result:
     return result
 
 
+def _partials(out: Path) -> list[Path]:
+    """The folders skip-train writes ``out`` in before the rename."""
+    return list(out.parent.glob(f".{out.name}.*.partial"))
+
+
+def test_a_folder_named_out_partial_is_left_alone(fx: dict[str, Path], tmp_path: Path) -> None:
+    """skip-train writes in a folder of its own: a ``<out>.partial`` that is someone's
+    folder, or this run's own labels, was removed without a word."""
+    mine = tmp_path / "policy.partial"
+    mine.mkdir()
+    (mine / "thesis.txt").write_text("precious")
+    ok("--labels", fx["rm_labels"], "--out", tmp_path / "policy", "--steps", 1, *TINY)
+    assert (mine / "thesis.txt").read_text() == "precious"
+    labels = shutil.copytree(fx["rm_labels"], tmp_path / "q.partial")
+    ok("--labels", labels, "--out", tmp_path / "q", "--steps", 1, *TINY)
+    assert (labels / "zarr.json").is_file() and (tmp_path / "q" / "policy.pt").is_file()
+    assert not _partials(tmp_path / "q")
+
+
 @pytest.fixture(scope="module")
 def fx(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("train")
@@ -370,7 +389,7 @@ def refused(*args: object, names: tuple[str, ...] = ()) -> str:
         assert name in line, (name, line)
     if out is not None:
         assert existed or not out.exists(), "an output was written"
-        assert not Path(str(out) + ".partial").exists(), "a partial output was left"
+        assert not _partials(out), "a partial output was left"
     return line
 
 
@@ -637,7 +656,7 @@ def test_an_interrupt_while_the_old_policy_goes_leaves_the_new_one(
     assert (old / "config.json").read_text() == old_config
     assert json.loads((policy / "config.json").read_text())["steps"] == 2
     skip_cli.train.load_policy(policy)
-    assert not (tmp_path / "policy.partial").exists()
+    assert not _partials(policy)
 
 
 # -- the command ------------------------------------------------------------------------

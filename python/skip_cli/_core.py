@@ -197,6 +197,8 @@ signal = _signal
 """A C-contiguous f32/f64 (T, d) view of an array, copying only when it must."""
 optional = _optional
 """:data:`signal`, or None for None."""
+mask = _mask
+"""An external mask as the core takes it (float64, one entry per frame)."""
 
 
 _LABEL_FIELDS = tuple(f.name for f in fields(EpisodeLabels))

@@ -18,6 +18,7 @@ __all__ = [
     "annotate_many",
     "bend_score",
     "binary_like_many",
+    "check_episode",
     "check_params",
     "high_ratio",
     "relabel_chunks",
@@ -102,6 +103,13 @@ def annotate_block(
 def binary_like_many(
     column: npt.NDArray[np.float64], starts: npt.NDArray[np.int64]
 ) -> npt.NDArray[np.bool_]: ...
+def check_episode(
+    actions: npt.NDArray[Any],
+    positions: npt.NDArray[Any] | None,
+    gripper: npt.NDArray[Any] | None,
+    params: _Params,
+    external: _F64 | None = None,
+) -> None: ...
 def check_params(params: _Params) -> None: ...
 def high_ratio(actions: npt.NDArray[Any], window: int) -> _F64: ...
 def signals_used(params: _Params) -> tuple[bool, bool]: ...

@@ -331,6 +331,26 @@ def label(source: Source, prep: Prepared, job: Job) -> EpisodeResult:
     return _result(prep, labels)
 
 
+def _refused(prep: Prepared, job: Job) -> bool:
+    """Whether the core refuses this episode's signals: its checks alone, without the
+    labeling (which takes hours for every episode at a huge window), so that the episode a
+    batch failed on is found at once."""
+    from skip_cli import _core, _msk
+
+    sig = prep.signals
+    try:
+        _msk.check_episode(
+            _core.signal("actions", prep.spectrum),
+            _core.optional("positions", sig.positions),
+            _core.optional("gripper", sig.gripper),
+            _core.params_of({**default_params(), **job.params}),
+            None if prep.mask is None else _core.mask(prep.mask),
+        )
+    except DataError:
+        return True
+    return False
+
+
 def label_many(
     source: Source, preps: Sequence[Prepared], job: Job, stop: Stop | None = None
 ) -> list[EpisodeResult]:
@@ -350,7 +370,10 @@ def label_many(
             **job.params,
         )
     except DataError:
-        return [label(source, p, job) for p in preps]
+        for p in preps:
+            if _refused(p, job):
+                label(source, p, job)  # raises, naming the episode's file and key
+        raise
     return [_result(p, labels) for p, labels in zip(preps, many, strict=True)]
 
 
@@ -478,8 +501,9 @@ def label_block(
     except DataError:
         for i, task in enumerate(prep.tasks):
             sig = block.episode(i)
-            spectrum = sig.spectrum_actions(job.selection.dims)
-            label(source, Prepared(task, sig, spectrum, None), job)
+            one = Prepared(task, sig, sig.spectrum_actions(job.selection.dims), None)
+            if _refused(one, job):
+                label(source, one, job)  # raises, naming the episode's file and key
         raise
     ratio, bend, keyframe, key, next_key_start, t_star, segments, counts, threshold = out
     return ResultBatch(
@@ -597,10 +621,14 @@ class Results:
     batch through :meth:`batches`), then (or on error) :meth:`close`."""
 
     def __init__(
-        self, it: Iterator[Sequence[EpisodeResult]], pool: ProcessPoolExecutor | None
+        self,
+        it: Iterator[Sequence[EpisodeResult]],
+        pool: ProcessPoolExecutor | None,
+        pending: deque[Future[Sequence[EpisodeResult]]] | None = None,
     ) -> None:
         self._it = it
         self._pool = pool
+        self._pending: deque[Future[Sequence[EpisodeResult]]] = pending or deque()
 
     def __iter__(self) -> Iterator[EpisodeResult]:
         for batch in self._it:
@@ -611,12 +639,13 @@ class Results:
         return self._it
 
     def close(self) -> None:
-        """Stop the workers (queued batches are dropped, running ones finish)."""
+        """Stop the workers: queued batches are dropped, and running ones are stopped (in
+        this process) or their worker processes ended, whether or not iteration began."""
         close = getattr(self._it, "close", None)
         if close is not None:
             close()
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            _stop_pool(self._pool, self._pending)
 
     def __enter__(self: _R) -> _R:
         return self
@@ -665,9 +694,9 @@ def run(
         if interrupted:
             raise KeyboardInterrupt
     except BaseException:
-        pool.shutdown(wait=True, cancel_futures=True)
+        _stop_pool(pool, pending)
         raise
-    return Results(_drain(pool, pending, queue), pool)
+    return Results(_drain(pool, pending, queue), pool, pending)
 
 
 def _drain(
@@ -678,7 +707,10 @@ def _drain(
     try:
         while pending:
             try:
-                results = pending.popleft().result()
+                # Left in ``pending`` until it has its result, so that leaving meanwhile
+                # (Ctrl-C) finds it running and ends its worker.
+                results = pending[0].result()
+                pending.popleft()
             except BrokenProcessPool:
                 raise WorkerError(
                     "a worker process died unexpectedly (killed, or out of memory?)"
@@ -688,22 +720,22 @@ def _drain(
                 pending.append(pool.submit(annotate_batch, nxt))
             yield results
     finally:
-        for fut in pending:
-            fut.cancel()
-        if any(not fut.done() for fut in pending):
-            _terminate_workers(pool)
-        pool.shutdown(wait=True, cancel_futures=True)
+        _stop_pool(pool, pending)
 
 
-def _terminate_workers(pool: ProcessPoolExecutor) -> None:
-    """End the workers of a run left early (an error, Ctrl-C) rather than wait for the
-    batches they are running, which a large window can make take hours. A worker only
-    reads and labels (this process writes), so nothing is left half-done; the pool then
-    shuts down as after any worker's death. (``ProcessPoolExecutor`` gains its own
-    ``terminate_workers`` in Python 3.14.)"""
-    processes: dict[int, Any] = getattr(pool, "_processes", None) or {}
-    for process in list(processes.values()):
-        process.terminate()
+def _stop_pool(pool: ProcessPoolExecutor, pending: deque[Future[Sequence[EpisodeResult]]]) -> None:
+    """Shut the pool down, dropping the batches not started. Workers still running one
+    (a run left early: an error, Ctrl-C) are ended rather than waited for, since a large
+    window can make a batch take hours; a worker only reads and labels (this process
+    writes), so nothing is left half-done, and the pool shuts down as after any worker's
+    death. (``ProcessPoolExecutor`` gains its own ``terminate_workers`` in Python 3.14.)"""
+    for fut in pending:
+        fut.cancel()
+    if any(not fut.done() for fut in pending):
+        processes: dict[int, Any] = getattr(pool, "_processes", None) or {}
+        for process in list(processes.values()):
+            process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 HERE_BATCH = 128

@@ -150,7 +150,8 @@ class ClusterResults(Results):
                     break
             while pending:
                 try:
-                    results = pending.popleft().result()
+                    results = pending[0].result()  # left in pending (cancelled on leaving)
+                    pending.popleft()
                 except KilledWorker:
                     raise WorkerError(
                         "a cluster worker died unexpectedly (killed, or out of memory?)"

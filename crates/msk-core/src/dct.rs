@@ -165,6 +165,10 @@ fn sin_pi(num: u128, den: u128) -> f64 {
     (PI * (num % (2 * den)) as f64 / den as f64).sin()
 }
 
+/// Frames between two looks of [`energies_unfolded`]'s sums of squares at the stop flag
+/// (each frame sums up to T values).
+const STOP_FRAMES: usize = 256;
+
 /// Values per matrix of [`energies_unfolded`]: its basis table and its blocks of samples
 /// hold about this many values each.
 pub const UNFOLDED_BUDGET: usize = 1 << 20;
@@ -213,9 +217,13 @@ pub fn energies_unfolded_in(
     let lo = |t: usize| t.saturating_sub(front).max(1);
     let hi = |t: usize| (t + (w - 1 - front)).min(last.saturating_sub(1));
     let p = |t: usize| last - t + front;
+    let stop = s.stop.clone();
     for col in vel.chunks_exact(t_len) {
         let end = col[last] * col[last];
         for (t, e) in total.iter_mut().enumerate() {
+            if t % STOP_FRAMES == 0 && stopped(stop.as_ref()) {
+                return;
+            }
             let mut sum = 0.0;
             for &x in col.get(lo(t)..=hi(t)).unwrap_or(&[]) {
                 sum += x * x;
@@ -237,7 +245,6 @@ pub fn energies_unfolded_in(
     let span = rows.min(t_len + 64).max(1);
     let block = (budget / span.max(kb)).clamp(16, GENERAL_BLOCK);
     let mut table = DMatrix::<f64>::zeros(rows, kb);
-    let stop = s.stop.clone();
     let back = &mut s.diff;
     let samples = &mut s.pad;
     let coefficients = &mut s.acc;

@@ -173,6 +173,11 @@ impl Workspace {
     /// Allocates only the vectors it returns.
     pub fn annotate(&mut self, ep: &Episode<'_>, params: &Params) -> Result<EpisodeLabels> {
         validate_episode(ep, params)?;
+        Ok(self.label(ep, params))
+    }
+
+    /// [`Workspace::annotate`] of an episode that [`validate_episode`] accepted.
+    fn label(&mut self, ep: &Episode<'_>, params: &Params) -> EpisodeLabels {
         let t_len = ep.actions.rows();
         velocities(&ep.actions, &mut self.vel);
         let mut out = EpisodeLabels {
@@ -184,7 +189,7 @@ impl Workspace {
             ..EpisodeLabels::default()
         };
         if t_len == 0 {
-            return Ok(out);
+            return out;
         }
         let mut key = std::mem::take(&mut out.key);
         match params.labeler {
@@ -243,7 +248,7 @@ impl Workspace {
         out.next_key_start = next_key_start(&out.segments, t_len);
         out.t_star = t_star(&key, &out.next_key_start);
         out.key = key;
-        Ok(out)
+        out
     }
 }
 
@@ -317,31 +322,38 @@ pub fn annotate_many_until(
     stop: Option<&Stop>,
 ) -> Result<Vec<EpisodeLabels>> {
     params.validate()?;
-    let results: Vec<Result<EpisodeLabels>> = episodes
+    first_refused(episodes.par_iter().map(|ep| validate_episode(ep, params)))?;
+    let labels: Vec<EpisodeLabels> = episodes
         .par_iter()
         .map_init(
             || Workspace::stopping(params.window, stop),
             |ws, ep| {
                 if stopped(stop) {
-                    return Err(MskError::Stopped);
+                    EpisodeLabels::default()
+                } else {
+                    ws.label(ep, params)
                 }
-                ws.annotate(ep, params)
             },
         )
         .collect();
     if stopped(stop) {
         return Err(MskError::Stopped);
     }
-    results
-        .into_iter()
-        .enumerate()
-        .map(|(index, r)| {
-            r.map_err(|error| MskError::InEpisode {
-                index,
-                error: Box::new(error),
-            })
-        })
-        .collect()
+    Ok(labels)
+}
+
+/// The first error (in episode order) of the checks of every episode of a batch, run
+/// before any episode is labeled: an episode refused late in a batch is reported at once,
+/// not after the others are labeled (which a huge window makes take hours each).
+fn first_refused(checks: impl IndexedParallelIterator<Item = Result<()>>) -> Result<()> {
+    let checks: Vec<Result<()>> = checks.collect();
+    for (index, r) in checks.into_iter().enumerate() {
+        r.map_err(|error| MskError::InEpisode {
+            index,
+            error: Box::new(error),
+        })?;
+    }
+    Ok(())
 }
 
 /// Step 4 alone: the high-frequency ratio of every frame.
@@ -487,6 +499,17 @@ pub fn annotate_block_until(
         check_rows("gripper", g, block.actions.rows(), params.uses_gripper())?;
     }
     block.check()?;
+    let bounds: Vec<(usize, usize)> = block
+        .ends
+        .iter()
+        .scan(0, |lo, &hi| Some((std::mem::replace(lo, hi), hi)))
+        .collect();
+    first_refused(
+        bounds
+            .par_iter()
+            .enumerate()
+            .map(|(e, &(lo, hi))| validate_episode(&block.episode(e, lo, hi), params)),
+    )?;
     let n = block.actions.rows();
     let mut out = BlockLabels {
         ratio: vec![0.0; n],
@@ -533,16 +556,16 @@ pub fn annotate_block_until(
             lo = hi;
         }
     }
-    let results: Vec<Result<(Vec<[i64; 2]>, f64)>> = parts
+    let results: Vec<(Vec<[i64; 2]>, f64)> = parts
         .into_par_iter()
         .map_init(
             || Workspace::stopping(params.window, stop),
             |ws, part| {
                 if stopped(stop) {
-                    return Err(MskError::Stopped);
+                    return (Vec::new(), f64::NAN);
                 }
                 let hi = part.lo + part.key.len();
-                let labels = ws.annotate(&block.episode(part.index, part.lo, hi), params)?;
+                let labels = ws.label(&block.episode(part.index, part.lo, hi), params);
                 for (o, &v) in part.ratio.iter_mut().zip(&labels.ratio) {
                     *o = v as f32;
                 }
@@ -553,7 +576,7 @@ pub fn annotate_block_until(
                 part.key.copy_from_slice(&labels.key);
                 part.next_key_start.copy_from_slice(&labels.next_key_start);
                 part.t_star.copy_from_slice(&labels.t_star);
-                Ok((labels.segments, labels.threshold))
+                (labels.segments, labels.threshold)
             },
         )
         .collect();
@@ -562,11 +585,7 @@ pub fn annotate_block_until(
     }
     out.segment_counts.reserve(results.len());
     out.threshold.reserve(results.len());
-    for (index, r) in results.into_iter().enumerate() {
-        let (segments, threshold) = r.map_err(|error| MskError::InEpisode {
-            index,
-            error: Box::new(error),
-        })?;
+    for (segments, threshold) in results {
         out.segment_counts.push(segments.len() as i64);
         out.segments.extend_from_slice(&segments);
         out.threshold.push(threshold);

@@ -210,6 +210,9 @@ pub fn bend_sums_clamped(
         *s = s.sqrt();
     }
     for t in 0..t_len {
+        if stopped(stop) {
+            return;
+        }
         let (j0, j1) = (frame(t, 0), frame(t, w - 1));
         path[t] = step.get(j0 + 1..=j1).map_or(0.0, |s| s.iter().sum());
         let mut acc = 0.0;

@@ -125,8 +125,9 @@ fn the_kernels_that_grow_with_the_window_look_at_the_stop() {
     let mut rng = Rng::new(7);
     let cols: &'static [f64] = Box::leak(rng.walk(150, 2).into_boxed_slice());
     // The matrix-product kernel of the tabulated windows, on an episode long enough to take
-    // many blocks, and the unfolded one past the table.
-    for (w, t) in [(4096, 1 << 17), (HOURS, 150)] {
+    // many blocks, and the unfolded one past the table, on a short episode and on one whose
+    // sums of squares alone (T^2 terms) take minutes.
+    for (w, t) in [(4096, 1 << 17), (HOURS, 150), (HOURS, 400_000)] {
         let long: &'static [f64] = Box::leak(Rng::new(9).vec(t).into_boxed_slice());
         let stop = Stop::new();
         let mut s = Scratch::stopping(stop.clone());
@@ -144,4 +145,54 @@ fn the_kernels_that_grow_with_the_window_look_at_the_stop() {
         let mut out = Vec::new();
         bend_score(&p, HOURS, &mut out, &mut s);
     });
+}
+
+/// Runs `work` on a thread and returns what it returned, failing (rather than hanging)
+/// where it has not returned within a minute.
+fn within_a_minute<R: Send + 'static>(work: impl FnOnce() -> R + Send + 'static) -> R {
+    let (done, result) = mpsc::channel();
+    thread::spawn(move || done.send(work()).unwrap());
+    result
+        .recv_timeout(Duration::from_secs(60))
+        .expect("no answer within a minute")
+}
+
+#[test]
+fn a_bad_episode_is_reported_before_any_episode_is_labeled() {
+    // Labeling the good episodes first took hours each at this window.
+    let mut a = Rng::new(11).walk(300, 3);
+    a[250 * 3 + 1] = f64::NAN;
+    let a: &'static [f64] = Box::leak(a.into_boxed_slice());
+    let got = within_a_minute(move || {
+        let a = Signal::new("actions", a, 300, 3).unwrap();
+        let eps: Vec<Episode<'_>> = (0..3)
+            .map(|e| Episode::new(a.slice_rows(100 * e, 100 * (e + 1))))
+            .collect();
+        annotate_many(&eps, &params(HOURS))
+    });
+    let Err(MskError::InEpisode { index: 2, error }) = got else {
+        panic!("expected episode 2 refused, got {got:?}");
+    };
+    assert!(matches!(
+        *error,
+        MskError::NonFinite {
+            frame: 50,
+            column: 1,
+            ..
+        }
+    ));
+    let got = within_a_minute(move || {
+        let block = Block {
+            actions: Signal::new("actions", a, 300, 3).unwrap(),
+            positions: None,
+            gripper: None,
+            gripper_episodes: None,
+            ends: &[100, 200, 300],
+        };
+        annotate_block(&block, &params(HOURS))
+    });
+    assert!(
+        matches!(got, Err(MskError::InEpisode { index: 2, .. })),
+        "{got:?}"
+    );
 }

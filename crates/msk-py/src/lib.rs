@@ -217,6 +217,36 @@ fn labels_to_py(py: Python<'_>, l: EpisodeLabels) -> PyResult<LabelsTuple<'_>> {
     ))
 }
 
+type Arrays<'py> = (Array<'py>, Option<Array<'py>>, Option<Array<'py>>);
+
+/// The actions, positions and gripper arrays of one episode.
+fn arrays<'py>(
+    actions: &Bound<'py, PyAny>,
+    positions: Option<&Bound<'py, PyAny>>,
+    gripper: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Arrays<'py>> {
+    Ok((
+        Array::extract("actions", actions)?,
+        optional("positions", positions)?,
+        optional("gripper", gripper)?,
+    ))
+}
+
+/// The core's episode over the arrays of [`arrays`] and an external mask.
+fn episode_of<'a>(
+    a: &'a Array<'_>,
+    p: Option<&'a Array<'_>>,
+    g: Option<&'a Array<'_>>,
+    external: Option<&'a PyReadonlyArray1<'_, f64>>,
+) -> PyResult<msk_core::Episode<'a>> {
+    Ok(msk_core::Episode {
+        actions: a.signal("actions")?,
+        positions: p.map(|x| x.signal("positions")).transpose()?,
+        gripper: g.map(|x| x.signal("gripper")).transpose()?,
+        external: external.map(PyReadonlyArray1::as_slice).transpose()?,
+    })
+}
+
 /// Labels one episode; returns (ratio, bend, keyframe, key, next_key_start, t_star,
 /// segments, threshold).
 #[pyfunction]
@@ -230,18 +260,8 @@ fn annotate<'py>(
     external: Option<PyReadonlyArray1<'py, f64>>,
 ) -> PyResult<LabelsTuple<'py>> {
     let params = params.resolve()?;
-    let a = Array::extract("actions", actions)?;
-    let p = optional("positions", positions)?;
-    let g = optional("gripper", gripper)?;
-    let ep = msk_core::Episode {
-        actions: a.signal("actions")?,
-        positions: p.as_ref().map(|x| x.signal("positions")).transpose()?,
-        gripper: g.as_ref().map(|x| x.signal("gripper")).transpose()?,
-        external: external
-            .as_ref()
-            .map(PyReadonlyArray1::as_slice)
-            .transpose()?,
-    };
+    let (a, p, g) = arrays(actions, positions, gripper)?;
+    let ep = episode_of(&a, p.as_ref(), g.as_ref(), external.as_ref())?;
     let labels = py
         .detach(|| msk_core::annotate(&ep, &params))
         .map_err(PyMskError)?;
@@ -279,30 +299,57 @@ const BATCH_THREAD: &str = "msk-batch";
 /// How often a batch run from Python looks at the interpreter's signals.
 const SIGNAL_POLL: Duration = Duration::from_millis(50);
 
-/// Runs a batch without the GIL on a thread of its own while this thread looks at Python's
-/// signals every [`SIGNAL_POLL`]: where a handler raises (Ctrl-C on the main thread, which
-/// is the only thread that runs them), `stop` is set, the batch gives up, and that
-/// exception is raised. Without it a Ctrl-C waited for the whole batch.
+/// Runs a batch without the GIL, under a stop flag that it hands to `work`.
+///
+/// On the main thread (the only one whose Python signal handlers run), the batch runs on a
+/// thread of its own under a flag of this call's own, while this thread looks every
+/// [`SIGNAL_POLL`] at the interpreter's signals and at the caller's `stop`: where a handler
+/// raises (Ctrl-C), the flag is set, the batch gives up, and that exception is raised, so
+/// the caller's `stop` stays as it was; where `stop` is set, the batch gives up with
+/// `Stopped`. Without it a Ctrl-C waited for the whole batch. On any other thread the
+/// batch runs under the caller's `stop` and this thread waits for it without taking the GIL
+/// again (a daemon thread's batch may outlive the interpreter). The batch thread is named
+/// [`BATCH_THREAD`] either way.
 fn interruptible<T: Send>(
     py: Python<'_>,
-    stop: &msk_core::Stop,
-    work: impl FnOnce() -> T + Send,
+    stop: Option<&Bound<'_, PyStop>>,
+    work: impl FnOnce(&msk_core::Stop) -> T + Send,
 ) -> PyResult<T> {
+    let theirs = stop.map(|s| s.get().0.clone());
+    let main = on_main_thread(py)?;
+    let own = if main {
+        let own = msk_core::Stop::new();
+        if theirs.as_ref().is_some_and(msk_core::Stop::is_set) {
+            own.set();
+        }
+        own
+    } else {
+        theirs.clone().unwrap_or_default()
+    };
     py.detach(|| {
         std::thread::scope(|scope| {
             let (done, result) = mpsc::channel();
+            let flag = &own;
             std::thread::Builder::new()
                 .name(BATCH_THREAD.to_owned())
-                .spawn_scoped(scope, move || done.send(work()))
+                .spawn_scoped(scope, move || done.send(work(flag)))
                 .map_err(|e| PyRuntimeError::new_err(format!("cannot start a thread: {e}")))?;
+            if !main {
+                return result
+                    .recv()
+                    .map_err(|_| PyRuntimeError::new_err("the labeling thread failed"));
+            }
             loop {
                 match result.recv_timeout(SIGNAL_POLL) {
                     Ok(out) => return Ok(out),
                     Err(RecvTimeoutError::Timeout) => {
+                        if theirs.as_ref().is_some_and(msk_core::Stop::is_set) {
+                            own.set();
+                        }
                         #[allow(clippy::redundant_closure_for_method_calls)] // lifetimes
                         let signals = Python::attach(|py| py.check_signals());
                         if let Err(e) = signals {
-                            stop.set();
+                            own.set();
                             drop(result.recv());
                             return Err(e);
                         }
@@ -317,9 +364,31 @@ fn interruptible<T: Send>(
     })
 }
 
-/// The flag a batch runs under: the caller's, or one of its own for [`interruptible`].
-fn stop_of(stop: Option<&Bound<'_, PyStop>>) -> msk_core::Stop {
-    stop.map_or_else(msk_core::Stop::new, |s| s.get().0.clone())
+/// Whether this is the interpreter's main thread, the one that runs signal handlers.
+fn on_main_thread(py: Python<'_>) -> PyResult<bool> {
+    let threading = py.import("threading")?;
+    Ok(threading
+        .call_method0("current_thread")?
+        .is(&threading.call_method0("main_thread")?))
+}
+
+/// Raises the error `annotate` would raise for this episode's signals and mask, without
+/// labeling it (the checks come before any work; the work can take hours at a huge window).
+#[pyfunction]
+#[pyo3(signature = (actions, positions, gripper, params, external=None))]
+fn check_episode<'py>(
+    actions: &Bound<'py, PyAny>,
+    positions: Option<&Bound<'py, PyAny>>,
+    gripper: Option<&Bound<'py, PyAny>>,
+    params: RawParams,
+    external: Option<PyReadonlyArray1<'py, f64>>,
+) -> PyResult<()> {
+    let params = params.resolve()?;
+    params.validate().map_err(PyMskError)?;
+    let (a, p, g) = arrays(actions, positions, gripper)?;
+    let ep = episode_of(&a, p.as_ref(), g.as_ref(), external.as_ref())?;
+    msk_core::labelers::validate_episode(&ep, &params).map_err(PyMskError)?;
+    Ok(())
 }
 
 /// Labels many `(actions, positions | None, gripper | None)` episodes on all cores; results
@@ -379,9 +448,8 @@ fn annotate_many<'py>(
         };
         eps.push(episode().map_err(|e| in_episode(py, i, &e))?);
     }
-    let stop = stop_of(stop);
-    let labels = interruptible(py, &stop, || {
-        msk_core::annotate_many_until(&eps, &params, Some(&stop))
+    let labels = interruptible(py, stop, |stop| {
+        msk_core::annotate_many_until(&eps, &params, Some(stop))
     })?
     .map_err(PyMskError)?;
     labels.into_iter().map(|l| labels_to_py(py, l)).collect()
@@ -452,9 +520,8 @@ fn annotate_block<'py>(
         gripper_episodes: mask,
         ends: &ends,
     };
-    let stop = stop_of(stop);
-    let l = interruptible(py, &stop, || {
-        msk_core::annotate_block_until(&block, &params, Some(&stop))
+    let l = interruptible(py, stop, |stop| {
+        msk_core::annotate_block_until(&block, &params, Some(stop))
     })?
     .map_err(PyMskError)?;
     let segments = segments_to_py(py, l.segments)?;
@@ -603,6 +670,7 @@ fn _msk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(annotate_many, m)?)?;
     m.add_function(wrap_pyfunction!(annotate_block, m)?)?;
     m.add_function(wrap_pyfunction!(binary_like_many, m)?)?;
+    m.add_function(wrap_pyfunction!(check_episode, m)?)?;
     m.add_function(wrap_pyfunction!(check_params, m)?)?;
     m.add_function(wrap_pyfunction!(high_ratio, m)?)?;
     m.add_function(wrap_pyfunction!(bend_score, m)?)?;

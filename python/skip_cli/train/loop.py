@@ -3,7 +3,8 @@
 ``train("labels.zarr", out="runs/skip", options=TrainOptions(steps=2000))`` reads the labels
 and their source, splits the episodes into training and validation sets, fits an
 :class:`~skip_cli.train.policy.MLPPolicy` with AdamW (cosine-decayed learning rate) on the
-masked loss, and writes ``out/`` by rename from ``out.partial/`` (SPEC section 6):
+masked loss, and writes ``out/`` by rename from a folder of the run's own beside it
+(``.out.<random>.partial/``; SPEC section 6):
 
 - ``policy.pt``: see :mod:`skip_cli.train.policy`;
 - ``metrics.json``: ``epochs`` (a list of ``{epoch, steps, samples, train_loss, val_loss,
@@ -24,6 +25,7 @@ import numbers
 import os
 import shutil
 import time
+import uuid
 import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -39,7 +41,6 @@ from skip_cli.labels import (
     Labels,
     OutputError,
     check_output,
-    partial_path,
     put_in_place,
     strict_json,
     utc_now,
@@ -417,11 +418,12 @@ def train(
         "created": utc_now(),
     }
 
-    partial = partial_path(out_path)
-    if partial.exists() or partial.is_symlink():
-        shutil.rmtree(partial) if partial.is_dir() else partial.unlink()
+    # A name of this run's own beside the output: a fixed ``<out>.partial`` was removed
+    # first, whatever it was (another run's, a user's folder, this run's own input).
+    partial = out_path.with_name(f".{out_path.name}.{uuid.uuid4().hex[:8]}.partial")
     try:
-        partial.mkdir(parents=True)
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        partial.mkdir()
         save_policy(
             partial / POLICY_FILE,
             model,
