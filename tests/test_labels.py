@@ -329,7 +329,21 @@ HAND_EDITS: dict[str, tuple[Any, str]] = {
         "segments/bounds has shape",
     ),
     "t_star gone": (lambda r: shutil.rmtree(r / "t_star"), "'t_star' is missing"),
+    # skip-train raised an IndexError, skip-view wrote an empty recording.
+    "no episodes": (lambda r: _empty(r), "holds no episodes"),
 }
+
+
+def _empty(root: Path) -> None:
+    """Every array of the store cut to no rows: a store of zero episodes."""
+    import zarr
+
+    group = zarr.open_group(str(root), mode="r+")
+    for _, arr in group.arrays():
+        arr.resize((0, *arr.shape[1:]))
+    for sub in ("episodes", "segments"):
+        for _, arr in group[sub].arrays():
+            arr.resize((0, *arr.shape[1:]))
 
 
 @pytest.mark.parametrize("edit", sorted(HAND_EDITS))

@@ -470,6 +470,9 @@ def test_auto_horizon_on_labels_without_key_segments(fx: dict[str, Path], tmp_pa
         (("--device", "tpu"), ("--device",)),
         (("--batch-size", "0"), ("--batch-size",)),
         (("--lr", "-1"), ("--lr",)),
+        (("--lr", "1e38"), ("--lr", "below")),  # AdamW's first step overflowed float32
+        (("--lr", "1e10", "--steps", "3"), ("diverged", "--lr")),  # NaN weights, exit 0
+        (("--dense", "--stride", str(10**20)), ("no training samples",)),
         # numpy's generators take no negative seed, torch's none past 2**63 - 1.
         (("--seed", "-1"), ("--seed",)),
         (("--seed", str(2**64)), ("--seed",)),

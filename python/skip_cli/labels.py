@@ -1128,6 +1128,10 @@ class Labels:
             raise SourceError(f"the store lacks {e}", file=str(path)) from None
         except (RuntimeError, ValueError, OSError) as e:  # a chunk that does not decode
             raise SourceError(f"cannot read the episode index: {e}", file=str(path)) from None
+        if not self.names:
+            # skip-annotate writes none such (it refuses an empty selection): readers found
+            # nothing to train on or show only after work (skip-train, an IndexError).
+            raise self._damaged("the store holds no episodes", "episodes/name")
         self._check_structure()
         self.starts = np.concatenate([[0], self.ends[:-1]]).astype(np.int64)
         self._by_name = {name: i for i, name in enumerate(self.names)}

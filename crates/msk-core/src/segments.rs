@@ -19,15 +19,22 @@ pub fn drop_short_runs(mask: &mut [bool], min_len: usize) {
     }
 }
 
-/// ORs into `out` every `true` of `mask` widened by `radius` frames each side.
+/// ORs into `out` every `true` of `mask` widened by `radius` frames each side, in O(T)
+/// whatever the radius (each frame is set at most once from behind).
 pub fn dilate_into(mask: &[bool], radius: usize, out: &mut [bool]) {
     let t_len = mask.len();
     // Frames within reach of the last positive seen, scanning forward.
     let mut reach_until: Option<usize> = None;
+    // The last positive: the frames within `radius` before it are set, so a later one's
+    // backward reach starts here at the earliest.
+    let mut set_until = 0;
     for t in 0..t_len {
         if mask[t] {
-            let lo = t.saturating_sub(radius);
-            out[lo..t].fill(true);
+            let lo = t.saturating_sub(radius).max(set_until);
+            if lo < t {
+                out[lo..t].fill(true);
+            }
+            set_until = t;
             reach_until = Some(t.saturating_add(radius));
         }
         if reach_until.is_some_and(|u| t <= u) {

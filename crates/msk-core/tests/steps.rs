@@ -76,6 +76,25 @@ fn dilation_widens_each_side_and_clamps() {
 }
 
 #[test]
+fn dilation_matches_its_definition_for_any_radius() {
+    // Each frame within `radius` of a positive, ORed into what `out` held; the O(T) sweep
+    // against the definition, radii past T included (which once cost O(T x positives)).
+    let mut rng = common::Rng::new(21);
+    for t_len in 0..40 {
+        for radius in [0, 1, 2, 3, 7, 39, 40, 1000, usize::MAX] {
+            let m: Vec<bool> = (0..t_len).map(|_| rng.uniform() > 0.6).collect();
+            let before: Vec<bool> = (0..t_len).map(|_| rng.uniform() > 0.8).collect();
+            let want: Vec<bool> = (0..t_len)
+                .map(|t| before[t] || (0..t_len).any(|s| m[s] && s.abs_diff(t) <= radius))
+                .collect();
+            let mut out = before.clone();
+            dilate_into(&m, radius, &mut out);
+            assert_eq!(out, want, "T = {t_len}, radius {radius}, mask {}", show(&m));
+        }
+    }
+}
+
+#[test]
 fn segments_and_skip_targets() {
     let key = mask("0011000111");
     let segs = segments(&key);

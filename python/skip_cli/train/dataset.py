@@ -515,18 +515,21 @@ class SkipChunkDataset(Dataset[Sample]):
                 t_star = demos.t_star[e]
             else:
                 t_star = np.arange(1, frames + 1, dtype=np.int64)
-            # Relabel the frame indices rather than the actions: the chunk table says which
-            # action rows each sample targets (SPEC section 4), and rows are gathered per batch.
-            rows, mask = relabel_chunks(
-                np.arange(frames, dtype=np.float64).reshape(-1, 1), t_star, h
-            )
-            keep = mask.any(axis=1)
-            starts.append(rows[keep, 0, 0].astype(np.int64) + offset)
-            counts.append(mask[keep].sum(axis=1).astype(np.int64))
+            # The chunk of frame t targets rows t_star[t] + j, j < H, masked past the episode
+            # (SPEC section 4): its valid steps are a prefix of min(H, T - t_star[t]) rows,
+            # which are gathered per batch. (Relabeling the frame indices took T x H values.)
+            t_star = np.asarray(t_star, dtype=np.int64)
+            if (t_star < 0).any():
+                relabel_chunks(np.zeros((frames, 1)), t_star, 1)  # the core's one-line error
+            count = np.clip(frames - t_star, 0, h)
+            keep = count > 0
+            starts.append(t_star[keep] + offset)
+            counts.append(count[keep])
             obs_parts.append(self.normalizer.normalize_obs(demos.obs[e][::k][keep]))
             action_parts.append(self.normalizer.normalize_actions(actions))
             sample_episode.append(np.full(int(keep.sum()), e, dtype=np.int64))
-            sample_frame.append(np.flatnonzero(keep).astype(np.int64) * k)
+            # The episode-local frames of the samples (a product by a huge K overflowed).
+            sample_frame.append(np.arange(len(demos.t_star[e]), dtype=np.int64)[::k][keep])
             offset += frames
         self.sample_episode: Array = np.concatenate(sample_episode)
         """Per sample, the position of its episode in the labels."""

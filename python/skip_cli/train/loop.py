@@ -68,6 +68,11 @@ CONFIG_FILE = "config.json"
 EVAL_BATCH = 4096
 
 
+LR_MAX = float(np.finfo(np.float32).max) * (1 - 0.9)
+"""Above this learning rate AdamW's first step (lr over its bias correction, 1 - beta1 with
+beta1 = 0.9) overflows float32: torch raised a RuntimeError there."""
+
+
 @dataclass(frozen=True)
 class TrainOptions:
     """The ``skip-train`` options other than the labels, source and output."""
@@ -125,8 +130,10 @@ class TrainOptions:
             raise ParameterError(f"--seed must lie in [0, 2**63), got {self.seed}")
         if self.layers < 0:
             raise ParameterError(f"--layers must be at least 0, got {self.layers}")
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            raise ParameterError(f"--lr must be a positive number, got {self.lr}")
+        if not (math.isfinite(self.lr) and 0 < self.lr < LR_MAX):
+            raise ParameterError(
+                f"--lr must be a positive number below {LR_MAX:.3g}, got {self.lr}"
+            )
         if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ParameterError(f"weight decay must be >= 0, got {self.weight_decay}")
         if self.loss not in LOSSES:
@@ -358,6 +365,12 @@ def train(
                         bar.update(completed=step, loss=f"{running.item() / seen:.4f}")
                 train_loss = float(running.item()) / max(seen, 1)
                 val_loss = evaluate(model, val_ds, opts.loss) if val_ds is not None else None
+                if not all(math.isfinite(x) for x in (train_loss, val_loss or 0.0)):
+                    # No policy of NaN weights is written as if it had trained.
+                    raise ParameterError(
+                        f"training diverged: the loss is not finite after step {step} "
+                        f"(epoch {epoch}); try a smaller --lr than {opts.lr:g}"
+                    )
                 history.append(
                     {
                         "epoch": epoch,
