@@ -65,8 +65,11 @@ def _run_cli(*args: str) -> tuple[int, str]:
         (["--task", "pick-place-v2"], "unknown task 'pick-place-v2'; supported:"),
         (["--demos", "0"], "--demos must be positive"),
         (["--demos", "-3"], "--demos must be positive"),
-        (["--expert-speed", "0"], "--expert-speed must be in (0, 1]"),
-        (["--seed", "-1"], "--seed must be >= 0"),
+        (["--expert-speed", "0"], "--expert-speed must be in [0.01, 1]"),
+        # 1e-9 asked for 425 GiB; a seed of 2**64 failed at the write, after the demos.
+        (["--expert-speed", "1e-9"], "--expert-speed must be in [0.01, 1]"),
+        (["--seed", "-1"], "--seed must be in [0, "),
+        (["--seed", str(2**64), "--demos", "2"], f"--seed must be in [0, {2**63 - 3}]"),
         (["--tolerance", "inf"], "positive and finite"),
         (["--max-travel", "inf"], "positive and finite"),
     ],

@@ -250,6 +250,9 @@ def test_a_folder_of_something_else_is_refused(tmp_path: Path) -> None:
         (["--tasks", "nope-v3"], "unknown task"),
         (["--episodes", "0"], "--episodes"),
         (["--expert-speed", "1.5"], "--expert-speed"),
+        (["--expert-speed", "0.001"], "--expert-speed must be in [0.01, 1]"),
+        # torch made threads until the address space ran out.
+        (["--threads", "1000000"], "--threads must be at most the"),
         (["--stride", "1"], "--stride"),
         (["--limit-factor", "1e308"], "--limit-factor must be in (0, 1000]"),
         # Each run seed's episode seeds stay in its own range.

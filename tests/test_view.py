@@ -561,6 +561,15 @@ def test_save_where_nothing_can_be_written(robomimic_labels: Path, tmp_path: Pat
     assert blocker.read_text() == "not a folder"
 
 
+def test_a_save_name_that_is_not_utf8(robomimic_labels: Path, tmp_path: Path) -> None:
+    """Rerun takes the name as str: a traceback after every episode was read, and the
+    folders above it left made."""
+    out = tmp_path / "nd" / "sub" / os.fsdecode(b"bad\xff.rrd")
+    for episodes in (["demo_0"], ["0:2"]):
+        refused(*episodes, "--labels", robomimic_labels, "--save", out, says="not valid UTF-8")
+    assert not (tmp_path / "nd").exists()
+
+
 def test_labels_that_do_not_exist(tmp_path: Path) -> None:
     missing = tmp_path / "nowhere.zarr"
     refused("demo_0", "--labels", missing, "--save", tmp_path / "x.rrd", says=str(missing))

@@ -58,6 +58,13 @@ from skip_cli.bench.env import (
 )
 
 DEFAULT_EXPERT_SPEED = 0.5
+MIN_EXPERT_SPEED = 0.01
+"""The slowest expert speed the commands take: a demonstration holds about its expert's
+steps (up to 500) over the speed, 50,000 simulated steps at 0.01 (at 1e-9 the stretched
+path alone asked for 425 GiB)."""
+MAX_SEED = 2**63 - 1
+"""Seeds are stored as int64 attributes (a seed of 2**64 failed at the write, after every
+demonstration was made)."""
 """Fixed in advance; see the module docstring for why."""
 
 EXPERT_MAX_STEPS = 500

@@ -37,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import re
 import shutil
 import time
@@ -47,7 +48,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED
+from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED, MIN_EXPERT_SPEED
 from skip_cli.bench.env import EVAL_SEED_START, TASKS, WrapperSettings, evaluation_seeds
 from skip_cli.exceptions import SkipError
 
@@ -154,8 +155,15 @@ class BenchConfig:
             raise ValueError("--demos must be at least 2 (one is held out for validation)")
         if self.layers < 0:
             raise ValueError(f"--layers must be at least 0, got {self.layers}")
-        if not 0.0 < self.expert_speed <= 1.0:
-            raise ValueError(f"--expert-speed must be in (0, 1], got {self.expert_speed}")
+        if not MIN_EXPERT_SPEED <= self.expert_speed <= 1.0:
+            raise ValueError(
+                f"--expert-speed must be in [{MIN_EXPERT_SPEED:g}, 1], got {self.expert_speed}"
+            )
+        cores = os.cpu_count() or 1
+        if self.threads > cores:
+            raise ValueError(
+                f"--threads must be at most the {cores} cores here, got {self.threads}"
+            )
         if self.stride is not None and self.stride < 2:
             raise ValueError(f"--stride must be at least 2, got {self.stride}")
         if not (math.isfinite(self.limit_factor) and 0 < self.limit_factor <= MAX_LIMIT_FACTOR):

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED
+from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED, MAX_SEED, MIN_EXPERT_SPEED
 from skip_cli.bench.env import MAX_INNER_STEPS, MAX_TRAVEL, TASKS, TOLERANCE, WrapperSettings
 from skip_cli.bench.run import (
     CONFIG_FILE,
@@ -90,10 +90,10 @@ def demos(
         fail(name, f"unknown task {task!r}; supported: {', '.join(sorted(TASKS))}")
     if count < 1:
         fail(name, f"--demos must be positive, got {count}")
-    if not 0.0 < expert_speed <= 1.0:
-        fail(name, f"--expert-speed must be in (0, 1], got {expert_speed}")
-    if seed < 0:
-        fail(name, f"--seed must be >= 0, got {seed}")
+    if not MIN_EXPERT_SPEED <= expert_speed <= 1.0:
+        fail(name, f"--expert-speed must be in [{MIN_EXPERT_SPEED:g}, 1], got {expert_speed}")
+    if not 0 <= seed <= MAX_SEED - count:
+        fail(name, f"--seed must be in [0, {MAX_SEED - count}] for {count} demos, got {seed}")
     finite = math.isfinite(tolerance) and math.isfinite(max_travel)
     if not (finite and tolerance > 0 and max_travel > 0 and max_inner_steps >= 1):
         fail(

@@ -174,6 +174,12 @@ def check_usage(opts: Options) -> None:
             "to write a recording, or --web to serve the web viewer"
         )
     if opts.save is not None:
+        try:
+            os.fspath(opts.save).encode("utf-8")
+        except UnicodeEncodeError:  # Rerun takes str paths only: a traceback, at the end
+            raise ParameterError(
+                f"--save {os.fsdecode(opts.save)!r}: the file name is not valid UTF-8"
+            ) from None
         inputs: list[str | os.PathLike[str]] = [opts.labels]
         if opts.source is not None:
             inputs.append(opts.source)
