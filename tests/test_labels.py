@@ -422,6 +422,19 @@ def test_a_chunk_that_does_not_decode_is_one_error(store: Path, tmp_path: Path) 
         assert str(broken) in str(info.value)
 
 
+def test_a_damaged_chunk_that_still_decodes_is_one_error(store: Path, tmp_path: Path) -> None:
+    """The chunks carry zstd's checksum: bytes overwritten inside a ratio chunk decoded to
+    a ratio of 2.8e29, shown and trained on."""
+    broken = Path(shutil.copytree(store, tmp_path / "broken.zarr"))
+    chunk = broken / "ratio" / "c" / "0"
+    data = bytearray(chunk.read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 16] = b"\xff" * 16
+    chunk.write_bytes(bytes(data))
+    lab = labels.open(broken)
+    with pytest.raises(SourceError, match="cannot read ratio"):
+        lab.episode(0)
+
+
 def _random_episode(rng: np.random.Generator, frames: int) -> skip_cli.EpisodeLabels:
     return skip_cli.annotate(
         np.cumsum(rng.normal(size=(frames, 3)), axis=0), rng.normal(size=(frames, 3))

@@ -634,6 +634,7 @@ class LabelsWriter:
     def _open(self, resume: Mapping[str, Any] | None) -> None:
         """Open the store (create its arrays, or take up the interrupted run's)."""
         import zarr
+        from zarr.codecs import ZstdCodec
 
         if resume is None:
             group = zarr.open_group(str(self.partial), mode="w-", zarr_format=3)
@@ -648,7 +649,10 @@ class LabelsWriter:
         ) -> _Column:
             shape = (0, width) if width else (0,)
             chunks = (chunk, width) if width else (chunk,)
-            kwargs = {"fill_value": np.nan} if dtype == "float64" else {}
+            kwargs: dict[str, Any] = {"fill_value": np.nan} if dtype == "float64" else {}
+            # zstd's own checksum of each chunk: a damaged chunk that still decodes (16 bytes
+            # overwritten inside a ratio chunk read as 2.8e29) is an error, not labels.
+            kwargs["compressors"] = ZstdCodec(level=0, checksum=True)
             if resume is not None:
                 array = parent[name]
             else:
