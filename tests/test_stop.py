@@ -193,3 +193,23 @@ def test_a_batch_on_a_daemon_thread_may_outlive_the_interpreter() -> None:
     )
     rc, out, err = _python(code)
     assert (rc, out) == (0, "exiting\n") and "panic" not in err, err
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        "skip_cli.annotate(a, a)",
+        "skip_cli.high_ratio(a)",
+        "skip_cli.bend_score(a)",
+    ],
+)
+def test_ctrl_c_ends_a_one_episode_call_that_takes_hours(call: str) -> None:
+    code = _EPISODE + (
+        "print('started', flush=True)\n"
+        "try:\n"
+        f"    {call[:-1]}, window={HOURS})\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', flush=True)\n"
+    )
+    rc, out, err = _python(code, interrupt_after=0.5)
+    assert (rc, out) == (0, "interrupted\n"), err

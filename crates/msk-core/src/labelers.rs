@@ -356,24 +356,63 @@ fn first_refused(checks: impl IndexedParallelIterator<Item = Result<()>>) -> Res
     Ok(())
 }
 
+/// [`annotate`] that gives up with [`MskError::Stopped`] once `stop` is set (in a
+/// workspace of its own: for the long calls a stop is worth having for).
+pub fn annotate_until(ep: &Episode<'_>, params: &Params, stop: &Stop) -> Result<EpisodeLabels> {
+    params.validate()?;
+    validate_episode(ep, params)?;
+    let labels = Workspace::stopping(params.window, Some(stop)).label(ep, params);
+    if stop.is_set() {
+        return Err(MskError::Stopped);
+    }
+    Ok(labels)
+}
+
 /// Step 4 alone: the high-frequency ratio of every frame.
 pub fn high_ratio(actions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
     crate::params::check_window(window)?;
     actions.check_finite("actions")?;
-    Ok(with_workspace(window, |ws| {
-        velocities(actions, &mut ws.vel);
-        let mut ratio = vec![0.0; actions.rows()];
-        ws.ratio_into(&mut ratio);
-        ratio
-    }))
+    Ok(with_workspace(window, |ws| ratio_of(ws, actions)))
+}
+
+/// `r` of `actions` in `ws`.
+fn ratio_of(ws: &mut Workspace, actions: &Signal<'_>) -> Vec<f64> {
+    velocities(actions, &mut ws.vel);
+    let mut ratio = vec![0.0; actions.rows()];
+    ws.ratio_into(&mut ratio);
+    ratio
+}
+
+/// [`high_ratio`] that gives up with [`MskError::Stopped`] once `stop` is set.
+pub fn high_ratio_until(actions: &Signal<'_>, window: usize, stop: &Stop) -> Result<Vec<f64>> {
+    crate::params::check_window(window)?;
+    actions.check_finite("actions")?;
+    let ratio = ratio_of(&mut Workspace::stopping(window, Some(stop)), actions);
+    if stop.is_set() {
+        return Err(MskError::Stopped);
+    }
+    Ok(ratio)
 }
 
 /// Step 6 alone: the bend score of every frame.
 pub fn bend(positions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
+    bend_with(positions, window, Scratch::default())
+}
+
+/// [`bend`] that gives up with [`MskError::Stopped`] once `stop` is set.
+pub fn bend_until(positions: &Signal<'_>, window: usize, stop: &Stop) -> Result<Vec<f64>> {
+    let out = bend_with(positions, window, Scratch::stopping(stop.clone()))?;
+    if stop.is_set() {
+        return Err(MskError::Stopped);
+    }
+    Ok(out)
+}
+
+fn bend_with(positions: &Signal<'_>, window: usize, mut s: Scratch) -> Result<Vec<f64>> {
     crate::params::check_window(window)?;
     positions.check_finite("positions")?;
     let mut out = Vec::new();
-    bend_score(positions, window, &mut out, &mut Scratch::default());
+    bend_score(positions, window, &mut out, &mut s);
     Ok(out)
 }
 

@@ -27,8 +27,9 @@ mod stop;
 
 pub use error::{MskError, Result};
 pub use labelers::{
-    annotate, annotate_block, annotate_block_until, annotate_many, annotate_many_until, bend,
-    high_ratio, Block, BlockLabels, Episode, EpisodeLabels, Workspace,
+    annotate, annotate_block, annotate_block_until, annotate_many, annotate_many_until,
+    annotate_until, bend, bend_until, high_ratio, high_ratio_until, Block, BlockLabels, Episode,
+    EpisodeLabels, Workspace,
 };
 pub use params::{Labeler, Params};
 pub use relabel::{relabel_chunks, Chunks};

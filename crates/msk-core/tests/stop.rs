@@ -11,8 +11,9 @@ use common::Rng;
 use msk_core::dct::{high_ratio_from_velocity, HighBasis, Scratch};
 use msk_core::signals::bend_score;
 use msk_core::{
-    annotate_block, annotate_block_until, annotate_many, annotate_many_until, Block, Episode,
-    MskError, Params, Signal, Stop,
+    annotate, annotate_block, annotate_block_until, annotate_many, annotate_many_until,
+    annotate_until, bend, bend_until, high_ratio, high_ratio_until, Block, Episode, MskError,
+    Params, Signal, Stop,
 };
 
 /// A window that no episode here could finish in a test's lifetime: only the stop ends it.
@@ -65,6 +66,15 @@ fn a_stop_not_set_changes_nothing() {
             annotate_many_until(&eps, &params, Some(&stop)).unwrap(),
             annotate_many(&eps, &params).unwrap()
         );
+        assert_eq!(
+            annotate_until(&eps[0], &params, &stop).unwrap(),
+            annotate(&eps[0], &params).unwrap()
+        );
+        assert_eq!(
+            high_ratio_until(&a, w, &stop).unwrap(),
+            high_ratio(&a, w).unwrap()
+        );
+        assert_eq!(bend_until(&p, w, &stop).unwrap(), bend(&p, w).unwrap());
     }
 }
 

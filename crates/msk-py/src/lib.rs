@@ -262,9 +262,14 @@ fn annotate<'py>(
     let params = params.resolve()?;
     let (a, p, g) = arrays(actions, positions, gripper)?;
     let ep = episode_of(&a, p.as_ref(), g.as_ref(), external.as_ref())?;
-    let labels = py
-        .detach(|| msk_core::annotate(&ep, &params))
-        .map_err(PyMskError)?;
+    let labels = if long_work(ep.actions.rows(), params.window) {
+        interruptible(py, None, |stop| {
+            msk_core::annotate_until(&ep, &params, stop)
+        })?
+    } else {
+        py.detach(|| msk_core::annotate(&ep, &params))
+    }
+    .map_err(PyMskError)?;
     labels_to_py(py, labels)
 }
 
@@ -576,18 +581,34 @@ fn binary_like_many<'py>(
     Ok(out.into_pyarray(py))
 }
 
-/// One per-frame signal of `x` (named `name`) by `f` over windows of `window` frames.
+/// Whether one episode of `rows` frames at `window` is work enough (a tenth of a second or
+/// more) for a one-episode call to run it [`interruptible`]: a thread of its own costs
+/// microseconds, as much as a short episode's labels.
+fn long_work(rows: usize, window: usize) -> bool {
+    window > msk_core::dct::TABLE_MAX_WINDOW || rows.saturating_mul(window) >= 1 << 24
+}
+
+type PerFrame = fn(&Signal<'_>, usize) -> msk_core::Result<Vec<f64>>;
+type PerFrameUntil = fn(&Signal<'_>, usize, &msk_core::Stop) -> msk_core::Result<Vec<f64>>;
+
+/// One per-frame signal of `x` (named `name`) by `f` over windows of `window` frames (by
+/// `until`, Ctrl-C taken, where it is [`long_work`]).
 fn per_frame<'py>(
     py: Python<'py>,
     name: &'static str,
     x: &Bound<'py, PyAny>,
     window: i64,
-    f: fn(&Signal<'_>, usize) -> msk_core::Result<Vec<f64>>,
+    (f, until): (PerFrame, PerFrameUntil),
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let w = msk_core::params::window(window).map_err(PyMskError)?;
     let a = Array::extract(name, x)?;
     let s = a.signal(name)?;
-    let out = py.detach(|| f(&s, w)).map_err(PyMskError)?;
+    let out = if long_work(s.rows(), w) {
+        interruptible(py, None, |stop| until(&s, w, stop))?
+    } else {
+        py.detach(|| f(&s, w))
+    }
+    .map_err(PyMskError)?;
     Ok(out.into_pyarray(py))
 }
 
@@ -599,7 +620,11 @@ fn high_ratio<'py>(
     actions: &Bound<'py, PyAny>,
     window: i64,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    per_frame(py, "actions", actions, window, msk_core::high_ratio)
+    let f = (
+        msk_core::high_ratio as PerFrame,
+        msk_core::high_ratio_until as PerFrameUntil,
+    );
+    per_frame(py, "actions", actions, window, f)
 }
 
 /// The bend score b of every frame (SPEC section 2, step 6).
@@ -610,7 +635,11 @@ fn bend_score<'py>(
     positions: &Bound<'py, PyAny>,
     window: i64,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    per_frame(py, "positions", positions, window, msk_core::bend)
+    let f = (
+        msk_core::bend as PerFrame,
+        msk_core::bend_until as PerFrameUntil,
+    );
+    per_frame(py, "positions", positions, window, f)
 }
 
 /// Raises the core's `ParameterError` for parameters it refuses, as any labeling call would
