@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use crate::dct::{high_ratio_from_velocity, HighBasis, Scratch};
+use crate::dct::{high_ratio_from_velocity, HighBasis, Scratch, TABLE_MAX_WINDOW};
 use crate::error::{MskError, Result};
 use crate::keyframes::{gripper_changes, stop_entries};
 use crate::params::{Labeler, Params};
@@ -322,13 +322,22 @@ pub fn annotate_many_until(
     stop: Option<&Stop>,
 ) -> Result<Vec<EpisodeLabels>> {
     params.validate()?;
-    first_refused(episodes.par_iter().map(|ep| validate_episode(ep, params)))?;
+    if episodes
+        .iter()
+        .any(|ep| long_work(ep.actions.rows(), params.window))
+    {
+        first_refused(episodes.iter().map(|ep| validate_episode(ep, params)))?;
+    }
+    let local = batch_stop(stop);
     let labels: Vec<EpisodeLabels> = episodes
         .par_iter()
         .map_init(
-            || Workspace::stopping(params.window, stop),
+            || Workspace::stopping(params.window, Some(&local)),
             |ws, ep| {
-                if stopped(stop) {
+                if local.is_set() {
+                    EpisodeLabels::default()
+                } else if validate_episode(ep, params).is_err() {
+                    local.set();
                     EpisodeLabels::default()
                 } else {
                     ws.label(ep, params)
@@ -336,18 +345,49 @@ pub fn annotate_many_until(
             },
         )
         .collect();
-    if stopped(stop) {
-        return Err(MskError::Stopped);
-    }
+    batch_end(stop, &local, || {
+        episodes.iter().map(|ep| validate_episode(ep, params))
+    })?;
     Ok(labels)
 }
 
-/// The first error (in episode order) of the checks of every episode of a batch, run
-/// before any episode is labeled: an episode refused late in a batch is reported at once,
-/// not after the others are labeled (which a huge window makes take hours each).
-fn first_refused(checks: impl IndexedParallelIterator<Item = Result<()>>) -> Result<()> {
-    let checks: Vec<Result<()>> = checks.collect();
-    for (index, r) in checks.into_iter().enumerate() {
+/// Whether one episode of `frames` frames at `window` is long work (a tenth of a second or
+/// more): a window past [`TABLE_MAX_WINDOW`], or frames x window past 2^24.
+pub fn long_work(frames: usize, window: usize) -> bool {
+    window > TABLE_MAX_WINDOW || frames.saturating_mul(window) >= 1 << 24
+}
+
+/// The flag a batch's workers run under: set by the caller's `stop`, or by a worker whose
+/// episode the checks refuse, so that the other episodes stop at once rather than finish
+/// (hours each at a huge window). Each episode is checked where it is labeled: a pass of
+/// checks before the labeling read every episode twice (12% slower at W = 16). Only where
+/// an episode is [`long_work`] do the checks of every episode come first, as a refused
+/// episode waiting behind long ones would be found only after them.
+fn batch_stop(stop: Option<&Stop>) -> Stop {
+    stop.map_or_else(Stop::new, Stop::child)
+}
+
+/// A batch's outcome once its workers are done: [`MskError::Stopped`] where the caller's
+/// `stop` was set, else, where an episode was refused (`local` set), the first refused in
+/// episode order (found by running the checks again, in order), else Ok.
+fn batch_end<I: Iterator<Item = Result<()>>>(
+    stop: Option<&Stop>,
+    local: &Stop,
+    checks: impl FnOnce() -> I,
+) -> Result<()> {
+    if stopped(stop) {
+        return Err(MskError::Stopped);
+    }
+    if local.is_set() {
+        first_refused(checks())?;
+        return Err(MskError::Stopped); // none refused: stopped all the same
+    }
+    Ok(())
+}
+
+/// The first error of `checks` (one per episode, in order), as the episode's.
+fn first_refused(checks: impl Iterator<Item = Result<()>>) -> Result<()> {
+    for (index, r) in checks.enumerate() {
         r.map_err(|error| MskError::InEpisode {
             index,
             error: Box::new(error),
@@ -538,17 +578,20 @@ pub fn annotate_block_until(
         check_rows("gripper", g, block.actions.rows(), params.uses_gripper())?;
     }
     block.check()?;
-    let bounds: Vec<(usize, usize)> = block
+    let episodes = || {
+        let mut lo = 0;
+        block.ends.iter().enumerate().map(move |(e, &hi)| {
+            let ep = block.episode(e, std::mem::replace(&mut lo, hi), hi);
+            validate_episode(&ep, params)
+        })
+    };
+    let longest = block
         .ends
         .iter()
-        .scan(0, |lo, &hi| Some((std::mem::replace(lo, hi), hi)))
-        .collect();
-    first_refused(
-        bounds
-            .par_iter()
-            .enumerate()
-            .map(|(e, &(lo, hi))| validate_episode(&block.episode(e, lo, hi), params)),
-    )?;
+        .scan(0, |lo, &hi| Some(hi - std::mem::replace(lo, hi)));
+    if longest.max().is_some_and(|t| long_work(t, params.window)) {
+        first_refused(episodes())?;
+    }
     let n = block.actions.rows();
     let mut out = BlockLabels {
         ratio: vec![0.0; n],
@@ -595,16 +638,21 @@ pub fn annotate_block_until(
             lo = hi;
         }
     }
+    let local = batch_stop(stop);
     let results: Vec<(Vec<[i64; 2]>, f64)> = parts
         .into_par_iter()
         .map_init(
-            || Workspace::stopping(params.window, stop),
+            || Workspace::stopping(params.window, Some(&local)),
             |ws, part| {
-                if stopped(stop) {
+                let ep = block.episode(part.index, part.lo, part.lo + part.key.len());
+                if local.is_set() {
                     return (Vec::new(), f64::NAN);
                 }
-                let hi = part.lo + part.key.len();
-                let labels = ws.label(&block.episode(part.index, part.lo, hi), params);
+                if validate_episode(&ep, params).is_err() {
+                    local.set();
+                    return (Vec::new(), f64::NAN);
+                }
+                let labels = ws.label(&ep, params);
                 for (o, &v) in part.ratio.iter_mut().zip(&labels.ratio) {
                     *o = v as f32;
                 }
@@ -619,9 +667,7 @@ pub fn annotate_block_until(
             },
         )
         .collect();
-    if stopped(stop) {
-        return Err(MskError::Stopped);
-    }
+    batch_end(stop, &local, episodes)?;
     out.segment_counts.reserve(results.len());
     out.threshold.reserve(results.len());
     for (segments, threshold) in results {

@@ -206,3 +206,38 @@ fn a_bad_episode_is_reported_before_any_episode_is_labeled() {
         "{got:?}"
     );
 }
+
+#[test]
+fn the_first_refused_episode_in_order_is_reported_whichever_worker_met_one() {
+    // Episodes checked where they are labeled, on whichever thread: of two refused, the
+    // error names the first in order, and a stop the caller did not set is no Stopped.
+    let mut a = Rng::new(13).walk(4000, 2);
+    a[(35 * 100 + 3) * 2] = f64::NAN; // episode 35
+    a[(7 * 100 + 9) * 2 + 1] = f64::INFINITY; // episode 7
+    let a = Signal::new("actions", &a[..], 4000, 2).unwrap();
+    let eps: Vec<Episode<'_>> = (0..40)
+        .map(|e| Episode::new(a.slice_rows(100 * e, 100 * (e + 1))))
+        .collect();
+    let stop = Stop::new();
+    for _ in 0..20 {
+        let got = annotate_many_until(&eps, &params(16), Some(&stop));
+        assert!(
+            matches!(&got, Err(MskError::InEpisode { index: 7, error }) if matches!(**error, MskError::NonFinite { frame: 9, column: 1, .. })),
+            "{got:?}"
+        );
+        let ends: Vec<usize> = (1..=40).map(|e| 100 * e).collect();
+        let block = Block {
+            actions: a,
+            positions: None,
+            gripper: None,
+            gripper_episodes: None,
+            ends: &ends,
+        };
+        let got = annotate_block_until(&block, &params(16), Some(&stop));
+        assert!(
+            matches!(got, Err(MskError::InEpisode { index: 7, .. })),
+            "{got:?}"
+        );
+    }
+    assert!(!stop.is_set());
+}

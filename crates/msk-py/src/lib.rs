@@ -306,31 +306,21 @@ const SIGNAL_POLL: Duration = Duration::from_millis(50);
 
 /// Runs a batch without the GIL, under a stop flag that it hands to `work`.
 ///
-/// On the main thread (the only one whose Python signal handlers run), the batch runs on a
-/// thread of its own under a flag of this call's own, while this thread looks every
-/// [`SIGNAL_POLL`] at the interpreter's signals and at the caller's `stop`: where a handler
-/// raises (Ctrl-C), the flag is set, the batch gives up, and that exception is raised, so
-/// the caller's `stop` stays as it was; where `stop` is set, the batch gives up with
-/// `Stopped`. Without it a Ctrl-C waited for the whole batch. On any other thread the
-/// batch runs under the caller's `stop` and this thread waits for it without taking the GIL
-/// again (a daemon thread's batch may outlive the interpreter). The batch thread is named
-/// [`BATCH_THREAD`] either way.
+/// The batch runs on a thread of its own (named [`BATCH_THREAD`]) under a child of the
+/// caller's `stop` (`Stopped` once that is set). On the main thread (the only one whose
+/// Python signal handlers run) this thread looks at the interpreter's signals every
+/// [`SIGNAL_POLL`]: where a handler raises (Ctrl-C), the child is set, the batch gives up,
+/// and that exception is raised, the caller's `stop` left as it was. Without it a Ctrl-C
+/// waited for the whole batch. On any other thread this one waits without taking the GIL
+/// again (a daemon thread's batch may outlive the interpreter).
 fn interruptible<T: Send>(
     py: Python<'_>,
     stop: Option<&Bound<'_, PyStop>>,
     work: impl FnOnce(&msk_core::Stop) -> T + Send,
 ) -> PyResult<T> {
-    let theirs = stop.map(|s| s.get().0.clone());
     let main = on_main_thread(py)?;
-    let own = if main {
-        let own = msk_core::Stop::new();
-        if theirs.as_ref().is_some_and(msk_core::Stop::is_set) {
-            own.set();
-        }
-        own
-    } else {
-        theirs.clone().unwrap_or_default()
-    };
+    // Set by the caller's flag too; a Ctrl-C sets this one alone.
+    let own = stop.map_or_else(msk_core::Stop::new, |s| s.get().0.child());
     py.detach(|| {
         std::thread::scope(|scope| {
             let (done, result) = mpsc::channel();
@@ -348,9 +338,6 @@ fn interruptible<T: Send>(
                 match result.recv_timeout(SIGNAL_POLL) {
                     Ok(out) => return Ok(out),
                     Err(RecvTimeoutError::Timeout) => {
-                        if theirs.as_ref().is_some_and(msk_core::Stop::is_set) {
-                            own.set();
-                        }
                         #[allow(clippy::redundant_closure_for_method_calls)] // lifetimes
                         let signals = Python::attach(|py| py.check_signals());
                         if let Err(e) = signals {
