@@ -262,7 +262,7 @@ fn annotate<'py>(
     let params = params.resolve()?;
     let (a, p, g) = arrays(actions, positions, gripper)?;
     let ep = episode_of(&a, p.as_ref(), g.as_ref(), external.as_ref())?;
-    let labels = if long_work(ep.actions.rows(), params.window) {
+    let labels = if msk_core::labelers::long_work(ep.actions.rows(), params.window) {
         interruptible(py, None, |stop| {
             msk_core::annotate_until(&ep, &params, stop)
         })?
@@ -568,18 +568,11 @@ fn binary_like_many<'py>(
     Ok(out.into_pyarray(py))
 }
 
-/// Whether one episode of `rows` frames at `window` is work enough (a tenth of a second or
-/// more) for a one-episode call to run it [`interruptible`]: a thread of its own costs
-/// microseconds, as much as a short episode's labels.
-fn long_work(rows: usize, window: usize) -> bool {
-    window > msk_core::dct::TABLE_MAX_WINDOW || rows.saturating_mul(window) >= 1 << 24
-}
-
 type PerFrame = fn(&Signal<'_>, usize) -> msk_core::Result<Vec<f64>>;
 type PerFrameUntil = fn(&Signal<'_>, usize, &msk_core::Stop) -> msk_core::Result<Vec<f64>>;
 
 /// One per-frame signal of `x` (named `name`) by `f` over windows of `window` frames (by
-/// `until`, Ctrl-C taken, where it is [`long_work`]).
+/// `until`, Ctrl-C taken, where it is `msk_core::labelers::long_work`).
 fn per_frame<'py>(
     py: Python<'py>,
     name: &'static str,
@@ -590,7 +583,8 @@ fn per_frame<'py>(
     let w = msk_core::params::window(window).map_err(PyMskError)?;
     let a = Array::extract(name, x)?;
     let s = a.signal(name)?;
-    let out = if long_work(s.rows(), w) {
+    // A thread of its own costs as much as a short episode's labels: long work only.
+    let out = if msk_core::labelers::long_work(s.rows(), w) {
         interruptible(py, None, |stop| until(&s, w, stop))?
     } else {
         py.detach(|| f(&s, w))
