@@ -98,34 +98,6 @@ def test_a_stop_from_another_thread_ends_a_call_that_takes_hours() -> None:
     assert isinstance(raised, Stopped)
 
 
-def test_ctrl_c_on_the_main_thread_ends_a_call_that_takes_hours() -> None:
-    code = (
-        "import numpy as np, skip_cli\n"
-        "a = np.cumsum(np.random.default_rng(0).normal(size=(150, 3)), 0)\n"
-        "print('started', flush=True)\n"
-        "try:\n"
-        f"    skip_cli.annotate_many([(a, a, None)], window={HOURS})\n"
-        "except KeyboardInterrupt:\n"
-        "    print('interrupted', flush=True)\n"
-    )
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code],
-        stdout=subprocess.PIPE,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
-    try:
-        assert proc.stdout is not None and proc.stdout.readline() == "started\n"
-        time.sleep(0.5)  # inside the call
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0 and out == "interrupted\n"
-
-
 def _python(code: str, *, interrupt_after: float | None = None) -> tuple[int, str, str]:
     """Run ``code`` in a fresh interpreter (SIGINT at its default, and sent once it prints
     ``started`` and ``interrupt_after`` seconds pass, where given); fails where it has not
@@ -198,12 +170,13 @@ def test_a_batch_on_a_daemon_thread_may_outlive_the_interpreter() -> None:
 @pytest.mark.parametrize(
     "call",
     [
+        "skip_cli.annotate_many([(a, a, None)])",
         "skip_cli.annotate(a, a)",
         "skip_cli.high_ratio(a)",
         "skip_cli.bend_score(a)",
     ],
 )
-def test_ctrl_c_ends_a_one_episode_call_that_takes_hours(call: str) -> None:
+def test_ctrl_c_on_the_main_thread_ends_a_call_that_takes_hours(call: str) -> None:
     code = _EPISODE + (
         "print('started', flush=True)\n"
         "try:\n"
