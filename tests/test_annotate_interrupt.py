@@ -292,3 +292,31 @@ def test_sigint_deferred_records_and_restores(tmp_path: Path) -> None:
     thread.start()
     thread.join()
     assert seen == [before, []]
+
+
+def test_a_ctrl_c_whose_keyboard_interrupt_is_lost_still_stops_the_batch() -> None:
+    """Python ignores a KeyboardInterrupt raised in a weakref callback of the garbage
+    collector's: skip-annotate then waited for a batch of hours. The SIGINT sets the run's
+    stop too, and a batch stopped so raises the interrupt where its result is awaited."""
+    from concurrent.futures import Future
+
+    import skip_cli
+    from skip_cli._interrupt import sigint_sets
+    from skip_cli.annotate_job import _batch_result
+    from skip_cli.exceptions import Stopped
+
+    lost: list[int] = []
+    before = signal.signal(signal.SIGINT, lambda signum, _frame: lost.append(signum))
+    try:
+        stop = skip_cli.Stop()
+        with sigint_sets(stop):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+        assert lost == [signal.SIGINT] and stop.is_set()
+        assert signal.getsignal(signal.SIGINT) is not before  # the recorder is back
+    finally:
+        signal.signal(signal.SIGINT, before)
+    fut: Future[list[object]] = Future()
+    fut.set_exception(Stopped("stopped before the labels were finished"))
+    with pytest.raises(KeyboardInterrupt):
+        _batch_result(fut)  # type: ignore[arg-type]

@@ -47,3 +47,33 @@ def sigint_deferred() -> Iterator[list[int]]:
             signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a held SIGINT is taken here
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def sigint_sets(stop: Any) -> Iterator[None]:
+    """While the block runs, a SIGINT taken by the main thread sets ``stop`` (a
+    :class:`skip_cli.Stop`) before the handler in place raises ``KeyboardInterrupt``.
+
+    Python ignores an exception raised where it cannot propagate, a weakref callback of the
+    garbage collector's, say ("Exception ignored in ..."): a Ctrl-C landing there was lost,
+    and the command waited for a batch that a huge window makes take hours. With the flag
+    set, that batch gives up all the same (its caller then raises the lost interrupt). Off
+    the main thread, or where SIGINT is ignored or handled outside Python, nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    current = signal.getsignal(signal.SIGINT)
+    if not callable(current):
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> Any:
+        stop.set()
+        return current(signum, frame)
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        if signal.getsignal(signal.SIGINT) is handler:
+            signal.signal(signal.SIGINT, current)

@@ -35,7 +35,7 @@ from typing import Any, TypeVar, overload
 import numpy as np
 
 from skip_cli._core import KEYWORDS
-from skip_cli._interrupt import sigint_deferred
+from skip_cli._interrupt import sigint_deferred, sigint_sets
 from skip_cli._msk import Stop
 from skip_cli.exceptions import DataError, ParameterError, SkipError, first_line
 from skip_cli.sources.base import (
@@ -704,12 +704,15 @@ def _drain(
     pending: deque[Future[Sequence[EpisodeResult]]],
     queue: Iterator[Sequence[Task]],
 ) -> Iterator[Sequence[EpisodeResult]]:
+    interrupted = Stop()  # set by a Ctrl-C, even one whose KeyboardInterrupt is lost
+    interrupts = sigint_sets(interrupted)
+    interrupts.__enter__()
     try:
         while pending:
             try:
                 # Left in ``pending`` until it has its result, so that leaving meanwhile
                 # (Ctrl-C) finds it running and ends its worker.
-                results = pending[0].result()
+                results = _awaited(pending[0], interrupted)
                 pending.popleft()
             except BrokenProcessPool:
                 raise WorkerError(
@@ -721,6 +724,20 @@ def _drain(
             yield results
     finally:
         _stop_pool(pool, pending)
+        interrupts.__exit__(None, None, None)
+
+
+def _awaited(fut: Future[Sequence[EpisodeResult]], interrupted: Stop) -> Sequence[EpisodeResult]:
+    """``fut``'s result, waited for in short spells so that a Ctrl-C whose
+    ``KeyboardInterrupt`` Python lost (see :func:`sigint_sets`) is raised all the same."""
+    from concurrent.futures import TimeoutError as Pending
+
+    while True:
+        try:
+            return fut.result(timeout=0.2)
+        except Pending:
+            if interrupted.is_set():
+                raise KeyboardInterrupt from None
 
 
 def _stop_pool(pool: ProcessPoolExecutor, pending: deque[Future[Sequence[EpisodeResult]]]) -> None:
@@ -736,6 +753,17 @@ def _stop_pool(pool: ProcessPoolExecutor, pending: deque[Future[Sequence[Episode
         for process in list(processes.values()):
             process.terminate()
     pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _batch_result(fut: Future[Sequence[EpisodeResult]]) -> Sequence[EpisodeResult]:
+    """A batch's results; a batch stopped by a Ctrl-C whose ``KeyboardInterrupt`` Python
+    lost (see :func:`sigint_sets`) raises it here."""
+    from skip_cli.exceptions import Stopped
+
+    try:
+        return fut.result()
+    except Stopped:
+        raise KeyboardInterrupt from None
 
 
 HERE_BATCH = 128
@@ -759,6 +787,8 @@ def _run_here(
     pending: deque[Future[Sequence[EpisodeResult]]] = deque()
     core = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msk-core")
     stop = Stop()
+    interrupts = sigint_sets(stop)
+    interrupts.__enter__()
     try:
         for i in range(0, len(tasks), HERE_BATCH):
             try:
@@ -772,11 +802,12 @@ def _run_here(
                 raise
             pending.append(core.submit(label_batch, src, preps, job, stop))
             while len(pending) > 1:
-                yield pending.popleft().result()
+                yield _batch_result(pending.popleft())
         while pending:
-            yield pending.popleft().result()
+            yield _batch_result(pending.popleft())
     finally:
         stop.set()  # every batch is done already unless this generator is left early
         core.shutdown(wait=True, cancel_futures=True)
+        interrupts.__exit__(None, None, None)
         if own:
             src.close()
