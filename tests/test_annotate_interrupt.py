@@ -319,4 +319,7 @@ def test_a_ctrl_c_whose_keyboard_interrupt_is_lost_still_stops_the_batch() -> No
     fut: Future[list[object]] = Future()
     fut.set_exception(Stopped("stopped before the labels were finished"))
     with pytest.raises(KeyboardInterrupt):
-        _batch_result(fut)  # type: ignore[arg-type]
+        _batch_result(fut, skip_cli.Stop())  # type: ignore[arg-type]
+    waiting: Future[list[object]] = Future()  # a batch that never ends, its stop set
+    with pytest.raises(KeyboardInterrupt):
+        _batch_result(waiting, stop)  # type: ignore[arg-type]

@@ -755,13 +755,13 @@ def _stop_pool(pool: ProcessPoolExecutor, pending: deque[Future[Sequence[Episode
     pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _batch_result(fut: Future[Sequence[EpisodeResult]]) -> Sequence[EpisodeResult]:
-    """A batch's results; a batch stopped by a Ctrl-C whose ``KeyboardInterrupt`` Python
-    lost (see :func:`sigint_sets`) raises it here."""
+def _batch_result(fut: Future[Sequence[EpisodeResult]], stop: Stop) -> Sequence[EpisodeResult]:
+    """A batch's results, waited for in short spells; a Ctrl-C whose ``KeyboardInterrupt``
+    Python lost (see :func:`sigint_sets`) has set ``stop``, and raises it here."""
     from skip_cli.exceptions import Stopped
 
     try:
-        return fut.result()
+        return _awaited(fut, stop)
     except Stopped:
         raise KeyboardInterrupt from None
 
@@ -798,13 +798,13 @@ def _run_here(
             except BaseException:
                 # An earlier batch's error comes first (episodes are reported in order).
                 while pending:
-                    pending.popleft().result()
+                    _batch_result(pending.popleft(), stop)
                 raise
             pending.append(core.submit(label_batch, src, preps, job, stop))
             while len(pending) > 1:
-                yield _batch_result(pending.popleft())
+                yield _batch_result(pending.popleft(), stop)
         while pending:
-            yield _batch_result(pending.popleft())
+            yield _batch_result(pending.popleft(), stop)
     finally:
         stop.set()  # every batch is done already unless this generator is left early
         core.shutdown(wait=True, cancel_futures=True)
