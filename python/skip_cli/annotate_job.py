@@ -705,26 +705,24 @@ def _drain(
     queue: Iterator[Sequence[Task]],
 ) -> Iterator[Sequence[EpisodeResult]]:
     interrupted = Stop()  # set by a Ctrl-C, even one whose KeyboardInterrupt is lost
-    interrupts = sigint_sets(interrupted)
-    interrupts.__enter__()
-    try:
-        while pending:
-            try:
-                # Left in ``pending`` until it has its result, so that leaving meanwhile
-                # (Ctrl-C) finds it running and ends its worker.
-                results = _awaited(pending[0], interrupted)
-                pending.popleft()
-            except BrokenProcessPool:
-                raise WorkerError(
-                    "a worker process died unexpectedly (killed, or out of memory?)"
-                ) from None
-            nxt = next(queue, None)
-            if nxt is not None:
-                pending.append(pool.submit(annotate_batch, nxt))
-            yield results
-    finally:
-        _stop_pool(pool, pending)
-        interrupts.__exit__(None, None, None)
+    with sigint_sets(interrupted):
+        try:
+            while pending:
+                try:
+                    # Left in ``pending`` until it has its result, so that leaving meanwhile
+                    # (Ctrl-C) finds it running and ends its worker.
+                    results = _awaited(pending[0], interrupted)
+                    pending.popleft()
+                except BrokenProcessPool:
+                    raise WorkerError(
+                        "a worker process died unexpectedly (killed, or out of memory?)"
+                    ) from None
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending.append(pool.submit(annotate_batch, nxt))
+                yield results
+        finally:
+            _stop_pool(pool, pending)
 
 
 def _awaited(fut: Future[Sequence[EpisodeResult]], interrupted: Stop) -> Sequence[EpisodeResult]:
@@ -787,27 +785,25 @@ def _run_here(
     pending: deque[Future[Sequence[EpisodeResult]]] = deque()
     core = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msk-core")
     stop = Stop()
-    interrupts = sigint_sets(stop)
-    interrupts.__enter__()
-    try:
-        for i in range(0, len(tasks), HERE_BATCH):
-            try:
-                preps = prepare_batch(src, tasks[i : i + HERE_BATCH], job, opened)
-            except KeyboardInterrupt:
-                raise  # no waiting for the batch in the core: it is stopped below
-            except BaseException:
-                # An earlier batch's error comes first (episodes are reported in order).
-                while pending:
-                    _batch_result(pending.popleft(), stop)
-                raise
-            pending.append(core.submit(label_batch, src, preps, job, stop))
-            while len(pending) > 1:
+    with sigint_sets(stop):
+        try:
+            for i in range(0, len(tasks), HERE_BATCH):
+                try:
+                    preps = prepare_batch(src, tasks[i : i + HERE_BATCH], job, opened)
+                except KeyboardInterrupt:
+                    raise  # no waiting for the batch in the core: it is stopped below
+                except BaseException:
+                    # An earlier batch's error comes first (episodes are reported in order).
+                    while pending:
+                        _batch_result(pending.popleft(), stop)
+                    raise
+                pending.append(core.submit(label_batch, src, preps, job, stop))
+                while len(pending) > 1:
+                    yield _batch_result(pending.popleft(), stop)
+            while pending:
                 yield _batch_result(pending.popleft(), stop)
-        while pending:
-            yield _batch_result(pending.popleft(), stop)
-    finally:
-        stop.set()  # every batch is done already unless this generator is left early
-        core.shutdown(wait=True, cancel_futures=True)
-        interrupts.__exit__(None, None, None)
+        finally:
+            stop.set()  # every batch is done already unless this generator is left early
+            core.shutdown(wait=True, cancel_futures=True)
         if own:
             src.close()
