@@ -6,21 +6,81 @@ Each module imports its heavy dependencies inside the command, so ``--help`` is 
 from __future__ import annotations
 
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from typing import Any, NoReturn
 
 import typer
+from typer.core import TyperCommand, TyperGroup
+
+try:  # Typer 0.2x carries its own copy of Click
+    from typer._click.exceptions import UsageError
+    from typer._click.utils import PacifyFlushWrapper
+except ImportError:  # pragma: no cover - an older Typer, on Click itself
+    from click.exceptions import UsageError  # type: ignore[assignment, no-redef, unused-ignore]
+    from click.utils import PacifyFlushWrapper  # type: ignore[assignment, no-redef, unused-ignore]
+
+__all__ = ["PacifyFlushWrapper", "fail", "new_app", "summary_table"]
 
 
-def new_app(**settings: Any) -> typer.Typer:
+def new_app(command: str, **settings: Any) -> typer.Typer:
     """A Typer app with what every skip-cli command shares: ``-h``, no shell completion,
-    and plain tracebacks for the bugs that are not input errors."""
-    return typer.Typer(
+    plain tracebacks for the bugs that are not input errors, and a command-line mistake
+    (an unknown option, a missing argument, a value of the wrong type) told on one line,
+    as every other error is."""
+    return _App(
+        command,
+        cls=_one_line_usage(TyperGroup, command),
         add_completion=False,
         context_settings={"help_option_names": ["-h", "--help"]},
         pretty_exceptions_enable=False,
         **settings,
     )
+
+
+class _App(typer.Typer):
+    """A Typer app whose commands report usage errors with :func:`fail`."""
+
+    def __init__(self, command: str, **settings: Any) -> None:
+        super().__init__(**settings)
+        self._command_cls = _one_line_usage(TyperCommand, command)
+
+    def command(self, *args: Any, **kwargs: Any) -> Callable[[Any], Any]:
+        kwargs.setdefault("cls", self._command_cls)
+        return super().command(*args, **kwargs)
+
+
+def _one_line_usage(base: type[Any], command: str) -> type[Any]:
+    """``base`` (a Typer command or group class) with its usage errors on one line.
+
+    Click raises them while it parses the command line (``make_context``) and, for a group,
+    while it looks up the subcommand (``invoke``); both are caught there, before Typer would
+    draw them as a box of five lines. A group called with no arguments still shows its help.
+    """
+
+    @contextmanager
+    def on_one_line() -> Iterator[None]:
+        try:
+            yield
+        except UsageError as e:
+            if type(e).__name__ == "NoArgsIsHelpError":
+                raise
+            message = e.format_message().strip().rstrip(".")
+            if e.ctx is not None:
+                message += f"; see '{e.ctx.command_path} -h'"
+            fail(command, message, e.exit_code)
+
+    class OneLineUsage(base):  # type: ignore[misc]
+        def make_context(self, *args: Any, **kwargs: Any) -> Any:
+            with on_one_line():
+                return super().make_context(*args, **kwargs)
+
+        def invoke(self, ctx: Any) -> Any:
+            with on_one_line():
+                return super().invoke(ctx)
+
+    OneLineUsage.__name__ = OneLineUsage.__qualname__ = f"OneLineUsage{base.__name__}"
+    return OneLineUsage
 
 
 def summary_table(title: str, rows: Iterable[tuple[str, str]]) -> None:

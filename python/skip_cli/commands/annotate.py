@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from skip_cli.commands import fail, new_app, summary_table
+from skip_cli.commands import PacifyFlushWrapper, fail, new_app, summary_table
 from skip_cli.options import (
     ActionsOption,
     DimsOption,
@@ -42,7 +42,7 @@ if TYPE_CHECKING:
 
 COMMAND = "skip-annotate"
 
-app = new_app()
+app = new_app(COMMAND)
 
 ResumeOption = Annotated[
     bool,
@@ -782,8 +782,6 @@ def main() -> None:
         except OSError as e:
             if e.errno != errno.EPIPE:
                 raise
-            from typer._click.utils import PacifyFlushWrapper
-
             sys.stdout = PacifyFlushWrapper(sys.stdout)
             sys.stderr = PacifyFlushWrapper(sys.stderr)
             sys.exit(1)

@@ -41,6 +41,7 @@ if TYPE_CHECKING:
 COMMAND = "skip-bench"
 
 main = new_app(
+    COMMAND,
     no_args_is_help=True,
     help="Meta-World tasks driven by absolute targets: scripted demonstrations, and closed-loop "
     "comparisons of SkiP with dense behaviour cloning.",

@@ -18,7 +18,7 @@ from skip_cli.options import JsonOption, OverwriteOption, QuietOption
 
 COMMAND = "skip-train"
 
-app = new_app()
+app = new_app(COMMAND)
 
 
 @app.command(

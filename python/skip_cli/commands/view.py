@@ -31,7 +31,7 @@ COMMAND = "skip-view"
 GRPC_PORT = 9876
 WEB_PORT = 9090
 
-app = new_app()
+app = new_app(COMMAND)
 
 
 @dataclass(frozen=True)
