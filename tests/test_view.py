@@ -680,6 +680,24 @@ def test_existing_output_needs_overwrite(robomimic_labels: Path, tmp_path: Path)
     assert (folder / "file.txt").read_text() == "mine"
 
 
+@pytest.mark.parametrize(
+    ("address", "says"),
+    [
+        ("65536", "Port out of range"),
+        ("127.0.0.1:70000", "Port out of range"),
+        ("host:abc", "could not be cast"),
+        ("0", "port 0"),
+        ("http://127.0.0.1:9876/proxy", "rerun+http://"),
+        ("rerun+http://:9876/proxy", "no host"),
+        ("", "needs an address"),
+    ],
+)
+def test_connect_to_no_address_is_a_usage_error(address: str, says: str, tmp_path: Path) -> None:
+    """Told before anything is read: the labels store here does not even exist."""
+    line = refused("demo_0", "--labels", tmp_path / "none.zarr", "--connect", address, says=says)
+    assert "--connect" in line
+
+
 def test_connect_to_nothing_is_one_line(robomimic_labels: Path) -> None:
     port = free_port()
     result = skip_view("demo_0", "--labels", robomimic_labels, "--connect", port)

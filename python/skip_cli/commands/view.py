@@ -168,6 +168,8 @@ def check_usage(opts: Options) -> None:
         raise ParameterError("name episodes or pass --all, not both")
     if not opts.all and not opts.episodes:
         raise ParameterError("name at least one episode (demo_12, episode_3, 3, 0:5) or pass --all")
+    if opts.connect is not None:
+        check_viewer_address(opts.connect)
     if opts.mode == "spawn" and not has_display():
         raise ParameterError(
             "no display to open the viewer on (DISPLAY is not set): pass --save FILE.rrd "
@@ -186,6 +188,37 @@ def check_usage(opts: Options) -> None:
         # What --overwrite may replace is checked with every input known (run_view): a
         # source the labels record is said to be an input, not to be no recording.
         check_output(opts.save, overwrite=opts.overwrite, inputs=inputs)
+
+
+VIEWER_SCHEMES = ("rerun", "rerun+http", "rerun+https")
+"""The URL schemes Rerun connects to."""
+
+
+def check_viewer_address(addr: str) -> None:
+    """A ``--connect`` address that cannot name a viewer is a usage error, told before
+    anything is read (a port past 65535 was one line, but with exit 1, after the reading)."""
+    from urllib.parse import urlsplit
+
+    from skip_cli.exceptions import ParameterError
+    from skip_cli.view import grpc_url
+
+    if not addr.strip():
+        raise ParameterError("--connect needs an address: a port, host:port or a rerun+http:// URL")
+    url = grpc_url(addr)
+    try:
+        parts = urlsplit(url)
+        port = parts.port
+    except ValueError as e:
+        raise ParameterError(f"--connect {addr}: not a viewer address ({e})") from None
+    if parts.scheme not in VIEWER_SCHEMES:
+        raise ParameterError(
+            f"--connect {addr}: not a viewer address (a port, host:port, or a URL of "
+            f"{', '.join(s + '://' for s in VIEWER_SCHEMES)})"
+        )
+    if not parts.hostname:
+        raise ParameterError(f"--connect {addr}: not a viewer address (no host)")
+    if port == 0:
+        raise ParameterError(f"--connect {addr}: not a viewer address (port 0)")
 
 
 RRD_MAGIC = b"RRF"
