@@ -599,3 +599,26 @@ def test_help_shows_flags_without_a_value(command: str, args: list[str]) -> None
     assert result.exit_code == 0, result.output
     assert "--help" in result.output and "--overwrite" in result.output, result.output
     assert "<bool>" not in result.output and "BOOLEAN" not in result.output, result.output
+
+
+@pytest.mark.parametrize("asked", [["--workers", "5"], ["--scheduler", "local:5"]])
+def test_more_workers_than_cores_are_cut_to_the_cores(
+    asked: list[str], fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each worker is a process that labels on every core: more than the cores only share
+    them, at about 100 MB each. The count is cut to the cores, with a warning."""
+    if asked[0] == "--scheduler":
+        pytest.importorskip("distributed")
+    from skip_cli import annotate_job
+
+    monkeypatch.setattr(annotate_job, "default_workers", lambda: 1)
+    one, many = tmp_path / "one.zarr", tmp_path / "many.zarr"
+    label(fx["robomimic"], one)
+    result = ok(fx["robomimic"], "--out", many, "--json", *asked)
+    assert result.stderr.strip() == (
+        f"skip-annotate: warning: {' '.join(asked)}: this process may run on 1 core, "
+        "so 1 worker labels the episodes (more would only share the cores)"
+    )
+    assert json.loads(result.stdout)["workers"] == 1
+    for name in ("key", "t_star", "ratio"):
+        assert_exact(labels.open(many).array(name), labels.open(one).array(name), name)

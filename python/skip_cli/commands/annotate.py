@@ -230,6 +230,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         Job,
         auto_workers,
         check_params,
+        default_workers,
         run,
         signals_used,
     )
@@ -267,7 +268,13 @@ def run_annotate(opts: Options) -> dict[str, Any]:
     if opts.scheduler is not None:
         from skip_cli.cluster import parse_local
 
-        parse_local(opts.scheduler)
+        local = parse_local(opts.scheduler)
+        if local is not None and local > (cores := default_workers()):
+            _fewer_workers(f"--scheduler {opts.scheduler}", cores)
+            opts = dataclasses.replace(opts, scheduler=f"local:{cores}")
+    if opts.workers is not None and opts.workers > (cores := default_workers()):
+        _fewer_workers(f"--workers {opts.workers}", cores)
+        opts = dataclasses.replace(opts, workers=cores)
     selection = KeySelection.parse(opts.actions, opts.eef, opts.gripper, opts.dims)
     # A signal the labels do not read is not read (a NaN in it is no error, SPEC section
     # 6), unless it is selected by name: a selector given is always checked.
@@ -761,6 +768,19 @@ def fast_arguments(argv: list[str]) -> dict[str, Any] | None:
     if source is None:
         return None
     return {"source": source, **kwargs}
+
+
+def _fewer_workers(asked: str, cores: int) -> None:
+    """Say that a worker count past the cores is cut to the cores: each worker is a process
+    that labels on every core, so more only share them, at about 100 MB of memory each
+    (``--workers 1000`` started a thousand processes)."""
+    print(
+        f"{COMMAND}: warning: {asked}: this process may run on {cores} "
+        f"core{'s' if cores != 1 else ''}, so {cores} "
+        f"{'workers label' if cores != 1 else 'worker labels'} the episodes "
+        "(more would only share the cores)",
+        file=sys.stderr,
+    )
 
 
 def main() -> None:
