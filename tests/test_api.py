@@ -58,6 +58,31 @@ def test_big_endian_input_is_read_correctly() -> None:
     np.testing.assert_array_equal(got, skip_cli.high_ratio(a))
 
 
+@pytest.mark.parametrize("scale", [2.0**-700, 2.0**600, 1e-170, 1e160, 1e300])
+def test_labels_do_not_depend_on_the_signals_scale(scale: float) -> None:
+    """Every quantity of the labels is scale-free; far out of the range where squares are
+    normal numbers (1e160 squared overflows, 1e-170 squared underflows) they gave ratios and
+    bends of 0 everywhere, and no key segments. A power of two gives the same labels bit for
+    bit, any other scale the same but for the last bits of the floats."""
+    a, p, g = demo(t=200, seed=4)
+    want = skip_cli.annotate(a, p, g)
+    got = skip_cli.annotate(a * scale, p * scale, g)
+    exact = np.log2(scale).is_integer()
+    for name in ("ratio", "bend"):
+        if exact:
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), name)
+        else:
+            np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12)
+    assert want.ratio.max() > 0.1 and want.bend.max() > 0.1
+    for name in ("key", "keyframe", "t_star", "segments"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), name)
+    np.testing.assert_allclose(skip_cli.high_ratio(a * scale), want.ratio, rtol=1e-12)
+    np.testing.assert_allclose(skip_cli.bend_score(p * scale), want.bend, rtol=1e-12)
+    many = skip_cli.annotate_many([(a * scale, p * scale, g), (a, p, g)])
+    np.testing.assert_array_equal(many[0].key, want.key)
+    np.testing.assert_array_equal(many[1].ratio, want.ratio)
+
+
 def test_several_grippers_each_give_keyframes() -> None:
     a, p, _ = demo(t=100)
     g = np.zeros((100, 2))

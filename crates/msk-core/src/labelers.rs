@@ -8,7 +8,7 @@ use crate::error::{MskError, Result};
 use crate::keyframes::{gripper_changes, stop_entries};
 use crate::params::{Labeler, Params};
 use crate::segments::{dilate_into, drop_short_runs, next_key_start, segments, t_star};
-use crate::signal::Signal;
+use crate::signal::{Shift, Signal};
 use crate::signals::{bend_score, speeds, velocities};
 use crate::stats::quantile;
 use crate::stop::{stopped, Stop};
@@ -67,13 +67,13 @@ const STRIDE: usize = 32;
 const STRIDE_KEY: usize = 8;
 
 /// A signal's length against the actions', and, where the labels read it (`used`), its
-/// finiteness.
-fn check_rows(name: &'static str, s: &Signal<'_>, t_len: usize, used: bool) -> Result<()> {
+/// finiteness and its [`Shift`] (none where unused).
+fn check_rows(name: &'static str, s: &Signal<'_>, t_len: usize, used: bool) -> Result<Shift> {
     if s.rows() == t_len {
         if used {
-            s.check_finite(name)
+            s.check(name)
         } else {
-            Ok(())
+            Ok(Shift::NONE)
         }
     } else {
         Err(MskError::LengthMismatch {
@@ -84,14 +84,25 @@ fn check_rows(name: &'static str, s: &Signal<'_>, t_len: usize, used: bool) -> R
     }
 }
 
+/// What [`validate_episode`] found besides errors: the powers of two the actions and the
+/// positions are labeled at ([`Shift`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Checked {
+    /// The actions' shift.
+    pub actions: Shift,
+    /// The positions' shift (none where the labels do not read them).
+    pub positions: Shift,
+}
+
 /// Checks one episode against the parameters: lengths, the finiteness of the signals the
 /// labels read, the external mask.
-pub fn validate_episode(ep: &Episode<'_>, params: &Params) -> Result<()> {
+pub fn validate_episode(ep: &Episode<'_>, params: &Params) -> Result<Checked> {
     let t_len = ep.actions.rows();
-    ep.actions.check_finite("actions")?;
-    if let Some(p) = &ep.positions {
-        check_rows("positions", p, t_len, params.uses_positions())?;
-    }
+    let actions = ep.actions.check("actions")?;
+    let positions = match &ep.positions {
+        Some(p) => check_rows("positions", p, t_len, params.uses_positions())?,
+        None => Shift::NONE,
+    };
     if let Some(g) = &ep.gripper {
         check_rows("gripper", g, t_len, params.uses_gripper())?;
     }
@@ -108,7 +119,7 @@ pub fn validate_episode(ep: &Episode<'_>, params: &Params) -> Result<()> {
             return Err(MskError::ExternalValue { frame, value });
         }
     }
-    Ok(())
+    Ok(Checked { actions, positions })
 }
 
 /// Buffers and the folded basis one worker reuses across episodes.
@@ -172,12 +183,28 @@ impl Workspace {
     /// Labels one episode; `params` must have been validated with this workspace's window.
     /// Allocates only the vectors it returns.
     pub fn annotate(&mut self, ep: &Episode<'_>, params: &Params) -> Result<EpisodeLabels> {
-        validate_episode(ep, params)?;
-        Ok(self.label(ep, params))
+        let checked = validate_episode(ep, params)?;
+        Ok(self.label(ep, params, checked))
     }
 
-    /// [`Workspace::annotate`] of an episode that [`validate_episode`] accepted.
-    fn label(&mut self, ep: &Episode<'_>, params: &Params) -> EpisodeLabels {
+    /// [`Workspace::annotate`] of an episode that [`validate_episode`] accepted (`checked`).
+    fn label(&mut self, ep: &Episode<'_>, params: &Params, checked: Checked) -> EpisodeLabels {
+        if checked == Checked::default() {
+            return self.label_in_range(ep, params);
+        }
+        let (mut a, mut p) = (Vec::new(), Vec::new());
+        let scaled = Episode {
+            actions: ep.actions.scaled(checked.actions, &mut a),
+            positions: ep
+                .positions
+                .map(|pos| pos.scaled(checked.positions, &mut p)),
+            ..*ep
+        };
+        self.label_in_range(&scaled, params)
+    }
+
+    /// [`Workspace::label`] of the episode at its shifts.
+    fn label_in_range(&mut self, ep: &Episode<'_>, params: &Params) -> EpisodeLabels {
         let t_len = ep.actions.rows();
         velocities(&ep.actions, &mut self.vel);
         let mut out = EpisodeLabels {
@@ -336,11 +363,11 @@ pub fn annotate_many_until(
             |ws, ep| {
                 if local.is_set() {
                     EpisodeLabels::default()
-                } else if validate_episode(ep, params).is_err() {
+                } else if let Ok(checked) = validate_episode(ep, params) {
+                    ws.label(ep, params, checked)
+                } else {
                     local.set();
                     EpisodeLabels::default()
-                } else {
-                    ws.label(ep, params)
                 }
             },
         )
@@ -370,7 +397,7 @@ fn batch_stop(stop: Option<&Stop>) -> Stop {
 /// A batch's outcome once its workers are done: [`MskError::Stopped`] where the caller's
 /// `stop` was set, else, where an episode was refused (`local` set), the first refused in
 /// episode order (found by running the checks again, in order), else Ok.
-fn batch_end<I: Iterator<Item = Result<()>>>(
+fn batch_end<T, I: Iterator<Item = Result<T>>>(
     stop: Option<&Stop>,
     local: &Stop,
     checks: impl FnOnce() -> I,
@@ -386,7 +413,7 @@ fn batch_end<I: Iterator<Item = Result<()>>>(
 }
 
 /// The first error of `checks` (one per episode, in order), as the episode's.
-fn first_refused(checks: impl Iterator<Item = Result<()>>) -> Result<()> {
+fn first_refused<T>(checks: impl Iterator<Item = Result<T>>) -> Result<()> {
     for (index, r) in checks.enumerate() {
         r.map_err(|error| MskError::InEpisode {
             index,
@@ -400,8 +427,8 @@ fn first_refused(checks: impl Iterator<Item = Result<()>>) -> Result<()> {
 /// workspace of its own: for the long calls a stop is worth having for).
 pub fn annotate_until(ep: &Episode<'_>, params: &Params, stop: &Stop) -> Result<EpisodeLabels> {
     params.validate()?;
-    validate_episode(ep, params)?;
-    let labels = Workspace::stopping(params.window, Some(stop)).label(ep, params);
+    let checked = validate_episode(ep, params)?;
+    let labels = Workspace::stopping(params.window, Some(stop)).label(ep, params, checked);
     if stop.is_set() {
         return Err(MskError::Stopped);
     }
@@ -411,13 +438,14 @@ pub fn annotate_until(ep: &Episode<'_>, params: &Params, stop: &Stop) -> Result<
 /// Step 4 alone: the high-frequency ratio of every frame.
 pub fn high_ratio(actions: &Signal<'_>, window: usize) -> Result<Vec<f64>> {
     crate::params::check_window(window)?;
-    actions.check_finite("actions")?;
-    Ok(with_workspace(window, |ws| ratio_of(ws, actions)))
+    let shift = actions.check("actions")?;
+    Ok(with_workspace(window, |ws| ratio_of(ws, actions, shift)))
 }
 
 /// `r` of `actions` in `ws`.
-fn ratio_of(ws: &mut Workspace, actions: &Signal<'_>) -> Vec<f64> {
-    velocities(actions, &mut ws.vel);
+fn ratio_of(ws: &mut Workspace, actions: &Signal<'_>, shift: Shift) -> Vec<f64> {
+    let mut buf = Vec::new();
+    velocities(&actions.scaled(shift, &mut buf), &mut ws.vel);
     let mut ratio = vec![0.0; actions.rows()];
     ws.ratio_into(&mut ratio);
     ratio
@@ -426,8 +454,8 @@ fn ratio_of(ws: &mut Workspace, actions: &Signal<'_>) -> Vec<f64> {
 /// [`high_ratio`] that gives up with [`MskError::Stopped`] once `stop` is set.
 pub fn high_ratio_until(actions: &Signal<'_>, window: usize, stop: &Stop) -> Result<Vec<f64>> {
     crate::params::check_window(window)?;
-    actions.check_finite("actions")?;
-    let ratio = ratio_of(&mut Workspace::stopping(window, Some(stop)), actions);
+    let shift = actions.check("actions")?;
+    let ratio = ratio_of(&mut Workspace::stopping(window, Some(stop)), actions, shift);
     if stop.is_set() {
         return Err(MskError::Stopped);
     }
@@ -450,9 +478,11 @@ pub fn bend_until(positions: &Signal<'_>, window: usize, stop: &Stop) -> Result<
 
 fn bend_with(positions: &Signal<'_>, window: usize, mut s: Scratch) -> Result<Vec<f64>> {
     crate::params::check_window(window)?;
-    positions.check_finite("positions")?;
+    let shift = positions.check("positions")?;
+    let mut buf = Vec::new();
+    let positions = positions.scaled(shift, &mut buf);
     let mut out = Vec::new();
-    bend_score(positions, window, &mut out, &mut s);
+    bend_score(&positions, window, &mut out, &mut s);
     Ok(out)
 }
 
@@ -648,11 +678,11 @@ pub fn annotate_block_until(
                 if local.is_set() {
                     return (Vec::new(), f64::NAN);
                 }
-                if validate_episode(&ep, params).is_err() {
+                let Ok(checked) = validate_episode(&ep, params) else {
                     local.set();
                     return (Vec::new(), f64::NAN);
-                }
-                let labels = ws.label(&ep, params);
+                };
+                let labels = ws.label(&ep, params, checked);
                 for (o, &v) in part.ratio.iter_mut().zip(&labels.ratio) {
                     *o = v as f32;
                 }

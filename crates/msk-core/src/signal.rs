@@ -74,41 +74,66 @@ impl<'a> Signal<'a> {
 
     /// The first NaN or Inf, as (frame, column).
     pub fn first_non_finite(&self) -> Option<(usize, usize)> {
-        /// True where `x` holds a NaN or an Inf: `v * 0` is NaN exactly for those, and a
-        /// NaN survives the sums (eight of them, so that the loop vectorises).
-        fn any_non_finite<F: Copy + Into<f64>>(x: &[F]) -> bool {
-            let mut acc = [0.0_f64; 8];
-            let mut chunks = x.chunks_exact(8);
-            for c in &mut chunks {
-                for (a, &v) in acc.iter_mut().zip(c) {
-                    *a += v.into() * 0.0;
-                }
-            }
-            let tail: f64 = chunks.remainder().iter().map(|&v| v.into() * 0.0).sum();
-            (acc.iter().sum::<f64>() + tail).is_nan()
-        }
-        fn find<F: Copy + Into<f64>>(x: &[F], cols: usize) -> Option<(usize, usize)> {
-            if !any_non_finite(x) {
-                return None;
-            }
-            let i = x.iter().position(|&v| !v.into().is_finite())?;
-            Some((i / cols, i % cols))
-        }
-        match self.data {
-            Data::F32(x) => find(x, self.cols),
-            Data::F64(x) => find(x, self.cols),
-        }
+        self.scan().err()
     }
 
     /// Fails with `NonFinite` naming `name` on the first NaN or Inf.
     pub fn check_finite(&self, name: &'static str) -> Result<()> {
-        match self.first_non_finite() {
-            Some((frame, column)) => Err(MskError::NonFinite {
-                name,
-                frame,
-                column,
-            }),
-            None => Ok(()),
+        self.check(name).map(|_| ())
+    }
+
+    /// Fails with `NonFinite` naming `name` on the first NaN or Inf; else the power of two
+    /// the signal is labeled at ([`Shift`]), found in the same pass over the samples.
+    pub fn check(&self, name: &'static str) -> Result<Shift> {
+        self.scan().map_err(|(frame, column)| MskError::NonFinite {
+            name,
+            frame,
+            column,
+        })
+    }
+
+    /// [`Signal::check`] without the name: the first NaN or Inf as (frame, column), or the
+    /// shift.
+    fn scan(&self) -> std::result::Result<Shift, (usize, usize)> {
+        fn find<F: Copy + Into<f64>>(x: &[F], cols: usize) -> (usize, usize) {
+            let i = x
+                .iter()
+                .position(|&v| !v.into().is_finite())
+                .unwrap_or_default();
+            (i / cols.max(1), i % cols.max(1))
+        }
+        let (bad, largest) = match self.data {
+            // f32's whole range lies inside [`IN_RANGE`]: never shifted.
+            Data::F32(x) => (sweep_f32_dispatch(x), 0.0),
+            Data::F64(x) => sweep_f64_dispatch(x),
+        };
+        if bad {
+            return Err(match self.data {
+                Data::F32(x) => find(x, self.cols),
+                Data::F64(x) => find(x, self.cols),
+            });
+        }
+        Ok(Shift::for_largest(largest))
+    }
+
+    /// This signal times 2^`shift` ([`Signal::check`] finds it), written into `buf`; the
+    /// signal itself where the shift is 0.
+    pub fn scaled<'b>(&self, shift: Shift, buf: &'b mut Vec<f64>) -> Signal<'b>
+    where
+        'a: 'b,
+    {
+        let Data::F64(x) = self.data else {
+            return *self;
+        };
+        if shift == Shift::NONE {
+            return *self;
+        }
+        buf.clear();
+        buf.extend(x.iter().map(|&v| times_pow2(v, shift.0)));
+        Signal {
+            data: Data::F64(buf),
+            rows: self.rows,
+            cols: self.cols,
         }
     }
 
@@ -199,6 +224,102 @@ impl<'a> Signal<'a> {
             Data::F64(x) => x.get(i).copied().unwrap_or(f64::NAN),
         }
     }
+}
+
+/// The largest magnitudes of a signal labeled as given: from 2^-400 to 2^400 its
+/// differences, their squares and sums of a few thousand of them stay normal numbers
+/// (2^-904 .. 2^820). See [`Shift`].
+pub const IN_RANGE: std::ops::RangeInclusive<f64> =
+    3.872_591_914_849_318_3e-121..=2.582_249_878_086_908_6e120;
+
+/// The power of two a signal is labeled at. Outside [`IN_RANGE`] the squares and their sums
+/// of SPEC section 2 would overflow to Inf or underflow to 0 (a signal of 1e160 or 1e-170
+/// gave ratios and bends of 0 everywhere), while every quantity of the labels is
+/// scale-free; such a signal is labeled times 2^-e, e the binary exponent of its largest
+/// magnitude, which scales each sample exactly: the labels are those of exact arithmetic on
+/// the signal as given. In range (every f32 signal is) the shift is 0 and the signal is
+/// labeled bit for bit as given.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Shift(pub i32);
+
+impl Shift {
+    /// No scaling.
+    pub const NONE: Self = Self(0);
+
+    /// The shift of a finite signal whose largest magnitude is `largest`.
+    pub fn for_largest(largest: f64) -> Self {
+        if largest == 0.0 || IN_RANGE.contains(&largest) {
+            Self::NONE
+        } else {
+            Self(-exponent(largest))
+        }
+    }
+}
+
+/// Lanes of the sweeps: independent accumulators, so that the adds of one lane need not
+/// wait for the last (16: two AVX-512 registers, four AVX2 ones).
+const LANES: usize = 16;
+
+/// Whether `x` holds a NaN or an Inf (`v * 0` is NaN exactly for those, and a NaN survives
+/// the sums), and the largest magnitude of its samples (meaningful where none is NaN or
+/// Inf), built for each instruction set (`M` only picks it).
+#[inline(always)]
+fn sweep_f64<M: MulAdd>(x: &[f64]) -> (bool, f64) {
+    let mut acc = [0.0_f64; LANES];
+    let mut big = [0.0_f64; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for c in &mut chunks {
+        for ((a, m), &v) in acc.iter_mut().zip(&mut big).zip(c) {
+            *a += v * 0.0;
+            let size = v.abs();
+            *m = if size > *m { size } else { *m };
+        }
+    }
+    let rest = chunks.remainder();
+    let tail: f64 = rest.iter().map(|&v| v * 0.0).sum();
+    let largest = rest.iter().map(|v| v.abs()).chain(big).fold(0.0, f64::max);
+    ((acc.iter().sum::<f64>() + tail).is_nan(), largest)
+}
+
+dispatch!(fn sweep_f64_dispatch(x: &[f64]) -> (bool, f64) => sweep_f64);
+
+/// Whether `x` holds a NaN or an Inf, as [`sweep_f64`] finds it.
+#[inline(always)]
+fn sweep_f32<M: MulAdd>(x: &[f32]) -> bool {
+    let mut acc = [0.0_f32; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += v * 0.0;
+        }
+    }
+    let tail: f32 = chunks.remainder().iter().map(|&v| v * 0.0).sum();
+    (acc.iter().sum::<f32>() + tail).is_nan()
+}
+
+dispatch!(fn sweep_f32_dispatch(x: &[f32]) -> bool => sweep_f32);
+
+/// The binary exponent e of a positive finite `x`: `2^e <= x < 2^(e+1)`, subnormals too.
+fn exponent(x: f64) -> i32 {
+    let biased = ((x.to_bits() >> 52) & 0x7ff) as i32;
+    if biased == 0 {
+        exponent(x * TWO_TO_64) - 64
+    } else {
+        biased - 1023
+    }
+}
+
+/// 2^64.
+const TWO_TO_64: f64 = 18_446_744_073_709_551_616.0;
+
+/// `x * 2^k`, in steps whose factors are normal numbers (k may reach +-1100).
+fn times_pow2(mut x: f64, mut k: i32) -> f64 {
+    while k != 0 {
+        let step = k.clamp(-1000, 1000);
+        x *= f64::from_bits(((step + 1023) as u64) << 52);
+        k -= step;
+    }
+    x
 }
 
 /// [`Signal::velocity_columns_into`], built for each instruction set (`M` only picks it).
