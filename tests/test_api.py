@@ -52,6 +52,45 @@ def test_non_contiguous_and_integer_input_is_accepted() -> None:
     np.testing.assert_array_equal(got.ratio, want.ratio)
 
 
+def unaligned(x: np.ndarray) -> np.ndarray:
+    """``x`` copied into a buffer at an odd byte offset: C-contiguous but not aligned."""
+    raw = np.zeros(x.nbytes + 1, dtype=np.uint8)
+    out = raw[1:].view(x.dtype).reshape(x.shape)
+    out[...] = x
+    assert out.flags.c_contiguous and not out.flags.aligned
+    return out
+
+
+def test_unaligned_input_is_copied_not_read_as_a_slice() -> None:
+    """A view at an odd byte offset (of a buffer, a memory map at an odd header length) is
+    C-contiguous but unaligned: read as a Rust slice it would be undefined behaviour."""
+    from skip_cli import _msk
+
+    a, p, g = demo(seed=3)
+    want = skip_cli.annotate(a, p, g)
+    got = skip_cli.annotate(unaligned(a), unaligned(p), unaligned(g))
+    for name in ("ratio", "bend", "key", "t_star"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), name)
+    many = skip_cli.annotate_many([(unaligned(a), unaligned(p), unaligned(g))])
+    np.testing.assert_array_equal(many[0].ratio, want.ratio)
+    np.testing.assert_array_equal(skip_cli.high_ratio(unaligned(a)), want.ratio)
+    np.testing.assert_array_equal(skip_cli.bend_score(unaligned(p)), want.bend)
+    targets, mask = skip_cli.relabel_chunks(unaligned(a), unaligned(want.t_star), 5)
+    want_targets, want_mask = skip_cli.relabel_chunks(a, want.t_star, 5)
+    np.testing.assert_array_equal(targets, want_targets)
+    np.testing.assert_array_equal(mask, want_mask)
+    ext = (np.arange(len(a)) % 7 < 3).astype(np.float64)
+    np.testing.assert_array_equal(
+        skip_cli.annotate(a, labeler="external", external=unaligned(ext)).key,
+        skip_cli.annotate(a, labeler="external", external=ext).key,
+    )
+    # The extension itself refuses what the Python layer would have copied.
+    with pytest.raises(DataError, match="aligned"):
+        _msk.high_ratio(unaligned(a), 16)
+    with pytest.raises(DataError, match="t_star must be a C-contiguous, aligned array"):
+        _msk.relabel_chunks(a, unaligned(want.t_star), 5)
+
+
 def test_big_endian_input_is_read_correctly() -> None:
     a, _, _ = demo()
     got = skip_cli.high_ratio(a.astype(">f8"))

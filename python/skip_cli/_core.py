@@ -65,9 +65,22 @@ class EpisodeLabels:
 _NATIVE_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 
+def c_aligned(x: Any, dtype: npt.DTypeLike) -> npt.NDArray[Any]:
+    """``x`` as a C-contiguous, aligned, native-endian array of ``dtype``, copying only when
+    it must: the core takes its arrays as slices, which an unaligned array (a view at an odd
+    byte offset of a buffer or a memory map) cannot be."""
+    return np.require(x, dtype=np.dtype(dtype).newbyteorder("="), requirements=("C", "A"))
+
+
 def _signal(name: str, x: Any) -> npt.NDArray[Any]:
     """A C-contiguous f32/f64 (T, d) view of ``x``, copying only when it must."""
-    if type(x) is np.ndarray and x.ndim == 2 and x.dtype in _NATIVE_FLOATS and x.flags.c_contiguous:
+    if (
+        type(x) is np.ndarray
+        and x.ndim == 2
+        and x.dtype in _NATIVE_FLOATS
+        and x.flags.c_contiguous
+        and x.flags.aligned
+    ):
         return x  # the common case, without the checks below
     if x is None:
         raise DataError(f"{name} is required")
@@ -82,7 +95,7 @@ def _signal(name: str, x: Any) -> npt.NDArray[Any]:
     elif arr.ndim != 2:
         raise DataError(f"{name} must have shape (T,) or (T, d), got {arr.shape}")
     dtype = arr.dtype if arr.dtype in (np.float32, np.float64) else np.float64
-    return np.ascontiguousarray(arr, dtype=np.dtype(dtype).newbyteorder("="))
+    return c_aligned(arr, dtype)
 
 
 def _optional(name: str, x: Any) -> npt.NDArray[Any] | None:
@@ -99,7 +112,7 @@ def _mask(x: Any) -> FloatArray:
         raise DataError(f"external mask must be numeric or boolean, got dtype {arr.dtype}")
     if not (arr.ndim == 1 or (arr.ndim == 2 and arr.shape[1] == 1)):
         raise DataError(f"external mask must have shape (T,), got {arr.shape}")
-    return np.ascontiguousarray(arr.reshape(-1), dtype=np.float64)
+    return c_aligned(arr.reshape(-1), np.float64)
 
 
 _I64 = 2**63
@@ -361,5 +374,5 @@ def relabel_chunks(actions: Any, t_star: Any, horizon: int) -> tuple[FloatArray,
         raise DataError(f"t_star must be a 1-D integer array, got {ts.dtype} of shape {ts.shape}")
     if ts.dtype.kind == "u" and len(ts) and int(ts.max()) >= _I64:
         raise DataError(f"t_star holds {int(ts.max())}, past any frame")
-    ts = np.ascontiguousarray(ts, dtype=np.int64)
+    ts = c_aligned(ts, np.int64)
     return _msk.relabel_chunks(a, ts, _int("horizon", horizon))

@@ -493,9 +493,9 @@ def label_block(
             _core.signal("actions", prep.spectrum),
             _core.optional("positions", block.positions),
             _core.optional("gripper", block.gripper),
-            np.ascontiguousarray(block.ends, dtype=np.int64),
+            _core.c_aligned(block.ends, np.int64),
             params,
-            None if mask is None else np.ascontiguousarray(mask, dtype=bool),
+            None if mask is None else _core.c_aligned(mask, bool),
             stop,
         )
     except DataError:

@@ -78,7 +78,29 @@ create_exception!(
      and calls again."
 );
 
-/// A (T, d) or (T,) array of f32 or f64, C-contiguous and native-endian, borrowed read-only.
+/// Whether `a`'s data pointer is aligned for `T`: NumPy makes unaligned arrays (a view at an
+/// odd byte offset of a buffer or a memory map), and a Rust slice of them would be undefined
+/// behaviour; the Python layer copies those first.
+fn aligned<T: numpy::Element, D: numpy::ndarray::Dimension>(
+    a: &numpy::PyReadonlyArray<'_, T, D>,
+) -> bool {
+    a.data()
+        .cast::<u8>()
+        .align_offset(std::mem::align_of::<T>())
+        == 0
+}
+
+/// A 1-D array as a slice: C-contiguous and aligned, else a `DataError` naming it.
+fn slice1<'a, T: numpy::Element>(name: &str, a: &'a PyReadonlyArray1<'_, T>) -> PyResult<&'a [T]> {
+    let not_slice = || DataError::new_err(format!("{name} must be a C-contiguous, aligned array"));
+    if !aligned(a) {
+        return Err(not_slice());
+    }
+    a.as_slice().map_err(|_| not_slice())
+}
+
+/// A (T, d) or (T,) array of f32 or f64, C-contiguous, aligned and native-endian, borrowed
+/// read-only.
 enum Array<'py> {
     F32(PyReadonlyArrayDyn<'py, f32>),
     F64(PyReadonlyArrayDyn<'py, f64>),
@@ -93,8 +115,8 @@ impl<'py> Array<'py> {
             Self::F32(obj.extract::<PyReadonlyArrayDyn<'py, f32>>().ok()?)
         };
         let (ndim, c_order) = match &a {
-            Self::F32(x) => (x.ndim(), x.is_c_contiguous()),
-            Self::F64(x) => (x.ndim(), x.is_c_contiguous()),
+            Self::F32(x) => (x.ndim(), x.is_c_contiguous() && aligned(x)),
+            Self::F64(x) => (x.ndim(), x.is_c_contiguous() && aligned(x)),
         };
         ((1..=2).contains(&ndim) && c_order).then_some(a)
     }
@@ -102,8 +124,8 @@ impl<'py> Array<'py> {
     fn extract(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<Self> {
         Self::native(obj).ok_or_else(|| {
             DataError::new_err(format!(
-                "{name} must be a C-contiguous native-endian float32 or float64 array of \
-                 shape (T,) or (T, d)"
+                "{name} must be a C-contiguous, aligned, native-endian float32 or float64 \
+                 array of shape (T,) or (T, d)"
             ))
         })
     }
@@ -116,9 +138,12 @@ impl<'py> Array<'py> {
             let shape = a.shape();
             let rows = shape.first().copied().unwrap_or(0);
             let cols = shape.get(1).copied().unwrap_or(1);
-            let data = a
-                .as_slice()
-                .map_err(|_| DataError::new_err(format!("{name} must be a C-contiguous array")))?;
+            let not_slice =
+                || DataError::new_err(format!("{name} must be a C-contiguous, aligned array"));
+            if !aligned(a) {
+                return Err(not_slice());
+            }
+            let data = a.as_slice().map_err(|_| not_slice())?;
             Ok((data, rows, cols))
         }
         let (data, rows, cols) = match self {
@@ -243,7 +268,7 @@ fn episode_of<'a>(
         actions: a.signal("actions")?,
         positions: p.map(|x| x.signal("positions")).transpose()?,
         gripper: g.map(|x| x.signal("gripper")).transpose()?,
-        external: external.map(PyReadonlyArray1::as_slice).transpose()?,
+        external: external.map(|m| slice1("external mask", m)).transpose()?,
     })
 }
 
@@ -426,7 +451,7 @@ fn annotate_many<'py>(
     let mut eps = Vec::with_capacity(arrays.len());
     for (i, (a, p, g)) in arrays.iter().enumerate() {
         let mask = match &external {
-            Some(m) => Some(m[i].as_slice()?),
+            Some(m) => Some(slice1("external mask", &m[i])?),
             None => None,
         };
         // The checks of each signal (zero columns, say) name the episode, as the core's do.
@@ -490,8 +515,7 @@ fn annotate_block<'py>(
     let p = optional("positions", positions)?;
     let g = optional("gripper", gripper)?;
     let actions = a.signal("actions")?;
-    let ends = ends
-        .as_slice()?
+    let ends = slice1("ends", &ends)?
         .iter()
         .map(|&e| usize::try_from(e))
         .collect::<Result<Vec<usize>, _>>()
@@ -503,7 +527,7 @@ fn annotate_block<'py>(
         })?;
     let mask = gripper_episodes
         .as_ref()
-        .map(PyReadonlyArray1::as_slice)
+        .map(|m| slice1("gripper_episodes", m))
         .transpose()?;
     let block = msk_core::Block {
         actions,
@@ -539,8 +563,8 @@ fn binary_like_many<'py>(
     column: PyReadonlyArray1<'py, f64>,
     starts: PyReadonlyArray1<'py, i64>,
 ) -> PyResult<Bound<'py, PyArray1<bool>>> {
-    let x = column.as_slice()?;
-    let starts = starts.as_slice()?;
+    let x = slice1("column", &column)?;
+    let starts = slice1("starts", &starts)?;
     let mut bounds = Vec::with_capacity(starts.len() + 1);
     for &s in starts {
         let s = usize::try_from(s).ok().filter(|&s| s <= x.len());
@@ -655,7 +679,7 @@ fn relabel_chunks<'py>(
     let h = msk_core::params::count("horizon", horizon).map_err(PyMskError)?;
     let a = Array::extract("actions", actions)?;
     let s = a.signal("actions")?;
-    let ts = t_star.as_slice()?;
+    let ts = slice1("t_star", &t_star)?;
     let chunks = py
         .detach(|| msk_core::relabel_chunks(&s, ts, h))
         .map_err(PyMskError)?;

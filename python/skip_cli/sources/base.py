@@ -277,9 +277,10 @@ def binary_like_many(column: Array, starts: Array) -> Array:
     runs to the end) of a 1-D column, as a boolean array, in the core
     (``msk_core::keyframes::binary_like``: no GIL, one pass per part)."""
     from skip_cli import _msk
+    from skip_cli._core import c_aligned
 
-    col = np.ascontiguousarray(np.asarray(column).reshape(-1), dtype=np.float64)
-    return _msk.binary_like_many(col, np.ascontiguousarray(starts, dtype=np.int64))
+    col = c_aligned(np.asarray(column).reshape(-1), np.float64)
+    return _msk.binary_like_many(col, c_aligned(starts, np.int64))
 
 
 def natural_key(name: str) -> tuple[Any, ...]:
