@@ -251,6 +251,15 @@ def test_annotate_many_external_masks() -> None:
         ({"q": "0.5"}, "q must be a number, got '0.5'"),
         ({"use_bend": "false"}, "use_bend must be True or False, got 'false'"),
         ({"use_keyframes": 2}, "use_keyframes must be True or False, got 2"),
+        # A switch is no count and no level (True would be a radius of 1, a q of 1.0), and a
+        # complex number no level (numpy's would lose its imaginary part with a warning).
+        ({"keyframe_radius": True}, "keyframe_radius must be an integer, got True"),
+        ({"window": np.True_}, "window must be an integer, got np.True_"),
+        ({"min_len": False}, "min_len must be an integer, got False"),
+        ({"q": True}, "q must be a number, got True"),
+        ({"stop_frac": np.False_}, "stop_frac must be a number, got np.False_"),
+        ({"q": 0.75 + 0j}, r"q must be a number, got \(0.75\+0j\)"),
+        ({"bend_q": np.complex128(0.75 + 1j)}, "bend_q must be a number"),
         # Masks for another labeler would be ignored.
         ({"external": np.ones(120)}, "only read by labeler='external', not 'msk'"),
     ],
@@ -353,6 +362,13 @@ def test_relabel_chunks_shapes_and_errors() -> None:
         skip_cli.relabel_chunks(a, [1, 2], 4)
     with pytest.raises(ParameterError, match="horizon must be non-negative"):
         skip_cli.relabel_chunks(a, np.arange(1, 31), -1)
+    # An episode of no frames: NumPy reads the empty list as float64, still no bad index.
+    targets, mask = skip_cli.relabel_chunks(np.ones((0, 2)), [], 4)
+    assert targets.shape == (0, 4, 2) and mask.shape == (0, 4)
+    bad = a.copy()
+    bad[7, 1] = np.inf
+    with pytest.raises(DataError, match=r"non-finite value .* at frame 7, column 1"):
+        skip_cli.relabel_chunks(bad, np.arange(1, 31), 4)
 
 
 episodes = st.integers(0, 150).flatmap(

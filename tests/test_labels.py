@@ -82,6 +82,10 @@ def test_arrays_dtypes_and_shapes(store: Path) -> None:
     bounds = lab.array("segments/bounds")
     assert bounds.dtype == np.int64 and bounds.shape == (int(lab.array("segments/ends")[-1]), 2)
     assert [str(s) for s in lab.array("episodes/name")] == ["demo_0", "demo_1", "demo_2", "demo_10"]
+    # A group, or no name, is no array: one SourceError (zarr raised a TypeError).
+    for name in ("episodes", "segments", "", "nope", "key/more"):
+        with pytest.raises(SourceError, match=f"no array {name!r} in the labels"):
+            lab.array(name)
 
 
 def test_attribute_key_sets_are_the_documented_ones(store: Path) -> None:
@@ -303,6 +307,10 @@ HAND_EDITS: dict[str, tuple[Any, str]] = {
     "no keys": (lambda r: _edit_attrs(r, lambda a: a.pop("keys")), "'keys'"),
     "keys null": (lambda r: _edit_attrs(r, lambda a: a.update(keys=None)), "'keys'"),
     "no labeler": (lambda r: _edit_attrs(r, lambda a: a.pop("labeler")), "'labeler'"),
+    "unknown labeler": (
+        lambda r: _edit_attrs(r, lambda a: a.update(labeler="bogus")),
+        "labeler 'bogus' is none of msk",
+    ),
     "no source": (lambda r: _edit_attrs(r, lambda a: a.pop("source")), "'source'"),
     "no stats": (lambda r: _edit_attrs(r, lambda a: a.pop("stats")), "'stats'"),
     "no tool": (lambda r: _edit_attrs(r, lambda a: a.pop("tool")), "'tool'"),

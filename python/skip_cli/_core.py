@@ -122,10 +122,10 @@ def _int(name: str, value: Any) -> int:
     """An integer parameter the core can take (a signed 64-bit value)."""
     if type(value) is int and -_I64 <= value < _I64:
         return value  # the common case, without the checks below
-    if isinstance(value, (str, bytes)):
+    if isinstance(value, (str, bytes, bool, np.bool_)):  # True is no window of 1 frame
         raise ParameterError(f"{name} must be an integer, got {value!r}")
     try:
-        v = operator.index(value)  # int, numpy integers, bool
+        v = operator.index(value)  # int, numpy integers
     except TypeError:
         try:
             f = float(value)
@@ -147,8 +147,12 @@ _FRAME_COUNTS = frozenset({"min_len", "bend_expand", "keyframe_radius"})
 """The integer parameters that only compare with frame counts: past 2**63 they act alike."""
 
 
+_NOT_REAL = (str, bytes, bool, np.bool_, complex, np.complexfloating)
+"""What float() would take but is no level or ratio: True as 1.0, 0.75+1j as 0.75."""
+
+
 def _float(name: str, value: Any) -> float:
-    if isinstance(value, (str, bytes)):
+    if isinstance(value, _NOT_REAL):
         raise ParameterError(f"{name} must be a number, got {value!r}")
     try:
         return float(value)
@@ -364,12 +368,18 @@ def relabel_chunks(actions: Any, t_star: Any, horizon: int) -> tuple[FloatArray,
     """Chunk targets (T, H, d) and masks (T, H): ``target[t, h] = actions[t_star[t] + h]``
     where that frame exists (SPEC section 4)."""
     a = _signal("actions", actions)
-    if not np.isfinite(a).all():
-        raise DataError("actions holds a non-finite value (NaN or Inf)")
+    bad = np.argwhere(~np.isfinite(a))
+    if len(bad):
+        frame, column = (int(i) for i in bad[0])
+        raise DataError(
+            f"actions holds a non-finite value (NaN or Inf) at frame {frame}, column {column}"
+        )
     try:
         ts = np.asarray(t_star)
     except ValueError as e:
         raise DataError(f"t_star cannot be read as an array: {e}") from None
+    if ts.ndim == 1 and ts.size == 0:
+        ts = ts.astype(np.int64)  # an empty list is float64 to NumPy, and no episode's t_star
     if ts.ndim != 1 or ts.dtype.kind not in "iu":
         raise DataError(f"t_star must be a 1-D integer array, got {ts.dtype} of shape {ts.shape}")
     if ts.dtype.kind == "u" and len(ts) and int(ts.max()) >= _I64:

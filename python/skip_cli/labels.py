@@ -1195,6 +1195,13 @@ class Labels:
                 raise bad(f"the attribute {name!r} is missing or not a {called}", name)
         if self.attrs["horizon"] < 0:
             raise bad(f"horizon {self.attrs['horizon']} is negative", "horizon")
+        from skip_cli._core import LABELERS
+
+        if self.attrs["labeler"] not in LABELERS:
+            # skip-train and skip-view would show and train on labels of no known kind.
+            raise bad(
+                f"labeler {self.attrs['labeler']!r} is none of {', '.join(LABELERS)}", "labeler"
+            )
         source = self.attrs["source"]
         size, digest = source.get("size"), source.get("sha256")
         if size is not None and (not isinstance(size, int) or isinstance(size, bool) or size < 0):
@@ -1229,8 +1236,13 @@ class Labels:
 
     def _read(self, name: str, sel: Any = Ellipsis) -> np.ndarray[Any, Any]:
         """``self._group[name][sel]``, a chunk that does not decode as a SourceError."""
+        import zarr
+
         try:
-            return np.asarray(self._group[name][sel])
+            node = self._group[name] if name else None
+            if not isinstance(node, zarr.Array):  # a group (``episodes``), or no name at all
+                raise KeyError(name)
+            return np.asarray(node[sel])
         except KeyError:
             raise SourceError(f"no array {name!r} in the labels", file=str(self.path)) from None
         except (RuntimeError, ValueError, OSError) as e:
