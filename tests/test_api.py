@@ -187,6 +187,12 @@ def test_annotate_many_names_the_episode_of_every_data_error() -> None:
             skip_cli.annotate_many([ok, ok, bad])  # type: ignore[list-item]
     with pytest.raises(DataError, match=r"sequence of .* tuples, got an array"):
         skip_cli.annotate_many(a)  # type: ignore[arg-type]
+    # The first refused episode in input order, whatever the kind of a later one's error (a
+    # later shape error was reported before an earlier NaN).
+    nan = (np.full((30, 4), np.nan), None, None)
+    for late in [(np.zeros((30, 0)), None, None), (a, np.zeros((29, 3)), None)]:
+        with pytest.raises(DataError, match="episode 1: actions holds a non-finite"):
+            skip_cli.annotate_many([ok, nan, ok, late])  # type: ignore[list-item]
     masks = [np.ones(30), np.ones((30, 2))]
     with pytest.raises(DataError, match=r"episode 1: external mask must have shape \(T,\)"):
         skip_cli.annotate_many([ok, ok], labeler="external", external=masks)

@@ -463,7 +463,23 @@ fn annotate_many<'py>(
                 external: mask,
             })
         };
-        eps.push(episode().map_err(|e| in_episode(py, i, &e))?);
+        match episode() {
+            Ok(ep) => eps.push(ep),
+            Err(e) => {
+                // The first episode refused, in input order, is the one reported: an earlier
+                // one the core refuses (a NaN, say) comes before this one's shape.
+                params.validate().map_err(PyMskError)?;
+                let earlier = eps.iter().enumerate().find_map(|(index, ep)| {
+                    msk_core::labelers::validate_episode(ep, &params)
+                        .err()
+                        .map(|error| MskError::InEpisode {
+                            index,
+                            error: Box::new(error),
+                        })
+                });
+                return Err(earlier.map_or_else(|| in_episode(py, i, &e), |m| PyMskError(m).into()));
+            }
+        }
     }
     let labels = interruptible(py, stop, |stop| {
         msk_core::annotate_many_until(&eps, &params, Some(stop))
