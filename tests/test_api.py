@@ -313,6 +313,27 @@ def test_windows_past_the_table_follow_the_definition(w: int) -> None:
     assert labels.key[np.flatnonzero(labels.keyframe)].all()
 
 
+def test_relabel_chunks_more_than_the_memory_available_is_refused(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The kernel grants what it has not got (overcommit), and the OOM killer ends the
+    process once the chunks are written: what needs more than MemAvailable is refused."""
+    from skip_cli import _core
+
+    available = _core.available_memory()
+    assert available is None or available > 0
+    a, _, _ = demo(t=30, d=2)
+    ts = np.arange(1, 31)
+    need = 30 * 4 * (2 * 8 + 1)  # the targets' float64 values and the mask's bytes
+    monkeypatch.setattr(_core, "available_memory", lambda: need - 1)
+    with pytest.raises(ParameterError, match=r"do not fit in memory: 0.0 GiB, 0.0 GiB available"):
+        skip_cli.relabel_chunks(a, ts, 4)
+    monkeypatch.setattr(_core, "available_memory", lambda: need)
+    assert skip_cli.relabel_chunks(a, ts, 4)[0].shape == (30, 4, 2)
+    monkeypatch.setattr(_core, "available_memory", lambda: None)
+    assert skip_cli.relabel_chunks(a, ts, 4)[1].shape == (30, 4)
+
+
 def test_relabel_chunks_too_large_or_huge_horizon() -> None:
     a, _, _ = demo(t=20)
     ts = np.arange(1, 21)

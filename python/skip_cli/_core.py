@@ -385,4 +385,27 @@ def relabel_chunks(actions: Any, t_star: Any, horizon: int) -> tuple[FloatArray,
     if ts.dtype.kind == "u" and len(ts) and int(ts.max()) >= _I64:
         raise DataError(f"t_star holds {int(ts.max())}, past any frame")
     ts = c_aligned(ts, np.int64)
-    return _msk.relabel_chunks(a, ts, _int("horizon", horizon))
+    h = _int("horizon", horizon)
+    frames, dims = a.shape
+    need = frames * max(h, 0) * (dims * 8 + 1)
+    free = available_memory()
+    if free is not None and need > free:
+        # The kernel would grant it (overcommit) and the OOM killer end the process later.
+        raise ParameterError(
+            f"chunk targets of {frames} frames x horizon {h} x {dims} dims do not fit in memory: "
+            f"{need / 2**30:.1f} GiB, {free / 2**30:.1f} GiB available"
+        )
+    return _msk.relabel_chunks(a, ts, h)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the kernel says are available without swapping (Linux's
+    ``MemAvailable``); None where it does not say."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None

@@ -32,6 +32,6 @@ pub use labelers::{
     EpisodeLabels, Workspace,
 };
 pub use params::{Labeler, Params};
-pub use relabel::{relabel_chunks, Chunks};
+pub use relabel::{relabel_chunks, relabel_chunks_until, Chunks};
 pub use signal::{Data, Signal};
 pub use stop::Stop;

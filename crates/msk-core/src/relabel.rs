@@ -2,6 +2,7 @@
 
 use crate::error::{MskError, Result};
 use crate::signal::Signal;
+use crate::stop::{stopped, Stop};
 
 /// Chunks of `horizon` actions starting at `t_star[t]`.
 #[derive(Debug, Clone, PartialEq)]
@@ -14,6 +15,26 @@ pub struct Chunks {
 
 /// `target[t, h] = a_full[t_star[t] + h]` where that frame exists, else zero with mask 0.
 pub fn relabel_chunks(actions: &Signal<'_>, t_star: &[i64], horizon: usize) -> Result<Chunks> {
+    relabel_chunks_until(actions, t_star, horizon, None)
+}
+
+/// Whether a [`relabel_chunks`] of `values` target values is long work (a tenth of a second
+/// or more), worth a [`Stop`].
+pub fn long_relabel(values: usize) -> bool {
+    values >= 1 << 24
+}
+
+/// Values zeroed, or frames filled, between two looks at the stop.
+const STOP_EVERY: usize = 1 << 20;
+
+/// [`relabel_chunks`] that gives up with [`MskError::Stopped`] once `stop` is set (the
+/// output of a long episode at a long horizon runs to gigabytes).
+pub fn relabel_chunks_until(
+    actions: &Signal<'_>,
+    t_star: &[i64],
+    horizon: usize,
+    stop: Option<&Stop>,
+) -> Result<Chunks> {
     let t_len = actions.rows();
     let d = actions.cols();
     if t_star.len() != t_len {
@@ -35,17 +56,27 @@ pub fn relabel_chunks(actions: &Signal<'_>, t_star: &[i64], horizon: usize) -> R
     let values = cells.checked_mul(d).ok_or_else(too_large)?;
     let mut targets = Vec::new();
     targets.try_reserve_exact(values).map_err(|_| too_large())?;
-    targets.resize(values, 0.0);
+    while targets.len() < values {
+        if stopped(stop) {
+            return Err(MskError::Stopped);
+        }
+        targets.resize(values.min(targets.len() + STOP_EVERY), 0.0);
+    }
     let mut mask = Vec::new();
     mask.try_reserve_exact(cells).map_err(|_| too_large())?;
     mask.resize(cells, false);
     let mut row = vec![0.0; d];
     let chunk = horizon * d;
-    for ((&start, tgt), m) in t_star
+    let rows_per_look = (STOP_EVERY / chunk.max(1)).max(1);
+    for (t, ((&start, tgt), m)) in t_star
         .iter()
         .zip(targets.chunks_exact_mut(chunk.max(1)))
         .zip(mask.chunks_exact_mut(horizon.max(1)))
+        .enumerate()
     {
+        if t % rows_per_look == 0 && stopped(stop) {
+            return Err(MskError::Stopped);
+        }
         for h in 0..horizon {
             let k = start as usize + h;
             if k >= t_len {

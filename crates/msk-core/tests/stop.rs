@@ -241,3 +241,25 @@ fn the_first_refused_episode_in_order_is_reported_whichever_worker_met_one() {
     }
     assert!(!stop.is_set());
 }
+
+#[test]
+fn relabeling_looks_at_the_stop_and_is_unchanged_without_one() {
+    let mut rng = Rng::new(8);
+    let a = rng.walk(3000, 4);
+    let a = Signal::new("actions", &a[..], 3000, 4).unwrap();
+    let t_star: Vec<i64> = (1..=3000).collect();
+    let stop = Stop::new();
+    // Past a million values, so that both the zeroing and the filling look at it.
+    let h = 200;
+    assert_eq!(
+        msk_core::relabel_chunks_until(&a, &t_star, h, Some(&stop)).unwrap(),
+        msk_core::relabel_chunks(&a, &t_star, h).unwrap()
+    );
+    stop.set();
+    assert_eq!(
+        msk_core::relabel_chunks_until(&a, &t_star, h, Some(&stop)),
+        Err(MskError::Stopped)
+    );
+    assert!(msk_core::relabel::long_relabel(3000 * 2000 * 4));
+    assert!(!msk_core::relabel::long_relabel(300 * 32 * 7));
+}

@@ -696,9 +696,16 @@ fn relabel_chunks<'py>(
     let a = Array::extract("actions", actions)?;
     let s = a.signal("actions")?;
     let ts = slice1("t_star", &t_star)?;
-    let chunks = py
-        .detach(|| msk_core::relabel_chunks(&s, ts, h))
-        .map_err(PyMskError)?;
+    let values = s.rows().saturating_mul(h).saturating_mul(s.cols());
+    let chunks = if msk_core::relabel::long_relabel(values) {
+        // Gigabytes to write: Ctrl-C (and the memory refusal) must not wait for them.
+        interruptible(py, None, |stop| {
+            msk_core::relabel_chunks_until(&s, ts, h, Some(stop))
+        })?
+    } else {
+        py.detach(|| msk_core::relabel_chunks(&s, ts, h))
+    }
+    .map_err(PyMskError)?;
     let (t, d) = (s.rows(), s.cols());
     let targets = Array3::from_shape_vec((t, h, d), chunks.targets)
         .map_err(|e| DataError::new_err(e.to_string()))?
