@@ -187,6 +187,13 @@ def test_annotate_many_names_the_episode_of_every_data_error() -> None:
             skip_cli.annotate_many([ok, ok, bad])  # type: ignore[list-item]
     with pytest.raises(DataError, match=r"sequence of .* tuples, got an array"):
         skip_cli.annotate_many(a)  # type: ignore[arg-type]
+    for not_episodes, called in ((None, "NoneType"), (5, "int"), ("abc", "str")):
+        with pytest.raises(DataError, match=rf"sequence of .* tuples, got {called}$"):
+            skip_cli.annotate_many(not_episodes)  # type: ignore[arg-type]
+    with pytest.raises(DataError, match="external must be a sequence of one mask per episode"):
+        skip_cli.annotate_many([ok], labeler="external", external=5)  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match=r"stop must be a skip_cli\.Stop or None, got True"):
+        skip_cli.annotate_many([ok], stop=True)  # type: ignore[arg-type]
     # The first refused episode in input order, whatever the kind of a later one's error (a
     # later shape error was reported before an earlier NaN).
     nan = (np.full((30, 4), np.nan), None, None)

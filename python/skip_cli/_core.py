@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import operator
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -303,11 +303,17 @@ def annotate_many(
         exclude_head, stop_frac, use_bend, use_keyframes, labeler,
     )  # fmt: skip
     _external_used(params, external)
-    if isinstance(episodes, np.ndarray):
-        raise DataError(
-            "episodes must be a sequence of (actions, positions, gripper) tuples, got an array"
-        )
-    eps = list(episodes)
+    _check_stop(stop)
+    not_episodes = DataError(
+        "episodes must be a sequence of (actions, positions, gripper) tuples, got "
+        + ("an array" if isinstance(episodes, np.ndarray) else type(episodes).__name__)
+    )
+    if isinstance(episodes, (np.ndarray, str, bytes)):
+        raise not_episodes
+    try:
+        eps = list(episodes)
+    except TypeError:  # None, a number
+        raise not_episodes from None
     for i, ep in enumerate(eps):
         if not isinstance(ep, (tuple, list)):
             raise DataError(
@@ -317,6 +323,11 @@ def annotate_many(
     masks = None
     if external is not None:
         masks = []
+        if isinstance(external, (str, bytes)) or not isinstance(external, Iterable):
+            raise DataError(
+                "external must be a sequence of one mask per episode, got "
+                + type(external).__name__
+            )
         for i, m in enumerate(external):
             try:
                 masks.append(_mask(m))
@@ -328,6 +339,12 @@ def annotate_many(
     except _msk.NotNative:
         raw = _msk.annotate_many(_episode_signals(eps), params, masks, stop)
     return [_labels(t) for t in raw]
+
+
+def _check_stop(stop: Any) -> None:
+    """``stop`` must be None or a :class:`Stop` (pyo3 raised a TypeError)."""
+    if stop is not None and not isinstance(stop, Stop):
+        raise ParameterError(f"stop must be a skip_cli.Stop or None, got {stop!r}")
 
 
 def _external_used(params: Mapping[str, Any], external: Any) -> None:
