@@ -64,7 +64,8 @@ def demos(
         float,
         typer.Option(
             "--expert-speed",
-            help="Speed of the demonstrations relative to the scripted expert, in (0, 1].",
+            help="Speed of the demonstrations relative to the scripted expert, in "
+            f"[{MIN_EXPERT_SPEED:g}, 1].",
         ),
     ] = DEFAULT_EXPERT_SPEED,
     seed: Annotated[
@@ -177,7 +178,10 @@ def run(
     ] = "pick-place-v3",
     count: Annotated[int, typer.Option("--demos", help="Demonstrations per task and seed.")] = 50,
     expert_speed: Annotated[
-        float, typer.Option("--expert-speed", help="Speed of the demonstrations, in (0, 1].")
+        float,
+        typer.Option(
+            "--expert-speed", help=f"Speed of the demonstrations, in [{MIN_EXPERT_SPEED:g}, 1]."
+        ),
     ] = DEFAULT_EXPERT_SPEED,
     seeds: Annotated[
         int, typer.Option("--seeds", help="Seeds (demonstrations, training, evaluation).")

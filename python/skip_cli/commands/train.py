@@ -55,7 +55,10 @@ def train(
     epochs: Annotated[
         int | None,
         typer.Option(
-            "--epochs", help="Passes over the training samples. [default: 100]", show_default=False
+            "--epochs",
+            help="Passes over the training samples (100 where neither --epochs nor --steps "
+            "is given).",
+            show_default=False,
         ),
     ] = None,
     steps: Annotated[

@@ -70,7 +70,7 @@ def view(
         typer.Argument(
             help="Episodes: a name in the labels (demo_12), episode_N (the N-th), a bare "
             "index N, a range A:B of indices, or a comma list of these.",
-            metavar="EPISODE",
+            metavar="EPISODE...",
             show_default=False,
         ),
     ] = None,
