@@ -77,8 +77,12 @@ def interrupted_once_workers_start(out: Path, *args: object, workers: int) -> st
 def interrupted_once(out: Path, *args: object, ready: Callable[[int], bool]) -> str:
     """Start skip-annotate in its own process group, send the group SIGINT as soon as
     ``ready(pid)``, and return its standard error once it exits (failing, where it has not
-    within two minutes, or left a process below it running)."""
-    code = "from skip_cli.commands.annotate import main; main()"
+    within two minutes, or left a process below it running, with a dump of its threads)."""
+    code = (
+        # SIGUSR1 dumps every thread's stack: what a run that does not exit waits on.
+        "import faulthandler, signal; faulthandler.register(signal.SIGUSR1, all_threads=True)\n"
+        "from skip_cli.commands.annotate import main; main()"
+    )
 
     def default_sigint() -> None:  # CI shells may start the tests with SIGINT ignored
         signal.signal(signal.SIGINT, signal.SIG_DFL)
@@ -99,7 +103,14 @@ def interrupted_once(out: Path, *args: object, ready: Callable[[int], bool]) -> 
             time.sleep(0.02)
         below = _children(proc.pid)
         os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
+        try:
+            _, err = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGUSR1)
+            time.sleep(2)
+            os.killpg(proc.pid, signal.SIGKILL)
+            _, err = proc.communicate()
+            pytest.fail(f"still running 2 minutes after the Ctrl-C; its threads:\n{err}")
         # Dying takes a moment (the resource tracker of the process pool, say).
         deadline = time.monotonic() + 10
         while [p for p in below if _alive(p)] and time.monotonic() < deadline:
