@@ -617,8 +617,12 @@ def test_more_workers_than_cores_are_cut_to_the_cores(
     result = ok(fx["robomimic"], "--out", many, "--json", *asked)
     assert result.stderr.strip() == (
         f"skip-annotate: warning: {' '.join(asked)}: this process may run on 1 core, "
-        "so 1 worker labels the episodes (more would only share the cores)"
+        "so 1 worker labeled the episodes (more would only share the cores)"
     )
     assert json.loads(result.stdout)["workers"] == 1
     for name in ("key", "t_star", "ratio"):
         assert_exact(labels.open(many).array(name), labels.open(one).array(name), name)
+    # A run refused says its one line, and no warning before it.
+    refused = cli(tmp_path / "none.hdf5", "--out", tmp_path / "n.zarr", *asked)
+    assert refused.exit_code == 2
+    assert refused.stderr.count("\n") == 1 and "error: " in refused.stderr, refused.stderr

@@ -197,9 +197,23 @@ def test_annotate_many_names_the_episode_of_every_data_error() -> None:
     # The first refused episode in input order, whatever the kind of a later one's error (a
     # later shape error was reported before an earlier NaN).
     nan = (np.full((30, 4), np.nan), None, None)
-    for late in [(np.zeros((30, 0)), None, None), (a, np.zeros((29, 3)), None)]:
+    lates = [
+        (np.zeros((30, 0)), None, None),  # the core's own checks
+        (a, np.zeros((29, 3)), None),
+        (np.zeros((30, 2, 2)), None, None),  # the Python layer's, before the core's
+        (None, None, None),
+        (a, None),
+        None,
+    ]
+    for late in lates:
         with pytest.raises(DataError, match="episode 1: actions holds a non-finite"):
             skip_cli.annotate_many([ok, nan, ok, late])  # type: ignore[list-item]
+    masks = [np.ones(30), np.ones(30), np.ones((30, 2))]
+    with pytest.raises(DataError, match="episode 1: actions holds a non-finite"):
+        skip_cli.annotate_many([ok, nan, ok], labeler="external", external=masks)
+    masks = [np.ones(30), np.ones(29), np.ones((30, 2))]
+    with pytest.raises(DataError, match="episode 1: external mask has 29 entries"):
+        skip_cli.annotate_many([ok, ok, ok], labeler="external", external=iter(masks))
     masks = [np.ones(30), np.ones((30, 2))]
     with pytest.raises(DataError, match=r"episode 1: external mask must have shape \(T,\)"):
         skip_cli.annotate_many([ok, ok], labeler="external", external=masks)
@@ -271,6 +285,8 @@ def test_annotate_many_external_masks() -> None:
         ({"min_len": False}, "min_len must be an integer, got False"),
         ({"q": True}, "q must be a number, got True"),
         ({"stop_frac": np.False_}, "stop_frac must be a number, got np.False_"),
+        ({"bend_expand": np.array(True)}, r"bend_expand must be an integer, got array\(True\)"),
+        ({"bend_q": np.array(True)}, r"bend_q must be a number, got array\(True\)"),
         ({"q": 0.75 + 0j}, r"q must be a number, got \(0.75\+0j\)"),
         ({"bend_q": np.complex128(0.75 + 1j)}, "bend_q must be a number"),
         # Masks for another labeler would be ignored.

@@ -122,7 +122,7 @@ def _int(name: str, value: Any) -> int:
     """An integer parameter the core can take (a signed 64-bit value)."""
     if type(value) is int and -_I64 <= value < _I64:
         return value  # the common case, without the checks below
-    if isinstance(value, (str, bytes, bool, np.bool_)):  # True is no window of 1 frame
+    if isinstance(value, (str, bytes)) or _is_bool(value):  # True is no window of 1 frame
         raise ParameterError(f"{name} must be an integer, got {value!r}")
     try:
         v = operator.index(value)  # int, numpy integers
@@ -147,12 +147,19 @@ _FRAME_COUNTS = frozenset({"min_len", "bend_expand", "keyframe_radius"})
 """The integer parameters that only compare with frame counts: past 2**63 they act alike."""
 
 
-_NOT_REAL = (str, bytes, bool, np.bool_, complex, np.complexfloating)
+_NOT_REAL = (str, bytes, complex, np.complexfloating)
 """What float() would take but is no level or ratio: True as 1.0, 0.75+1j as 0.75."""
 
 
+def _is_bool(value: Any) -> bool:
+    """A bool: Python's, numpy's, or a 0-d numpy array of one."""
+    return isinstance(value, (bool, np.bool_)) or (
+        isinstance(value, np.ndarray) and value.dtype.kind == "b"
+    )
+
+
 def _float(name: str, value: Any) -> float:
-    if isinstance(value, _NOT_REAL):
+    if isinstance(value, _NOT_REAL) or _is_bool(value):
         raise ParameterError(f"{name} must be a number, got {value!r}")
     try:
         return float(value)
@@ -314,31 +321,63 @@ def annotate_many(
         eps = list(episodes)
     except TypeError:  # None, a number
         raise not_episodes from None
-    for i, ep in enumerate(eps):
-        if not isinstance(ep, (tuple, list)):
-            raise DataError(
-                f"episode {i}: expected a tuple (actions, positions, gripper), "
-                f"got {type(ep).__name__}"
-            )
-    masks = None
+    ext = None
     if external is not None:
-        masks = []
         if isinstance(external, (str, bytes)) or not isinstance(external, Iterable):
             raise DataError(
                 "external must be a sequence of one mask per episode, got "
                 + type(external).__name__
             )
-        for i, m in enumerate(external):
+        ext = list(external)  # read twice where an episode is refused
+    for i, ep in enumerate(eps):
+        if not isinstance(ep, (tuple, list)):
+            raise _first_refused(eps, ext, params, i, _not_a_tuple(ep))
+    masks = None
+    if ext is not None:
+        masks = []
+        for i, m in enumerate(ext):
             try:
                 masks.append(_mask(m))
             except DataError as e:
-                raise DataError(f"episode {i}: {e}") from None
+                raise _first_refused(eps, ext, params, i, e) from None
     try:
         # The fast path: tuples of C-contiguous native f32/f64 arrays, taken as they are.
         raw = _msk.annotate_many(eps, params, masks, stop)
     except _msk.NotNative:
-        raw = _msk.annotate_many(_episode_signals(eps), params, masks, stop)
+        signals = []
+        for i, ep in enumerate(eps):
+            try:
+                signals.append(_episode_signals(ep))
+            except DataError as e:
+                raise _first_refused(eps, ext, params, i, e) from None
+        raw = _msk.annotate_many(signals, params, masks, stop)
     return [_labels(t) for t in raw]
+
+
+def _not_a_tuple(ep: Any) -> DataError:
+    return DataError(f"expected a tuple (actions, positions, gripper), got {type(ep).__name__}")
+
+
+def _first_refused(
+    eps: Sequence[Any],
+    external: Sequence[Any] | None,
+    params: _msk._Params,
+    index: int,
+    error: DataError,
+) -> DataError:
+    """Episode ``index``'s ``error``, named; or, where an episode before it is refused too
+    (its NaN, say, found only by the core's checks, which come later), the first such one's:
+    the error names the first refused episode in input order, whichever check finds it."""
+    for j in range(min(index, len(eps))):
+        try:
+            if not isinstance(eps[j], (tuple, list)):
+                raise _not_a_tuple(eps[j])
+            a, p, g = _episode_signals(eps[j])
+            mask = None if external is None or j >= len(external) else _mask(external[j])
+            _msk.check_episode(a, p, g, params, mask)
+        except DataError as e:
+            return DataError(f"episode {j}: {e}")
+    return DataError(f"episode {index}: {error}")
 
 
 def _check_stop(stop: Any) -> None:
@@ -355,20 +394,12 @@ def _external_used(params: Mapping[str, Any], external: Any) -> None:
         )
 
 
-def _episode_signals(episodes: Sequence[Any]) -> list[tuple[Any, Any, Any]]:
-    """Every episode as a tuple of :func:`_signal` arrays; names the first bad one."""
-    out = []
-    for i, ep in enumerate(episodes):
-        if len(ep) != 3:
-            raise DataError(
-                f"episode {i}: expected (actions, positions, gripper), got {len(ep)} items"
-            )
-        a, p, g = ep
-        try:
-            out.append((_signal("actions", a), _optional("positions", p), _optional("gripper", g)))
-        except DataError as e:
-            raise DataError(f"episode {i}: {e}") from None
-    return out
+def _episode_signals(ep: Sequence[Any]) -> tuple[Any, Any, Any]:
+    """One episode's tuple as :func:`_signal` arrays."""
+    if len(ep) != 3:
+        raise DataError(f"expected (actions, positions, gripper), got {len(ep)} items")
+    a, p, g = ep
+    return _signal("actions", a), _optional("positions", p), _optional("gripper", g)
 
 
 def high_ratio(actions: Any, *, window: int = 16) -> FloatArray:

@@ -24,7 +24,7 @@ pub fn long_relabel(values: usize) -> bool {
     values >= 1 << 24
 }
 
-/// Values zeroed, or frames filled, between two looks at the stop.
+/// Target values written between two looks at the stop.
 const STOP_EVERY: usize = 1 << 20;
 
 /// [`relabel_chunks`] that gives up with [`MskError::Stopped`] once `stop` is set (the
@@ -56,38 +56,22 @@ pub fn relabel_chunks_until(
     let values = cells.checked_mul(d).ok_or_else(too_large)?;
     let mut targets = Vec::new();
     targets.try_reserve_exact(values).map_err(|_| too_large())?;
-    while targets.len() < values {
-        if stopped(stop) {
-            return Err(MskError::Stopped);
-        }
-        targets.resize(values.min(targets.len() + STOP_EVERY), 0.0);
-    }
     let mut mask = Vec::new();
     mask.try_reserve_exact(cells).map_err(|_| too_large())?;
-    mask.resize(cells, false);
-    let mut row = vec![0.0; d];
-    let chunk = horizon * d;
-    let rows_per_look = (STOP_EVERY / chunk.max(1)).max(1);
-    for (t, ((&start, tgt), m)) in t_star
-        .iter()
-        .zip(targets.chunks_exact_mut(chunk.max(1)))
-        .zip(mask.chunks_exact_mut(horizon.max(1)))
-        .enumerate()
-    {
+    // Row by row, each value written once: the frames that exist, then zeros.
+    let rows_per_look = (STOP_EVERY / (horizon * d).max(1)).max(1);
+    for (t, &start) in t_star.iter().enumerate() {
         if t % rows_per_look == 0 && stopped(stop) {
             return Err(MskError::Stopped);
         }
-        for h in 0..horizon {
-            let k = start as usize + h;
-            if k >= t_len {
-                break;
-            }
-            for (c, x) in row.iter_mut().enumerate() {
-                *x = actions.get(k, c);
-            }
-            tgt[h * d..(h + 1) * d].copy_from_slice(&row);
-            m[h] = true;
+        let start = usize::try_from(start).unwrap_or(usize::MAX);
+        let have = t_len.saturating_sub(start).min(horizon);
+        for k in start..start + have {
+            targets.extend((0..d).map(|c| actions.get(k, c)));
         }
+        targets.resize(targets.len() + (horizon - have) * d, 0.0);
+        mask.resize(mask.len() + have, true);
+        mask.resize(mask.len() + horizon - have, false);
     }
     Ok(Chunks { targets, mask })
 }

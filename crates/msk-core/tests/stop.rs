@@ -249,7 +249,7 @@ fn relabeling_looks_at_the_stop_and_is_unchanged_without_one() {
     let a = Signal::new("actions", &a[..], 3000, 4).unwrap();
     let t_star: Vec<i64> = (1..=3000).collect();
     let stop = Stop::new();
-    // Past a million values, so that both the zeroing and the filling look at it.
+    // Past a million values, several looks at the stop.
     let h = 200;
     assert_eq!(
         msk_core::relabel_chunks_until(&a, &t_star, h, Some(&stop)).unwrap(),
@@ -260,6 +260,9 @@ fn relabeling_looks_at_the_stop_and_is_unchanged_without_one() {
         msk_core::relabel_chunks_until(&a, &t_star, h, Some(&stop)),
         Err(MskError::Stopped)
     );
-    assert!(msk_core::relabel::long_relabel(3000 * 2000 * 4));
-    assert!(!msk_core::relabel::long_relabel(300 * 32 * 7));
+    // Short targets give up too: the stop is looked at before the first row.
+    assert_eq!(
+        msk_core::relabel_chunks_until(&a, &t_star, 1, Some(&stop)),
+        Err(MskError::Stopped)
+    );
 }

@@ -252,6 +252,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
     )
 
     started = time.perf_counter()
+    cut_from = None  # the worker count asked for, where it was cut to the cores
     # The writer needs zarr (about 0.15 s of imports): import it on a thread, beside the
     # reading and labeling of the first episodes.
     threading.Thread(target=_import_zarr, name="import-zarr").start()
@@ -270,10 +271,10 @@ def run_annotate(opts: Options) -> dict[str, Any]:
 
         local = parse_local(opts.scheduler)
         if local is not None and local > (cores := default_workers()):
-            _fewer_workers(f"--scheduler {opts.scheduler}", cores)
+            cut_from = f"--scheduler {opts.scheduler}"
             opts = dataclasses.replace(opts, scheduler=f"local:{cores}")
     if opts.workers is not None and opts.workers > (cores := default_workers()):
-        _fewer_workers(f"--workers {opts.workers}", cores)
+        cut_from = f"--workers {opts.workers}"
         opts = dataclasses.replace(opts, workers=cores)
     selection = KeySelection.parse(opts.actions, opts.eef, opts.gripper, opts.dims)
     # A signal the labels do not read is not read (a NaN in it is no error, SPEC section
@@ -422,6 +423,8 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             writer.release()  # an interrupted run's store, left to --resume, is free again
     seconds = time.perf_counter() - started
     stats = writer.stats()
+    if cut_from is not None:  # said once the run succeeded: a refused run says one line
+        _fewer_workers(cut_from, default_workers(), workers)
     return {
         "out": str(opts.out),
         "source": source_attr,
@@ -770,14 +773,15 @@ def fast_arguments(argv: list[str]) -> dict[str, Any] | None:
     return {"source": source, **kwargs}
 
 
-def _fewer_workers(asked: str, cores: int) -> None:
-    """Say that a worker count past the cores is cut to the cores: each worker is a process
-    that labels on every core, so more only share them, at about 100 MB of memory each
-    (``--workers 1000`` started a thousand processes)."""
+def _fewer_workers(asked: str, cores: int, used: int) -> None:
+    """Say that a worker count past the cores was cut to the cores (``used`` labeled the
+    episodes: no more than there were batches): each worker is a process that labels on
+    every core, so more only share them, at about 100 MB of memory each (``--workers 1000``
+    started a thousand processes)."""
     print(
         f"{COMMAND}: warning: {asked}: this process may run on {cores} "
-        f"core{'s' if cores != 1 else ''}, so {cores} "
-        f"{'workers label' if cores != 1 else 'worker labels'} the episodes "
+        f"core{'s' if cores != 1 else ''}, so {used} "
+        f"{'workers' if used != 1 else 'worker'} labeled the episodes "
         "(more would only share the cores)",
         file=sys.stderr,
     )
