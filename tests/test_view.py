@@ -689,6 +689,8 @@ def test_existing_output_needs_overwrite(robomimic_labels: Path, tmp_path: Path)
         ("0", "port 0"),
         ("http://127.0.0.1:9876/proxy", "rerun+http://"),
         ("rerun+http://:9876/proxy", "no host"),
+        ("rerun+http://127.0.0.1:9876", "names the path /proxy"),
+        ("rerun://127.0.0.1:9876/other", "names the path /proxy"),
         ("", "needs an address"),
     ],
 )
@@ -739,6 +741,8 @@ def test_to_display_scales_float_images_and_keeps_depth() -> None:
 def test_small_helpers() -> None:
     assert view.grpc_url("9877") == "rerun+http://127.0.0.1:9877/proxy"
     assert view.grpc_url("host:1") == "rerun+http://host:1/proxy"
+    assert view.grpc_url("host:1/proxy") == "rerun+http://host:1/proxy"  # not /proxy/proxy
+    assert view.grpc_url("host:1/proxy/") == "rerun+http://host:1/proxy"
     assert view.grpc_url("rerun+https://x/proxy") == "rerun+https://x/proxy"
     assert view.path_runs(np.array([0, 0, 1, 1, 1, 0], bool)) == [
         (0, 2, False),

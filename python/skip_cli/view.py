@@ -779,7 +779,7 @@ def grpc_url(addr: str) -> str:
         return text
     if text.isdigit():
         text = f"127.0.0.1:{text}"
-    return f"rerun+http://{text}/proxy"
+    return f"rerun+http://{text.removesuffix('/').removesuffix('/proxy')}/proxy"
 
 
 __all__ = [

@@ -217,6 +217,11 @@ def check_viewer_address(addr: str) -> None:
         )
     if not parts.hostname:
         raise ParameterError(f"--connect {addr}: not a viewer address (no host)")
+    if parts.path.rstrip("/") != "/proxy" or parts.query or parts.fragment:
+        raise ParameterError(
+            f"--connect {addr}: not a viewer address (a Rerun URL names the path /proxy: "
+            "rerun+http://host:port/proxy)"
+        )
     if port == 0:
         raise ParameterError(f"--connect {addr}: not a viewer address (port 0)")
 
