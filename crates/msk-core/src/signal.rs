@@ -236,8 +236,10 @@ pub const IN_RANGE: std::ops::RangeInclusive<f64> =
 /// of SPEC section 2 would overflow to Inf or underflow to 0 (a signal of 1e160 or 1e-170
 /// gave ratios and bends of 0 everywhere), while every quantity of the labels is
 /// scale-free; such a signal is labeled times 2^-e, e the binary exponent of its largest
-/// magnitude, which scales each sample exactly: the labels are those of exact arithmetic on
-/// the signal as given. In range (every f32 signal is) the shift is 0 and the signal is
+/// magnitude, which scales each sample exactly (but for samples under 2^-1022 of the
+/// largest, which become subnormal, far below anything the labels' thresholds of 1e-12 of
+/// the largest energy tell from 0): the labels are those of exact arithmetic on the signal
+/// as given. In range (every f32 signal is) the shift is 0 and the signal is
 /// labeled bit for bit as given.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Shift(pub i32);
