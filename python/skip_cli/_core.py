@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import operator
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -329,33 +329,33 @@ def annotate_many(
                 + type(external).__name__
             )
         ext = list(external)  # read twice where an episode is refused
-    for i, ep in enumerate(eps):
-        if not isinstance(ep, (tuple, list)):
-            raise _first_refused(eps, ext, params, i, _not_a_tuple(ep))
-    masks = None
-    if ext is not None:
-        masks = []
-        for i, m in enumerate(ext):
+
+    def each(items: list[Any], convert: Callable[[Any], Any]) -> list[Any]:
+        """``convert`` of every item; the first refused is reported as the first refused
+        episode in input order (:func:`_first_refused`)."""
+        out = []
+        for i, item in enumerate(items):
             try:
-                masks.append(_mask(m))
+                out.append(convert(item))
             except DataError as e:
                 raise _first_refused(eps, ext, params, i, e) from None
+        return out
+
+    each(eps, _as_tuple)
+    masks = None if ext is None else each(ext, _mask)
     try:
         # The fast path: tuples of C-contiguous native f32/f64 arrays, taken as they are.
         raw = _msk.annotate_many(eps, params, masks, stop)
     except _msk.NotNative:
-        signals = []
-        for i, ep in enumerate(eps):
-            try:
-                signals.append(_episode_signals(ep))
-            except DataError as e:
-                raise _first_refused(eps, ext, params, i, e) from None
-        raw = _msk.annotate_many(signals, params, masks, stop)
+        raw = _msk.annotate_many(each(eps, _episode_signals), params, masks, stop)
     return [_labels(t) for t in raw]
 
 
-def _not_a_tuple(ep: Any) -> DataError:
-    return DataError(f"expected a tuple (actions, positions, gripper), got {type(ep).__name__}")
+def _as_tuple(ep: Any) -> Any:
+    """``ep`` where it is a tuple (or list) of an episode's signals."""
+    if not isinstance(ep, (tuple, list)):
+        raise DataError(f"expected a tuple (actions, positions, gripper), got {type(ep).__name__}")
+    return ep
 
 
 def _first_refused(
@@ -370,9 +370,7 @@ def _first_refused(
     the error names the first refused episode in input order, whichever check finds it."""
     for j in range(min(index, len(eps))):
         try:
-            if not isinstance(eps[j], (tuple, list)):
-                raise _not_a_tuple(eps[j])
-            a, p, g = _episode_signals(eps[j])
+            a, p, g = _episode_signals(_as_tuple(eps[j]))
             mask = None if external is None or j >= len(external) else _mask(external[j])
             _msk.check_episode(a, p, g, params, mask)
         except DataError as e:
