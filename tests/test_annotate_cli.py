@@ -626,3 +626,28 @@ def test_more_workers_than_cores_are_cut_to_the_cores(
     refused = cli(tmp_path / "none.hdf5", "--out", tmp_path / "n.zarr", *asked)
     assert refused.exit_code == 2
     assert refused.stderr.count("\n") == 1 and "error: " in refused.stderr, refused.stderr
+
+
+def test_an_input_named_like_the_outputs_working_copy_is_refused_and_kept(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """skip-annotate writes into ``<out>.partial`` and removes what is there on a fresh start:
+    a source (file or folder) or a mask of that name was deleted, exit 0."""
+    import shutil
+
+    folder = Path(shutil.copytree(fx["act"], tmp_path / "run.partial"))
+    file = Path(shutil.copy(fx["robomimic"], tmp_path / "y.partial"))
+    mask = tmp_path / "m.partial"
+    np.save(tmp_path / "m.npy", np.ones(350, dtype=np.uint8))
+    (tmp_path / "m.npy").rename(mask)
+    for source, out, extra in (
+        (folder, tmp_path / "run", []),
+        (file, tmp_path / "y", []),
+        (fx["robomimic"], tmp_path / "m", ["--labeler", "external", "--external", mask]),
+    ):
+        before = sorted(p.name for p in tmp_path.iterdir())
+        result = cli(source, "--out", out, *extra)
+        assert result.exit_code == 2, result.output
+        assert "working copy" in result.stderr and result.stderr.count("\n") == 1
+        assert sorted(p.name for p in tmp_path.iterdir()) == before
+    assert (folder / "episode_0.hdf5").is_file() and file.is_file() and mask.is_file()

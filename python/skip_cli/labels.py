@@ -1002,15 +1002,16 @@ def check_output(
     overwrite: bool,
     inputs: Sequence[str | os.PathLike[str]] = (),
     replaces: tuple[str, Callable[[Path], bool]] | None = None,
+    scratch: Sequence[Path] = (),
 ) -> None:
     """Refuse an ``out`` that is one of the command's ``inputs``, lies inside one or holds
     one (inputs are never modified, not even with ``--overwrite``), and an existing ``out``
     unless ``overwrite`` (SPEC section 6). ``inputs`` may be fsspec URLs. With ``replaces``
     (what the command writes, and a test of it), ``--overwrite`` replaces only such an
-    output: a folder of something else is never removed."""
+    output: a folder of something else is never removed. ``scratch``: the other paths the
+    command writes and removes (skip-annotate's ``<out>.partial``), held to the same rule."""
     from skip_cli.sources.remote import is_url, local_path
 
-    dst = out.resolve()
     for given in inputs:
         source = str(given)
         if is_url(source):
@@ -1019,10 +1020,13 @@ def check_output(
                 continue  # another filesystem: a local output cannot touch it
             source = local
         src = Path(source).resolve()
-        if dst == src or src in dst.parents or dst in src.parents:
-            raise OutputError(
-                f"{out}: the output must not be an input ({given}), lie inside one or hold one"
-            )
+        for path in (out, *scratch):
+            dst = path.resolve()
+            if dst == src or src in dst.parents or dst in src.parents:
+                what = "the output" if path == out else f"the output's working copy {path}"
+                raise OutputError(
+                    f"{out}: {what} must not be an input ({given}), lie inside one or hold one"
+                )
     if (out.exists() or out.is_symlink()) and not overwrite:
         raise OutputError(f"{out}: the output exists; pass --overwrite to replace it")
     if replaces is not None and (out.exists() or out.is_symlink()):

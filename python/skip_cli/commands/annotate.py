@@ -292,6 +292,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         overwrite=opts.overwrite,
         inputs=inputs,
         replaces=("a labels store", is_labels_store),
+        scratch=[partial_path(opts.out)],  # removed on a fresh start: never an input
     )
     check_not_in_use(opts.out)
     ext = None if opts.external is None else External.from_path(opts.external)
