@@ -531,3 +531,82 @@ def test_ctrl_c_before_a_remote_source_is_hashed_promises_no_resume(
     (line,) = result.stderr.strip().splitlines()
     assert "nothing resumable was written" in line and "--resume" not in line, line
     assert not labels.partial_path(out).exists() and not out.exists()
+
+
+def test_resume_refuses_a_whole_chunk_damaged_in_place(source: Path, tmp_path: Path) -> None:
+    """Bytes flipped inside a whole chunk keep its size, which the manifest records; zstd's
+    checksum of each chunk is what finds them (the resumed store could not be read)."""
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(source, "--out", out, kill="4").returncode == -signal.SIGKILL
+    whole = labels.partial_path(out) / "ratio" / "c" / "0"
+    data = bytearray(whole.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    whole.write_bytes(bytes(data))
+    _refused_once(skip_annotate(source, "--out", out, "--resume"), "does not decode")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("edit", "says"),
+    [
+        (lambda m, p: m.update(done="x"), "records no progress"),
+        (lambda m, p: m["done"].update(state={}), "statistics are damaged"),
+        (lambda m, p: m["done"].update(episodes="many"), "progress is damaged"),
+        (lambda m, p: m["done"].update(keys=[1]), "selectors are damaged"),
+        (
+            lambda m, p: (p / "key" / "zarr.json").unlink(),
+            "array the interrupted run wrote is missing",
+        ),
+        # Counts edited by hand, each on its own, or all three to what they were earlier.
+        (lambda m, p: m["done"].update(episodes=100), "the stored episodes end at"),
+        (lambda m, p: m["done"].update(frames=10), "the manifest records 10 frames"),
+        (lambda m, p: m["done"]["state"].update(horizon=3), "statistics disagree"),
+    ],
+)
+def test_resume_refuses_a_manifest_or_store_damaged_or_edited(
+    edit: Any, says: str, source: Path, tmp_path: Path
+) -> None:
+    """A traceback (exit 1) for a manifest of the wrong shape or a missing array's metadata;
+    exit 0 and a wrong store for counts edited by hand. Now one line each, exit 2."""
+    out = tmp_path / "labels.zarr"
+    partial = labels.partial_path(out)
+    assert skip_annotate(source, "--out", out, kill="4").returncode == -signal.SIGKILL
+    manifest = json.loads((partial / MANIFEST).read_text())
+    edit(manifest, partial)
+    (partial / MANIFEST).write_text(json.dumps(manifest))
+    refused = skip_annotate(source, "--out", out, "--resume")
+    assert "Traceback" not in refused.stderr
+    _refused_once(refused, says)
+    assert not out.exists()
+
+
+def test_resume_refuses_a_folder_source_whose_files_changed_in_place(tmp_path: Path) -> None:
+    """A folder's SHA-256 is of its listing (SPEC section 5): a file rewritten with the same
+    size left it unchanged, and the resumed store mixed two datasets. The manifest records
+    the files' modification times as well."""
+    import shutil
+
+    from fixtures.make_fixtures import make_fixtures
+
+    folder = Path(shutil.copytree(make_fixtures(tmp_path / "fx")["act"], tmp_path / "act"))
+    out = tmp_path / "labels.zarr"
+    assert skip_annotate(folder, "--out", out, kill="1").returncode == -signal.SIGKILL
+    manifest = json.loads((labels.partial_path(out) / MANIFEST).read_text())
+    assert manifest["done"]["episodes"] > 0 and manifest["source"]["stamp"]
+    episode = folder / "episode_0.hdf5"
+    size = episode.stat().st_size
+    with h5py.File(episode, "r+") as f:
+        f["action"][...] = f["action"][...][::-1].copy()
+    assert episode.stat().st_size == size
+    _refused_once(skip_annotate(folder, "--out", out, "--resume"), "a file of the source folder")
+    # Unchanged, the same folder resumes to the store an uninterrupted run gives.
+    out2 = tmp_path / "labels2.zarr"
+    assert skip_annotate(folder, "--out", out2, kill="1").returncode == -signal.SIGKILL
+    resumed = skip_annotate(folder, "--out", out2, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    full = skip_annotate(folder, "--out", tmp_path / "full.zarr")
+    assert full.returncode == 0, full.stderr
+    _, got = contents(out2)
+    _, want = contents(tmp_path / "full.zarr")
+    for name, array in want.items():
+        np.testing.assert_array_equal(got[name], array, err_msg=name)

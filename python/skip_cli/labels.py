@@ -536,8 +536,112 @@ def read_manifest(out: str | os.PathLike[str]) -> dict[str, Any] | None:
 
 
 def kept_episodes(manifest: Mapping[str, Any] | None) -> int:
-    """Episodes a resume manifest records as durable (0 without a manifest)."""
-    return int(((manifest or {}).get("done") or {}).get("episodes") or 0)
+    """Episodes a resume manifest records as durable (0 without a manifest, or where it
+    records no count: :func:`unresumable` says what is wrong with it)."""
+    done = (manifest or {}).get("done")
+    kept = done.get("episodes") if isinstance(done, Mapping) else None
+    return kept if isinstance(kept, int) and not isinstance(kept, bool) and kept > 0 else 0
+
+
+def segment_state(bounds: np.ndarray[Any, Any], counts: np.ndarray[Any, Any]) -> list[int]:
+    """What the statistics sum over the segments ``bounds`` ((M, 2), episode-local) of
+    consecutive episodes holding ``counts`` of them each: key frames, the longest segment,
+    and the skip frames and the sum of their skip distances (a frame skips to the next
+    segment's start; each episode's first gap starts at frame 0, the others after the
+    previous segment of the same episode)."""
+    if not len(bounds):
+        return [0, 0, 0, 0]
+    starts = bounds[:, 0]
+    seg_lengths = bounds[:, 1] - starts + 1
+    previous = np.empty_like(starts)
+    previous[0] = 0
+    previous[1:] = bounds[:-1, 1] + 1
+    firsts = np.cumsum(counts) - counts
+    previous[firsts[counts > 0]] = 0
+    gaps = starts - previous
+    return [
+        int(seg_lengths.sum()),
+        int(seg_lengths.max()),
+        int(gaps.sum()),
+        int((gaps * (gaps + 1) // 2).sum()),
+    ]
+
+
+def unresumable(out: str | os.PathLike[str], manifest: Mapping[str, Any]) -> str | None:
+    """What keeps ``--resume`` from taking up the interrupted run in ``<out>.partial`` as its
+    manifest records it, or None: progress counts that are no counts or disagree with the
+    stored episodes, statistics that disagree with the stored segments, a store that cannot
+    be read up to the durable rows (a chunk whose zstd checksum fails: damaged bytes of the
+    same size, which :func:`missing_chunk` cannot see). Each chunk is decoded once, at
+    about the speed of reading the store."""
+    import zarr
+
+    partial = partial_path(out)
+    done = manifest.get("done")
+    if not isinstance(done, Mapping):
+        return f"{partial}: the manifest records no progress"
+
+    def count(value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+    counts = [done.get(k) for k in ("episodes", "frames", "segments")]
+    state = done.get("state")
+    keys = done.get("keys")
+    names = [n.lstrip("_") for n in LabelsWriter._STATE]
+    if not all(count(c) for c in counts):
+        return f"{partial}: the manifest's progress is damaged (done: {counts})"
+    if not (isinstance(state, Mapping) and all(count(state.get(n)) for n in names)):
+        return f"{partial}: the manifest's statistics are damaged"
+    if not (
+        isinstance(keys, Mapping)
+        and all(isinstance(v, list) and all(isinstance(x, str) for x in v) for v in keys.values())
+    ):
+        return f"{partial}: the manifest's selectors are damaged"
+    episodes, frames, segments = (int(c or 0) for c in counts)  # counts, checked above
+
+    def stored(name: str, n: int) -> np.ndarray[Any, Any]:
+        node = group[name]
+        if not isinstance(node, zarr.Array):
+            raise KeyError(name)
+        return np.asarray(node[:n])
+
+    try:
+        group = zarr.open_group(str(partial), mode="r", zarr_format=3)
+        ends = stored("episodes/ends", episodes)
+        segment_ends = stored("segments/ends", episodes)
+        held = {
+            "episodes/name": len(stored("episodes/name", episodes)),
+            "episodes/threshold": len(stored("episodes/threshold", episodes)),
+            "episodes/ends": len(ends),
+            "segments/ends": len(segment_ends),
+        }
+        for name in FRAME_ARRAYS:
+            held[name] = len(stored(name, frames))
+        bounds = stored("segments/bounds", segments)
+    except KeyError as e:
+        return f"{partial}: an array the interrupted run wrote is missing ({e})"
+    except (ValueError, TypeError, RuntimeError, OSError) as e:
+        text = " ".join(str(e).split()) or type(e).__name__
+        return f"{partial}: a chunk the interrupted run wrote does not decode ({text})"
+    want = {name: episodes for name in held} | {name: frames for name in FRAME_ARRAYS}
+    for name, rows in held.items():
+        if rows != want[name]:
+            return f"{partial}: {name} holds {rows} rows, the manifest records {want[name]}"
+    last_end = int(ends[-1]) if episodes else 0
+    last_segment = int(segment_ends[-1]) if episodes else 0
+    if last_end != frames or last_segment != segments or len(bounds) != segments:
+        return (
+            f"{partial}: the manifest records {frames} frames and {segments} segments, the "
+            f"stored episodes end at {last_end} and {last_segment}"
+        )
+    per_episode = np.diff(segment_ends, prepend=0)
+    key_frames, horizon, skip_frames, skip_sum = segment_state(bounds, per_episode)
+    recomputed = dict(
+        zip(names, [key_frames, key_frames, horizon, skip_frames, skip_sum], strict=True)
+    )
+    if any(state[n] != recomputed[n] for n in names):
+        return f"{partial}: the manifest's statistics disagree with the stored segments"
+    return None
 
 
 def missing_chunk(out: str | os.PathLike[str], manifest: Mapping[str, Any]) -> str | None:
@@ -866,22 +970,12 @@ class LabelsWriter:
         if segments:
             bounds = np.concatenate(bound_parts) if len(bound_parts) > 1 else bound_parts[0]
             self._bounds.add(bounds)
-            # As in append: each episode's first gap starts at frame 0, the others after the
-            # previous segment of the same episode.
-            starts = bounds[:, 0]
-            seg_lengths = bounds[:, 1] - starts + 1
-            previous = np.empty_like(starts)
-            previous[0] = 0
-            previous[1:] = bounds[:-1, 1] + 1
-            firsts = np.cumsum(counts) - counts
-            previous[firsts[counts > 0]] = 0
-            gaps = starts - previous
-            key_frames = int(seg_lengths.sum())
+            key_frames, horizon, skip_frames, skip_sum = segment_state(bounds, counts)
             self._key_frames += key_frames
             self._segment_frames += key_frames
-            self._horizon = max(self._horizon, int(seg_lengths.max()))
-            self._skip_frames += int(gaps.sum())
-            self._skip_sum += int((gaps * (gaps + 1) // 2).sum())
+            self._horizon = max(self._horizon, horizon)
+            self._skip_frames += skip_frames
+            self._skip_sum += skip_sum
         last: Mapping[str, str | None] | None = None
         for k in keys:
             if k is None or k is last or k == last:

@@ -249,6 +249,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         source_mtime,
         source_sha256,
         source_size,
+        source_stamp,
     )
 
     started = time.perf_counter()
@@ -329,6 +330,8 @@ def run_annotate(opts: Options) -> dict[str, Any]:
                 "sha256": None,
                 # What shows an unchanged file when the run stops before its SHA-256 is known.
                 "mtime_ns": source_mtime(opts.source),
+                # What shows a folder's files unchanged (its SHA-256 is of the listing).
+                "stamp": source_stamp(opts.source),
             },
             "selectors": {
                 "actions": opts.actions,
@@ -494,6 +497,7 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
         missing_chunk,
         partial_path,
         read_manifest,
+        unresumable,
     )
 
     partial = partial_path(out)
@@ -527,7 +531,12 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
             f"{partial}: the interrupted run read another source (path, size or SHA-256 "
             "differ); run without --resume to start again"
         )
-    damaged = missing_chunk(out, manifest)
+    if kept and "stamp" in recorded and recorded["stamp"] != mine["stamp"]:
+        raise OutputError(
+            f"{partial}: a file of the source folder changed since the interrupted run (its "
+            "modification time); run without --resume to start again"
+        )
+    damaged = missing_chunk(out, manifest) or unresumable(out, manifest)
     if damaged is not None:
         raise OutputError(f"{damaged}; run without --resume to start again")
     return manifest

@@ -43,6 +43,7 @@ __all__ = [
     "source_mtime",
     "source_sha256",
     "source_size",
+    "source_stamp",
 ]
 
 _LOADERS: dict[str, Callable[[], type[Source]]] = {}
@@ -188,6 +189,11 @@ def folder_files(root: Path) -> list[tuple[str, int]]:
     """``(relative/posix/path, size)`` of every file under ``root``, sorted by path. Links
     are followed, to files and to folders (a dataset's ``data/`` may be one), each folder
     listed once however many links lead to it."""
+    return [(rel, size) for rel, size, _ in folder_stats(root)]
+
+
+def folder_stats(root: Path) -> list[tuple[str, int, int]]:
+    """:func:`folder_files` with each file's modification time (ns)."""
     out = []
     seen = {os.path.realpath(root)}
     for dirpath, dirs, files in os.walk(root, followlinks=True):
@@ -200,7 +206,8 @@ def folder_files(root: Path) -> list[tuple[str, int]]:
         dirs[:] = keep
         for name in files:
             full = Path(dirpath) / name
-            out.append((full.relative_to(root).as_posix(), full.stat().st_size))
+            st = full.stat()
+            out.append((full.relative_to(root).as_posix(), st.st_size, st.st_mtime_ns))
     return sorted(out)
 
 
@@ -238,6 +245,23 @@ def source_mtime(path: str | os.PathLike[str]) -> int | None:
     except OSError:
         return None
     return st.st_mtime_ns if Path(path).is_file() else None
+
+
+def source_stamp(path: str | os.PathLike[str]) -> str | None:
+    """For a local folder, the SHA-256 of its sorted ``relative/path<TAB>size<TAB>mtime_ns``
+    lines: what shows ``--resume`` that no file of the folder changed in place since the
+    interrupted run (the folder's SHA-256, of its listing alone as SPEC section 5 defines
+    it, cannot); None for a file (whose SHA-256 is of its bytes) or a URL."""
+    path = _local(path)
+    if is_url(path) or not Path(path).is_dir():
+        return None
+    digest = hashlib.sha256()
+    try:
+        for rel, size, mtime in folder_stats(Path(path)):
+            digest.update(f"{rel}\t{size}\t{mtime}\n".encode())
+    except OSError:
+        return None
+    return digest.hexdigest()
 
 
 def source_sha256(path: str | os.PathLike[str], stop: threading.Event | None = None) -> str:
