@@ -420,6 +420,12 @@ def test_source_changed(fx: dict[str, Path], tmp_path: Path) -> None:
         f["extra"] = np.zeros(1000)
     result = ok("--labels", lab, "--out", tmp_path / "r", "--steps", 1, *TINY)
     assert "skip-train: warning: " in result.stderr and "changed size" in result.stderr
+    assert result.stderr.count("changed size") == 1
+    # A run refused for another reason says its one line, without the warning before it.
+    with h5py.File(src, "r+") as f:
+        del f["data/demo_0"]
+    refused("--labels", lab, "--out", tmp_path / "s", "--steps", 1, *TINY,
+            names=("lacks episodes",))  # fmt: skip
 
 
 def test_observation_selector_that_names_nothing(fx: dict[str, Path], tmp_path: Path) -> None:
@@ -728,6 +734,10 @@ def test_an_input_is_never_the_output(fx: dict[str, Path], tmp_path: Path) -> No
     before = {p: p.stat().st_mtime_ns for p in (Path(source), store / "zarr.json")}
     for out in (Path(source), store, tmp_path):
         refused("--labels", store, "--epochs", 1, *TINY, "--out", out, "--overwrite",
+                names=(str(out), "must not be an input"))  # fmt: skip
+        # Without --overwrite too: "the output exists; pass --overwrite" invited a flag that
+        # is then refused (the recorded source was not known to be an input at first).
+        refused("--labels", store, "--epochs", 1, *TINY, "--out", out,
                 names=(str(out), "must not be an input"))  # fmt: skip
     moved = shutil.copy(source, tmp_path / "moved.hdf5")
     refused("--labels", store, "--source", moved, "--epochs", 1, *TINY, "--out", moved,

@@ -45,6 +45,7 @@ from skip_cli.labels import (
     strict_json,
     utc_now,
 )
+from skip_cli.labels import open as open_labels
 from skip_cli.train.dataset import (
     Demonstrations,
     SkipChunkDataset,
@@ -279,21 +280,33 @@ def train(
         given.append(labels.labels if isinstance(labels, Demonstrations) else labels.path)
     else:
         given.append(labels)
+    if source is None and not isinstance(labels, Demonstrations):
+        # The source the labels record is an input too: an --out naming it is said to be an
+        # input, not to exist (which invited an --overwrite that is then refused).
+        recorded = (labels if isinstance(labels, Labels) else open_labels(labels)).source
+        if isinstance(recorded.get("path"), str) and recorded["path"]:
+            given.append(recorded["path"])
     check_output(out_path, overwrite=overwrite, inputs=given)
     device = resolve_device(opts.device)
-    if isinstance(labels, Demonstrations):
-        demos = labels
-    else:
-        demos = read_demonstrations(labels, source, obs=opts.obs, strict=strict)
-    read_path = str(demos.source.get("path") or "")
-    inputs: list[str | os.PathLike[str]] = [demos.labels, *([read_path] if read_path else [])]
-    # Once every input is known, so that an input given as the output is said as such.
-    check_output(out_path, overwrite=overwrite, inputs=inputs, replaces=_REPLACES)
-    _check_writable(out_path)
-    train_eps, val_eps = split_episodes(len(demos), opts.val_fraction, opts.seed)
-    train_ds = SkipChunkDataset(
-        demos, horizon=opts.horizon, dense=opts.dense, stride=opts.stride, episodes=train_eps
-    )
+    # The source's warnings (a size that changed) wait until the inputs are accepted: a
+    # refused run says one line.
+    with warnings.catch_warnings(record=True) as held:
+        warnings.simplefilter("always")
+        if isinstance(labels, Demonstrations):
+            demos = labels
+        else:
+            demos = read_demonstrations(labels, source, obs=opts.obs, strict=strict)
+        read_path = str(demos.source.get("path") or "")
+        inputs: list[str | os.PathLike[str]] = [demos.labels, *([read_path] if read_path else [])]
+        # Once every input is known, so that an input given as the output is said as such.
+        check_output(out_path, overwrite=overwrite, inputs=inputs, replaces=_REPLACES)
+        _check_writable(out_path)
+        train_eps, val_eps = split_episodes(len(demos), opts.val_fraction, opts.seed)
+        train_ds = SkipChunkDataset(
+            demos, horizon=opts.horizon, dense=opts.dense, stride=opts.stride, episodes=train_eps
+        )
+    for w in held:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     val_ds = (
         SkipChunkDataset(
             demos,
