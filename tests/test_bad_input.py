@@ -758,3 +758,53 @@ def test_a_huge_zarr_image_array_is_reported_without_reading(tmp_path: Path) -> 
     root.create_array("meta/episode_ends", data=np.array([50, 100, 150]))
     refused(tmp_path / "s.zarr", "--actions", "data/img", out=tmp_path / "o.zarr",
             names=("data/img", "rank 3"))  # fmt: skip
+
+
+def test_an_episode_name_that_is_not_utf8(tmp_path: Path) -> None:
+    """h5py gives such a name as bytes: an AttributeError traceback before."""
+    bad = tmp_path / "bad.hdf5"
+    with h5py.File(bad, "w") as f:
+        data = f.create_group("data")
+        h5py.Group(h5py.h5g.create(data.id, b"demo_\xff"))["actions"] = np.ones((60, 7))
+    refused(bad, out=tmp_path / "o.zarr", names=("bad.hdf5", "key data", "not valid UTF-8"))
+
+
+def test_listing_an_episode_with_an_object_that_cannot_be_opened_is_damage() -> None:
+    """h5py's visititems raises KeyError for an object whose header is damaged ("invalid
+    dataset size, likely file corruption"); the hint that lists an episode's arrays let it
+    through as a traceback."""
+    from skip_cli.sources.hdf5 import H5_ERRORS, list_arrays
+
+    class Damaged:
+        def visititems(self, visit: object) -> None:
+            raise KeyError("Unable to synchronously open object (invalid dataset size)")
+
+    with pytest.raises(H5_ERRORS, match="invalid dataset size"):
+        list_arrays(Damaged())
+
+
+@pytest.mark.parametrize("kind", ["act", "umi_v3"])
+def test_a_fifo_in_a_source_folder_is_refused_not_waited_on(
+    kind: str, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """A FIFO in place of a zarr chunk (or of LeRobot's metadata) hung the command."""
+    folder = Path(shutil.copytree(fx[kind], tmp_path / fx[kind].name))
+    victim = sorted(p for p in folder.rglob("*") if p.is_file())[-1]
+    victim.unlink()
+    os.mkfifo(victim)
+    rel = victim.relative_to(folder).as_posix()
+    refused(folder, out=tmp_path / "o.zarr", names=(folder.name, rel, "FIFO"))
+
+
+def test_an_episode_file_name_that_is_not_utf8(fx: dict[str, Path], tmp_path: Path) -> None:
+    """labels.zarr stores names as UTF-8: a traceback at the end of the run before (and the
+    folder's SHA-256 raised first: the listing now hashes such a name as its bytes)."""
+    folder = Path(shutil.copytree(fx["act"], tmp_path / "act"))
+    odd = os.fsdecode(b"episode_\xff.hdf5")
+    shutil.copy(folder / "episode_0.hdf5", folder / odd)
+    refused(folder, out=tmp_path / "o.zarr", names=("act", "not valid UTF-8"))
+    # Left out of the selection, it is only a name in the listing.
+    result = CliRunner().invoke(
+        app, [str(folder), "--out", str(tmp_path / "p.zarr"), "--episodes", "0:2", "--quiet"]
+    )
+    assert result.exit_code == 0, result.stderr

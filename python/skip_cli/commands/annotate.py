@@ -560,6 +560,15 @@ def _positions(src: Source, opts: Options) -> list[int]:
         chosen = [p for p in chosen if p in picked]
     if not chosen:
         raise SourceError("the selection holds no episodes", file=opts.source)
+    for p in chosen:
+        try:
+            names[p].encode("utf-8")
+        except UnicodeEncodeError:  # a file name of other bytes, as the OS gives it
+            raise SourceError(
+                f"the episode name {names[p]!r} is not valid UTF-8, as labels.zarr stores "
+                "names: rename it",
+                file=opts.source,
+            ) from None
     return chosen
 
 

@@ -189,7 +189,10 @@ def list_arrays(group: Any) -> list[str]:
         if isinstance(obj, h5py.Dataset):
             found.append(name)
 
-    group.visititems(visit)
+    try:
+        group.visititems(visit)
+    except KeyError as e:  # an object listed under the group that cannot be opened
+        raise RuntimeError(str(e)) from None
     return sorted(found)
 
 
@@ -225,6 +228,11 @@ class Hdf5Source(Source):
         key = "data"
         try:
             for k in data:
+                if not isinstance(k, str):  # h5py gives bytes for a name it cannot decode
+                    self._file.close()
+                    raise SourceError(
+                        f"the episode name {k!r} is not valid UTF-8", file=self.path, key="data"
+                    )
                 key = f"data/{k}"
                 if h5py.h5o.get_info(data.id, k.encode()).type == group:
                     names.append(k)
