@@ -265,6 +265,26 @@ def test_v21_rows_of_another_episode(fx: dict[str, Path], tmp_path: Path) -> Non
     refused(root, tmp_path / "o.zarr", "episode_1", "key episode_index", "frame 0", "index 5")
 
 
+@pytest.mark.parametrize("order", ["reversed", "shuffled"])
+def test_v21_rows_out_of_frame_order_are_refused(
+    order: str, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """v2.1 places an episode by its file alone: rows written out of frame order were
+    labeled in file order, exit 0 (v3.0's index check refused them)."""
+    import pyarrow as pa
+
+    root = shutil.copytree(fx["lerobot_v21"], tmp_path / "unsorted")
+    path = root / "data" / "chunk-000" / "episode_000000.parquet"
+    table = pq.read_table(path)
+    rows = (
+        np.arange(table.num_rows)[::-1]
+        if order == "reversed"
+        else np.roll(np.arange(table.num_rows), 3)
+    )
+    pq.write_table(table.take(pa.array(rows)), path)
+    refused(root, tmp_path / "o.zarr", "episode_0", "key frame_index", "unsorted data file")
+
+
 def test_v21_episode_listed_twice(fx: dict[str, Path], tmp_path: Path) -> None:
     root = shutil.copytree(fx["lerobot_v21"], tmp_path / "twice")
     listing = root / "meta" / "episodes.jsonl"
@@ -386,6 +406,12 @@ def test_info_fields_of_the_wrong_kind_are_one_line(
         ("lerobot_v30", "data/chunk-{chunk_index.real.foo}/x.parquet", "cannot be filled in"),
         # A file outside the dataset folder was read.
         ("lerobot_v21", "/etc/hostname", "outside the dataset folder"),
+        # A width of a gigabyte (a line of that size), or past memory (a MemoryError).
+        ("lerobot_v21", "{episode_index:999999999}", "at most a width of two digits"),
+        ("lerobot_v30", "{file_index:4611686018427387904}", "at most a width of two digits"),
+        ("lerobot_v21", "data/{episode_index!r}.parquet", "at most a width of two digits"),
+        ("lerobot_v30", "data/{chunk}.parquet", "is none of {chunk_index}, {file_index}"),
+        ("lerobot_v21", "data/{episode_index", "cannot be filled in"),
         ("lerobot_v30", "../../{chunk_index}/{file_index}.parquet", "outside the dataset folder"),
     ],
 )

@@ -22,6 +22,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -134,11 +135,36 @@ class LeRobotSource(Source):
 
     # -- metadata ----------------------------------------------------------------------
 
-    def _data_path(self, default: str) -> str:
+    def _data_path(self, default: str, fields: tuple[str, ...]) -> str:
+        """info.json's ``data_path``: a template of ``fields``, each with at most a width
+        (``{episode_index:06d}``); any other format spec is refused before it is filled in
+        (``{episode_index:999999999}`` made a line of a gigabyte, a larger one a
+        MemoryError)."""
+        import string
+
         template = self._info.get("data_path") or default
         if not isinstance(template, str):
             raise SourceError(
                 f"data_path is {template!r}, not a path template",
+                file=str(self._root / INFO),
+                key="data_path",
+            )
+        try:
+            parts = list(string.Formatter().parse(template))
+        except ValueError as e:
+            parts, problem = [], str(e)
+        else:
+            problem = ""
+        for _, name, spec, conversion in parts:
+            if name is None or problem:
+                continue
+            if name not in fields:
+                problem = f"{{{name}}} is none of {', '.join('{' + f + '}' for f in fields)}"
+            elif conversion is not None or not re.fullmatch(r"0?[0-9]{0,2}d?", spec or ""):
+                problem = f"{{{name}}} takes at most a width of two digits (as in :06d)"
+        if problem:
+            raise SourceError(
+                f"data_path {template!r} cannot be filled in: {problem}",
                 file=str(self._root / INFO),
                 key="data_path",
             )
@@ -173,7 +199,7 @@ class LeRobotSource(Source):
                 key="chunks_size",
             )
         chunks = int(chunks)
-        template = self._data_path(V2_DATA_PATH)
+        template = self._data_path(V2_DATA_PATH, ("episode_chunk", "episode_index"))
         out = []
         for number, line in enumerate(lines, 1):
             if not line.strip():
@@ -215,7 +241,7 @@ class LeRobotSource(Source):
             raise SourceError(
                 "no meta/episodes/chunk-*/file-*.parquet (LeRobot v3.0)", file=self.path
             )
-        template = self._data_path(V3_DATA_PATH)
+        template = self._data_path(V3_DATA_PATH, ("chunk_index", "file_index"))
         columns = [
             "episode_index",
             "length",
@@ -396,6 +422,8 @@ class LeRobotSource(Source):
         wanted = {key} | ({"episode_index"} & names)
         if self._episodes[episode].start is not None:
             wanted.add("index")
+        else:
+            wanted |= {"frame_index"} & names  # v2.1: a file per episode, in frame order
         try:
             # Only the columns not read yet: a file's columns are each decoded once.
             more = self._read_parquet(path, sorted((wanted - have) & names))
@@ -415,7 +443,27 @@ class LeRobotSource(Source):
         """The episode's rows ``[start, stop)`` in its data file's table, checked against
         the rows' own ``episode_index`` where the file has that column."""
         start, stop = self._row_range(episode, table)
-        if episode not in self._rows_checked and "episode_index" in table.column_names:
+        if episode in self._rows_checked:
+            return start, stop
+        if self._episodes[episode].start is None and "frame_index" in table.column_names:
+            # v2.1 places an episode by its file alone: rows out of order (a file written
+            # unsorted) would be labeled out of time order, as v3.0's index check refuses.
+            frames = table.column("frame_index")
+            try:
+                in_order = frames.null_count == 0 and np.array_equal(
+                    np.asarray(frames.to_numpy(), dtype=np.int64),
+                    np.arange(stop - start, dtype=np.int64),
+                )
+            except (TypeError, ValueError):
+                in_order = False
+            if not in_order:
+                raise self.error(
+                    f"the rows' frame_index column is not 0, 1, ..., {stop - start - 1} "
+                    "(unsorted data file?)",
+                    episode=episode,
+                    key="frame_index",
+                )
+        if "episode_index" in table.column_names:
             index = self._episodes[episode].index
             column = table.column("episode_index").slice(start, stop - start)
             held = column.to_numpy()  # int64 (a null becomes a float NaN: never equal)
@@ -428,7 +476,7 @@ class LeRobotSource(Source):
                     episode=episode,
                     key="episode_index",
                 )
-            self._rows_checked.add(episode)
+        self._rows_checked.add(episode)
         return start, stop
 
     def _row_range(self, episode: int, table: Any) -> tuple[int, int]:
