@@ -808,3 +808,11 @@ def test_an_episode_file_name_that_is_not_utf8(fx: dict[str, Path], tmp_path: Pa
         app, [str(folder), "--out", str(tmp_path / "p.zarr"), "--episodes", "0:2", "--quiet"]
     )
     assert result.exit_code == 0, result.stderr
+
+
+def test_a_zarr_store_with_both_v2_and_v3_metadata(fx: dict[str, Path], tmp_path: Path) -> None:
+    """zarr read the v3 metadata and warned in two lines of its own; the two may disagree
+    (episode ends of another dataset), so the store is refused."""
+    store = Path(shutil.copytree(fx["umi_v3"], tmp_path / "mixed.zarr"))
+    (store / ".zgroup").write_text('{"zarr_format": 2}')
+    refused(store, out=tmp_path / "o.zarr", names=("mixed.zarr", "both zarr v3", "v2 (.zgroup)"))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import warnings
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -193,15 +194,29 @@ class ZarrSource(Source):
 
         self._store: Any = None
         try:
-            if is_url(self.path):
-                # zarr opens fsspec URLs itself (an FsspecStore), on every worker too.
-                self._root = zarr.open_group(self.path, mode="r")
-            elif Path(self.path).is_file():
-                self._store = zarr.storage.ZipStore(self.path, mode="r")
-                self._root = zarr.open_group(self._store, mode="r")
-            else:
-                self._root = zarr.open_group(self.path, mode="r")
+            with warnings.catch_warnings(record=True) as said:
+                warnings.simplefilter("always")
+                if is_url(self.path):
+                    # zarr opens fsspec URLs itself (an FsspecStore), on every worker too.
+                    self._root = zarr.open_group(self.path, mode="r")
+                elif Path(self.path).is_file():
+                    self._store = zarr.storage.ZipStore(self.path, mode="r")
+                    self._root = zarr.open_group(self._store, mode="r")
+                else:
+                    self._root = zarr.open_group(self.path, mode="r")
+            for w in said:
+                if "Both zarr.json" in str(w.message):
+                    # zarr reads the v3 metadata and warns in two lines; the two may disagree.
+                    self.close()
+                    raise SourceError(
+                        "holds both zarr v3 (zarr.json) and v2 (.zgroup) metadata, which may "
+                        "disagree: remove the one that is stale",
+                        file=self.path,
+                    )
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             ends_node = self._root[ENDS_KEY]
+        except SourceError:
+            raise
         except (KeyError, FileNotFoundError):
             self.close()
             raise SourceError("no meta/episode_ends array", file=self.path, key=ENDS_KEY) from None
