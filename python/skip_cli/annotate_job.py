@@ -26,7 +26,7 @@ import uuid
 import zipfile
 from collections import deque
 from collections.abc import Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -744,12 +744,17 @@ def _stop_pool(pool: ProcessPoolExecutor, pending: deque[Future[Sequence[Episode
     window can make a batch take hours; a worker only reads and labels (this process
     writes), so nothing is left half-done, and the pool shuts down as after any worker's
     death. (``ProcessPoolExecutor`` gains its own ``terminate_workers`` in Python 3.14.)"""
-    for fut in pending:
-        fut.cancel()
-    if any(not fut.done() for fut in pending):
-        processes: dict[int, Any] = getattr(pool, "_processes", None) or {}
+    processes: dict[int, Any] = getattr(pool, "_processes", None) or {}
+    if processes and any(not fut.done() for fut in pending):
         for process in list(processes.values()):
             process.terminate()
+        # The pool's manager thread sees the workers die and fails every pending batch
+        # itself (BrokenProcessPool). Nothing is cancelled before that: Python 3.11's
+        # manager then raises InvalidStateError on a cancelled future and prints its
+        # traceback over the command's one line (a Ctrl-C test caught it once).
+        wait(pending, timeout=10)
+    for fut in pending:
+        fut.cancel()
     pool.shutdown(wait=True, cancel_futures=True)
 
 
