@@ -4,6 +4,7 @@ nothing written, the input byte-identical."""
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -783,17 +784,30 @@ def test_listing_an_episode_with_an_object_that_cannot_be_opened_is_damage() -> 
         list_arrays(Damaged())
 
 
-@pytest.mark.parametrize("kind", ["act", "umi_v3"])
-def test_a_fifo_in_a_source_folder_is_refused_not_waited_on(
-    kind: str, fx: dict[str, Path], tmp_path: Path
+def test_a_fifo_where_a_zarr_chunk_is_read_is_refused_not_waited_on(
+    fx: dict[str, Path], tmp_path: Path
 ) -> None:
-    """A FIFO in place of a zarr chunk (or of LeRobot's metadata) hung the command."""
-    folder = Path(shutil.copytree(fx[kind], tmp_path / fx[kind].name))
-    victim = sorted(p for p in folder.rglob("*") if p.is_file())[-1]
-    victim.unlink()
-    os.mkfifo(victim)
-    rel = victim.relative_to(folder).as_posix()
-    refused(folder, out=tmp_path / "o.zarr", names=(folder.name, rel, "FIFO"))
+    """A FIFO in place of a zarr chunk hung the command. Only what a reader reads is looked
+    at: a socket elsewhere in the folder (git's fsmonitor leaves one) is no concern."""
+    import socket
+
+    store = Path(shutil.copytree(fx["umi_v3"], tmp_path / "fifo.zarr"))
+    (store / ".git").mkdir()
+    with socket.socket(socket.AF_UNIX) as s:
+        s.bind(str(store / ".git" / "fsmonitor.ipc"))
+        ok = CliRunner().invoke(app, [str(store), "--out", str(tmp_path / "a.zarr"), "--quiet"])
+        assert ok.exit_code == 0, ok.stderr
+        chunk = sorted((store / "data" / "action" / "c").rglob("*"))[-1]
+        assert chunk.is_file()
+        chunk.unlink()
+        os.mkfifo(chunk)
+        refused(store, out=tmp_path / "o.zarr", names=(str(chunk), "FIFO"))
+
+
+def test_a_fifo_as_the_source_file_is_refused(tmp_path: Path) -> None:
+    fifo = tmp_path / "demos.hdf5"
+    os.mkfifo(fifo)
+    refused(fifo, out=tmp_path / "o.zarr", names=("demos.hdf5", "FIFO"))
 
 
 def test_an_episode_file_name_that_is_not_utf8(fx: dict[str, Path], tmp_path: Path) -> None:
@@ -811,8 +825,26 @@ def test_an_episode_file_name_that_is_not_utf8(fx: dict[str, Path], tmp_path: Pa
 
 
 def test_a_zarr_store_with_both_v2_and_v3_metadata(fx: dict[str, Path], tmp_path: Path) -> None:
-    """zarr read the v3 metadata and warned in two lines of its own; the two may disagree
-    (episode ends of another dataset), so the store is refused."""
-    store = Path(shutil.copytree(fx["umi_v3"], tmp_path / "mixed.zarr"))
-    (store / ".zgroup").write_text('{"zarr_format": 2}')
-    refused(store, out=tmp_path / "o.zarr", names=("mixed.zarr", "both zarr v3", "v2 (.zgroup)"))
+    """``zarr migrate v3`` keeps the v2 metadata beside the v3 by default: such a store is
+    read (zarr's own two-line warning held back), unless the two place other episodes."""
+    import zarr
+    from zarr.metadata.migrate_v3 import migrate_v2_to_v3
+
+    from skip_cli import labels
+
+    store = Path(shutil.copytree(fx["pusht_v2"], tmp_path / "migrated.zarr"))
+    migrate_v2_to_v3(input_store=zarr.storage.LocalStore(store))
+    assert (store / "zarr.json").is_file() and (store / ".zgroup").is_file()
+    result = CliRunner().invoke(app, [str(store), "--out", str(tmp_path / "m.zarr"), "--quiet"])
+    assert result.exit_code == 0 and result.stderr == "", result.stderr
+    plain = CliRunner().invoke(app, [str(fx["pusht_v2"]), "--out", str(tmp_path / "p.zarr")])
+    assert plain.exit_code == 0
+    np.testing.assert_array_equal(
+        labels.open(tmp_path / "m.zarr").array("key"), labels.open(tmp_path / "p.zarr").array("key")
+    )
+    # The v2 metadata of the episode ends edited (the chunks are shared): two readings.
+    zarray = store / "meta" / "episode_ends" / ".zarray"
+    meta = json.loads(zarray.read_text())
+    meta["shape"] = [meta["shape"][0] - 1]
+    zarray.write_text(json.dumps(meta))
+    refused(store, out=tmp_path / "o.zarr", names=("migrated.zarr", "both zarr v3", "disagree"))

@@ -470,3 +470,23 @@ def test_so101_defaults_find_what_the_golden_used() -> None:
             # The SO-101 gripper is continuous (0-100): no binary-like fallback.
             assert (sig.gripper is not None) == bool(uses[1])
             assert sig.actions.shape == (src.frames(i), 6)
+
+
+@pytest.mark.parametrize(
+    ("name", "victim", "says"),
+    [
+        ("lerobot_v21", "meta/episodes.jsonl", "FIFO"),
+        ("lerobot_v21", "data/chunk-000/episode_000001.parquet", "missing"),  # no file
+        ("lerobot_v30", "meta/info.json", "unknown layout"),  # no LeRobot dataset then
+    ],
+)
+def test_a_fifo_where_a_file_is_read_is_refused_not_waited_on(
+    name: str, victim: str, says: str, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """Reading a FIFO waits for a writer, forever: the command hung."""
+    import os
+
+    root = shutil.copytree(fx[name], tmp_path / "fifo")
+    (root / victim).unlink()
+    os.mkfifo(root / victim)
+    refused(root, tmp_path / "o.zarr", victim, says)

@@ -136,6 +136,8 @@ class ClusterResults(Results):
         super().__init__(self._drain(), None)
 
     def _drain(self) -> Generator[Sequence[EpisodeResult], None, None]:
+        from concurrent.futures import CancelledError  # what Dask cancels a future with
+
         from distributed import KilledWorker
 
         client, job = self._client, self._job
@@ -155,6 +157,14 @@ class ClusterResults(Results):
                 except KilledWorker:
                     raise WorkerError(
                         "a cluster worker died unexpectedly (killed, or out of memory?)"
+                    ) from None
+                except (CancelledError, OSError) as e:
+                    # Every worker holding the run died (its scattered job went with them:
+                    # "already forgotten"), or the connection to the scheduler was lost.
+                    reason = getattr(e, "reason", None) or first_line(e) or type(e).__name__
+                    raise WorkerError(
+                        f"the cluster lost a batch ({reason}): did its workers or its "
+                        "scheduler die?"
                     ) from None
                 nxt = next(queue, None)
                 if nxt is not None:

@@ -5,6 +5,9 @@ Every one is a ``ValueError``; the Rust core's errors arrive as :class:`Paramete
 because its :class:`skip_cli.Stop` was set.
 """
 
+import warnings
+from collections.abc import Sequence
+
 from skip_cli._msk import DataError, ParameterError, SkipError, Stopped
 
 
@@ -24,4 +27,23 @@ def install_hint(extras: str) -> str:
     )
 
 
-__all__ = ["DataError", "ParameterError", "SkipError", "Stopped", "first_line", "install_hint"]
+def replay_warnings(held: Sequence[warnings.WarningMessage]) -> None:
+    """Issue again warnings recorded while they were held back (until the inputs were
+    accepted, say), each text from one place once, as Python's default filter shows them."""
+    seen: set[tuple[str, type[Warning], str, int]] = set()
+    for w in held:
+        where = (str(w.message), w.category, w.filename, w.lineno)
+        if where not in seen:
+            seen.add(where)
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+
+__all__ = [
+    "DataError",
+    "ParameterError",
+    "SkipError",
+    "Stopped",
+    "first_line",
+    "install_hint",
+    "replay_warnings",
+]

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import stat
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -23,6 +22,7 @@ from skip_cli.sources.base import (
     Source,
     SourceError,
     binary_like,
+    check_waits,
     natural_sorted,
 )
 from skip_cli.sources.remote import filesystem, is_url
@@ -174,7 +174,7 @@ def source_exists(path: str | os.PathLike[str]) -> bool:
 def open_source(path: str | os.PathLike[str], format: str | None = None) -> Source:
     """Open ``path`` read-only, detecting its format unless ``format`` names one."""
     if format is None:
-        check_special_files(path)  # detecting the format reads its metadata
+        check_waits(path)
         return detect(path)(path)
     if format not in _LOADERS:
         raise SourceError(
@@ -184,41 +184,8 @@ def open_source(path: str | os.PathLike[str], format: str | None = None) -> Sour
         _check_url(*filesystem(str(path)), str(path))
     elif not Path(path).exists():
         raise SourceError("no such file or folder", file=str(path))
-    check_special_files(path)
+    check_waits(path)
     return _LOADERS[format]()(path)
-
-
-def check_special_files(path: str | os.PathLike[str]) -> None:
-    """Refuse a local source folder holding something that is neither a file nor a folder
-    (a FIFO, a socket, a device): reading one waits, perhaps forever (a FIFO in place of a
-    zarr chunk or of LeRobot's metadata hung the command)."""
-    root = Path(_local(path))
-    if is_url(str(path)) or not root.is_dir():
-        return
-    seen = {os.path.realpath(root)}
-    for dirpath, dirs, files in os.walk(root, followlinks=True):
-        dirs[:] = [d for d in sorted(dirs) if _first_visit(Path(dirpath) / d, seen)]
-        for name in files:
-            full = Path(dirpath) / name
-            try:
-                mode = full.stat().st_mode
-            except OSError:
-                continue  # a dangling link: the reader that needs it says so
-            if not stat.S_ISREG(mode):
-                rel = full.relative_to(root).as_posix()
-                raise SourceError(
-                    f"{rel!r} is neither a file nor a folder (a FIFO, a socket or a device, "
-                    "which reading could wait on forever)",
-                    file=str(path),
-                )
-
-
-def _first_visit(folder: Path, seen: set[str]) -> bool:
-    real = os.path.realpath(folder)
-    if real in seen:
-        return False
-    seen.add(real)
-    return True
 
 
 def folder_files(root: Path) -> list[tuple[str, int]]:

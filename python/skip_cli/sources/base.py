@@ -102,6 +102,28 @@ class SourceError(DataError):
         )
 
 
+def check_waits(path: str | os.PathLike[str], *, source: str | None = None) -> None:
+    """Refuse a local ``path`` that is a FIFO or a device: reading one waits, perhaps forever
+    (a FIFO in place of a zarr chunk, of LeRobot's metadata or of the source file hung the
+    command). Sockets, which refuse to open at once, and whatever the readers never open
+    (anything not checked here) are no concern; each reader checks the files it reads."""
+    import stat
+
+    if not isinstance(path, os.PathLike) and re.match(r"^[A-Za-z][A-Za-z0-9+.\-]*://", path):
+        return  # a URL: its filesystem has no FIFOs of this machine
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):
+        return  # not there: the reader that needs it says so
+    if stat.S_ISFIFO(mode) or stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        raise SourceError(
+            f"{os.fspath(path)} is a FIFO or a device, not a file (reading it could wait forever)"
+            if source is not None
+            else "is a FIFO or a device, not a file (reading it could wait forever)",
+            file=source if source is not None else os.fspath(path),
+        )
+
+
 def _rebuild_source_error(
     message: str, file: str | None, episode: str | None, key: str | None
 ) -> SourceError:

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from skip_cli.exceptions import first_line, install_hint
-from skip_cli.sources.base import Array, KeySelection, Source, SourceError
+from skip_cli.sources.base import Array, KeySelection, Source, SourceError, check_waits
 from skip_cli.sources.remote import filesystem, is_url
 
 INFO = Path("meta") / "info.json"
@@ -252,6 +252,8 @@ class LeRobotSource(Source):
         out = []
         for meta in files:
             try:
+                if self._fs is None:
+                    check_waits(meta, source=str(self.path))
                 names = set(pq.read_schema(meta, **self._parquet()).names)
                 wanted = [*columns, "dataset_to_index"] if "dataset_to_index" in names else columns
                 table = self._read_parquet(meta, wanted)
@@ -349,6 +351,7 @@ class LeRobotSource(Source):
 
     def _read_text(self, path: Path) -> str:
         if self._fs is None:
+            check_waits(path, source=str(self.path))
             return path.read_text()
         data: bytes = self._fs.cat_file(path.as_posix())
         return data.decode()
@@ -373,6 +376,7 @@ class LeRobotSource(Source):
 
         if self._fs is not None:
             return pq.read_table(path, columns=columns, filesystem=self._fs)
+        check_waits(path, source=str(self.path))
         with pq.ParquetFile(path) as f:
             missing = sorted(set(columns) - set(f.schema_arrow.names))
             if missing:
@@ -408,6 +412,8 @@ class LeRobotSource(Source):
             self._tables.clear()
             self._whole.clear()
             try:
+                if self._fs is None:
+                    check_waits(path, source=str(self.path))
                 names = set(pq.read_schema(path, **self._parquet()).names)
             except (OSError, ValueError) as e:
                 raise self.error(

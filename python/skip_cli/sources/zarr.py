@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from skip_cli.exceptions import replay_warnings
 from skip_cli.selectors import Selector
 from skip_cli.sources.base import (
     FINGER_JOINT_KEYS,
@@ -31,6 +32,7 @@ from skip_cli.sources.base import (
     SourceError,
     _last_column,
     binary_like_many,
+    check_waits,
     sum_is_finite,
     unread,
 )
@@ -131,8 +133,10 @@ class _DirectRows:
     def _chunk(self, part: Array, i: int) -> bool:
         """Decode chunk ``i`` into ``part``; False where zarr should read it instead."""
         index = (0,) * len(self.tail)
+        path = self.root / self.metadata.encode_chunk_key((i, *index))
+        check_waits(path)
         try:
-            data = (self.root / self.metadata.encode_chunk_key((i, *index))).read_bytes()
+            data = path.read_bytes()
         except FileNotFoundError:
             part[...] = self.fill
             return True
@@ -188,11 +192,26 @@ class ZarrSource(Source):
     default_eef = ("data/robot0_eef_pos",)
     default_gripper = ("data/robot0_gripper_width",)
 
+    def _v2_agrees(self, ends_v3: Any) -> bool:
+        """Whether the v2 metadata beside the v3 give the same episode ends (v2 metadata that
+        cannot be read are no rival reading: the v3 ones are read, as zarr does)."""
+        import zarr
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                store = self._store if self._store is not None else self.path
+                v2: Any = zarr.open_group(store, mode="r", zarr_format=2)[ENDS_KEY]
+                return bool(np.array_equal(np.asarray(v2[...]), np.asarray(ends_v3[...])))
+        except Exception:  # no readable v2 metadata, or no episode ends in them
+            return True
+
     def __init__(self, path: str | os.PathLike[str]) -> None:
         super().__init__(path)
         import zarr
 
         self._store: Any = None
+        self._checked: set[str] = set()
         try:
             with warnings.catch_warnings(record=True) as said:
                 warnings.simplefilter("always")
@@ -204,17 +223,20 @@ class ZarrSource(Source):
                     self._root = zarr.open_group(self._store, mode="r")
                 else:
                     self._root = zarr.open_group(self.path, mode="r")
-            for w in said:
-                if "Both zarr.json" in str(w.message):
-                    # zarr reads the v3 metadata and warns in two lines; the two may disagree.
-                    self.close()
-                    raise SourceError(
-                        "holds both zarr v3 (zarr.json) and v2 (.zgroup) metadata, which may "
-                        "disagree: remove the one that is stale",
-                        file=self.path,
-                    )
-                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+            both = any("Both zarr.json" in str(w.message) for w in said)
+            # zarr reads v3 there and warns in two lines of its own: checked below instead.
+            replay_warnings([w for w in said if "Both zarr.json" not in str(w.message)])
             ends_node = self._root[ENDS_KEY]
+            if both and not self._v2_agrees(ends_node):
+                # `zarr migrate v3` keeps the v2 metadata beside the v3 by default, and the
+                # two then agree; a stale one that places other episodes is refused.
+                self.close()
+                raise SourceError(
+                    "holds both zarr v3 (zarr.json) and v2 (.zgroup) metadata, and their "
+                    "episode ends disagree: remove the stale one (zarr remove-metadata)",
+                    file=self.path,
+                    key=ENDS_KEY,
+                )
         except SourceError:
             raise
         except (KeyError, FileNotFoundError):
@@ -226,6 +248,11 @@ class ZarrSource(Source):
         if not isinstance(ends_node, zarr.Array):
             self.close()
             raise SourceError("is a group, not an array", file=self.path, key=ENDS_KEY)
+        try:
+            self._check_chunks(ENDS_KEY)
+        except SourceError:
+            self.close()
+            raise
         try:
             ends = np.asarray(ends_node[...])
         except Exception as e:  # a chunk that does not decode: zarr's and numcodecs' errors
@@ -526,9 +553,21 @@ class ZarrSource(Source):
         self._blocks[key] = (lo, hi, data)
         return data[start - lo : stop - lo]
 
+    def _check_chunks(self, key: str) -> None:
+        """Refuse a FIFO (or device) among the files of the array ``key`` of a local store,
+        before anything reads them: zarr would wait on one forever. Only the arrays read
+        are looked at (not, say, a million image chunks beside them)."""
+        if key in self._checked or self._store is not None or is_url(self.path):
+            return
+        for folder, _, files in os.walk(Path(self.path) / key.strip("/")):
+            for name in files:
+                check_waits(Path(folder) / name, source=str(self.path))
+        self._checked.add(key)  # refused again on every read, until it is gone
+
     def _read_rows(self, key: str, arr: Any, lo: int, hi: int) -> Array:
         """Rows ``[lo, hi)`` (``lo`` chunk-aligned) of ``arr``: straight from the chunk files
         where :class:`_DirectRows` can, else through zarr."""
+        self._check_chunks(key)
         if key not in self._direct:
             self._direct[key] = _DirectRows.open(arr)
         direct = self._direct[key]
@@ -538,6 +577,7 @@ class ZarrSource(Source):
     def _zarr_rows(self, key: str, arr: Any, lo: int, hi: int, episode: int | None) -> Array:
         """Rows ``[lo, hi)`` read by zarr; a chunk it cannot read or decode (a truncated or
         corrupt file) is one :class:`SourceError` naming the key and the rows."""
+        self._check_chunks(key)
         try:
             return np.asarray(arr[lo:hi])
         except Exception as e:

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from skip_cli.exceptions import ParameterError, first_line
+from skip_cli.exceptions import ParameterError, first_line, replay_warnings
 from skip_cli.labels import (
     Labels,
     OutputError,
@@ -305,8 +305,7 @@ def train(
         train_ds = SkipChunkDataset(
             demos, horizon=opts.horizon, dense=opts.dense, stride=opts.stride, episodes=train_eps
         )
-    for w in held:
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    replay_warnings(held)
     val_ds = (
         SkipChunkDataset(
             demos,
