@@ -314,6 +314,8 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         )
         tasks = _tasks(src, job, positions)
         digest = hasher.submit(source_sha256, opts.source, stop_hashing)
+        # A folder's files' modification times (a walk as long as the listing's), after it.
+        stamp = hasher.submit(source_stamp, opts.source)
         all_params = {
             **opts.params,
             "external": opts.external,
@@ -331,7 +333,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
                 # What shows an unchanged file when the run stops before its SHA-256 is known.
                 "mtime_ns": source_mtime(opts.source),
                 # What shows a folder's files unchanged (its SHA-256 is of the listing).
-                "stamp": source_stamp(opts.source),
+                "stamp": None,
             },
             "selectors": {
                 "actions": opts.actions,
@@ -346,6 +348,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         todo = tasks
         discarding = 0 if opts.resume else _kept_by_an_interrupted_run(opts)
         if opts.resume:
+            run_id["source"]["stamp"] = stamp.result()
             manifest = _resumable(opts.out, run_id, digest)
             run_id["created"] = manifest["created"]
             run_id["source"]["sha256"] = digest.result()
@@ -377,6 +380,8 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         def checkpoint(w: LabelsWriter) -> None:
             if w.run is not None and w.run["source"]["sha256"] is None and digest.done():
                 w.run["source"]["sha256"] = digest.result()
+            if w.run is not None and w.run["source"]["stamp"] is None and stamp.done():
+                w.run["source"]["stamp"] = stamp.result()
             w.checkpoint()
 
         # The writer is opened when the first results arrive (zarr imports meanwhile).
@@ -531,7 +536,7 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
             f"{partial}: the interrupted run read another source (path, size or SHA-256 "
             "differ); run without --resume to start again"
         )
-    if kept and "stamp" in recorded and recorded["stamp"] != mine["stamp"]:
+    if kept and recorded.get("stamp") is not None and recorded["stamp"] != mine["stamp"]:
         raise OutputError(
             f"{partial}: a file of the source folder changed since the interrupted run (its "
             "modification time); run without --resume to start again"
