@@ -199,3 +199,38 @@ def test_external_masks_gone_before_a_worker_reads_them_say_so(tmp_path: Path) -
     path.unlink()
     with pytest.raises(SourceError, match="no such external mask file"):
         masks.open()
+
+
+def test_a_batch_the_cluster_lost_is_one_error() -> None:
+    """Every worker holding the run died (its scattered job went with them: "already
+    forgotten"), or the scheduler's connection was lost: Dask cancels the futures, which was
+    a FutureCancelledError traceback, exit 1; now a WorkerError, one line."""
+    from distributed.client import FutureCancelledError
+
+    from skip_cli.annotate_job import Task, WorkerError
+    from skip_cli.cluster import ClusterResults
+
+    class Lost:
+        def result(self) -> None:
+            raise FutureCancelledError("k", "scheduler-connection-lost", "Client lost it")
+
+        def cancel(self) -> None:
+            pass
+
+    class Client:
+        def scheduler_info(self, n_workers: int = -1) -> dict[str, Any]:
+            return {"workers": {"w": {}}}
+
+        def scatter(self, items: list[Any], **kwargs: Any) -> list[Any]:
+            return [object()]
+
+        def submit(self, *args: Any, **kwargs: Any) -> Lost:
+            return Lost()
+
+        def close(self) -> None:
+            pass
+
+    results = ClusterResults(Client(), None, None, [Task(0), Task(1)])  # type: ignore[arg-type]
+    with pytest.raises(WorkerError, match=r"lost a batch \(scheduler-connection-lost\)") as e:
+        list(results)
+    assert "\n" not in str(e.value)
