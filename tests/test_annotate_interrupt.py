@@ -334,3 +334,38 @@ def test_a_ctrl_c_whose_keyboard_interrupt_is_lost_still_stops_the_batch() -> No
     waiting: Future[list[object]] = Future()  # a batch that never ends, its stop set
     with pytest.raises(KeyboardInterrupt):
         _batch_result(waiting, stop)  # type: ignore[arg-type]
+
+
+def test_a_killed_run_takes_its_worker_processes_with_it(source: Path, tmp_path: Path) -> None:
+    """SIGKILL leaves no one to stop the pool: its workers waited on their pipes for ever
+    (re-parented to init). Each now dies with its parent (Linux's PR_SET_PDEATHSIG)."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux's")
+    code = "from skip_cli.commands.annotate import main; main()"
+    args = [str(source), "--window", str(2**40), "--workers", "2", "--out", str(tmp_path / "l")]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, *args, "--quiet"],
+        cwd=REPO,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    below: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        while not _batch_running(proc.pid):
+            assert time.monotonic() < deadline and proc.poll() is None, "no batch started"
+            time.sleep(0.02)
+        below = _children(proc.pid)
+        assert below
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 20
+        while [p for p in below if _alive(p)] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not [p for p in below if _alive(p)], "worker processes outlived their parent"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        for p in below:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)

@@ -22,6 +22,8 @@ labeler, episodes of different layouts, an error to report) goes episode by epis
 from __future__ import annotations
 
 import os
+import signal
+import sys
 import uuid
 import zipfile
 from collections import deque
@@ -564,8 +566,28 @@ _worker_source: Source | None = None
 _worker_external: Any = None
 
 
-def _init_worker(job: Job) -> None:
-    """Process-pool initializer: one Rayon thread, the source opened in this process."""
+def _die_with(parent: int) -> None:
+    """End this worker process when ``parent`` (skip-annotate) dies: a SIGKILL leaves no
+    one to stop the pool, and its workers waited on their pipes for ever (Linux's
+    PR_SET_PDEATHSIG; elsewhere nothing is done)."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # it died before the call
+        os._exit(1)
+
+
+def _init_worker(job: Job, parent: int | None = None) -> None:
+    """Process-pool initializer: one Rayon thread, the source opened in this process, and
+    the process ended with its ``parent``."""
+    if parent is not None:
+        _die_with(parent)
     os.environ["RAYON_NUM_THREADS"] = "1"
     global _worker_job, _worker_source, _worker_external
     from skip_cli.sources import open_source
@@ -681,7 +703,7 @@ def run(
         max_workers=workers,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_init_worker,
-        initargs=(job,),
+        initargs=(job, os.getpid()),
     )
     pending: deque[Future[Sequence[EpisodeResult]]] = deque()
     queue = iter(batches)
