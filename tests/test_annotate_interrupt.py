@@ -68,6 +68,14 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _still_alive(pids: list[int], *, within: float) -> list[int]:
+    """The processes of ``pids`` still alive once they had ``within`` seconds to exit."""
+    deadline = time.monotonic() + within
+    while (alive := [p for p in pids if _alive(p)]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return alive
+
+
 def interrupted_once_workers_start(out: Path, *args: object, workers: int) -> str:
     """Start skip-annotate in its own process group, send the group SIGINT as soon as
     ``workers`` processes have started below it, and return its standard error."""
@@ -112,10 +120,7 @@ def interrupted_once(out: Path, *args: object, ready: Callable[[int], bool]) -> 
             _, err = proc.communicate()
             pytest.fail(f"still running 2 minutes after the Ctrl-C; its threads:\n{err}")
         # Dying takes a moment (the resource tracker of the process pool, say).
-        deadline = time.monotonic() + 10
-        while [p for p in below if _alive(p)] and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert not [p for p in below if _alive(p)], "processes left running"
+        assert not _still_alive(below, within=10), "processes left running"
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -359,10 +364,7 @@ def test_a_killed_run_takes_its_worker_processes_with_it(source: Path, tmp_path:
         assert below
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
-        deadline = time.monotonic() + 20
-        while [p for p in below if _alive(p)] and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert not [p for p in below if _alive(p)], "worker processes outlived their parent"
+        assert not _still_alive(below, within=20), "worker processes outlived their parent"
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
