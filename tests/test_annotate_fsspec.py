@@ -107,6 +107,20 @@ def test_missing_url_is_one_line_exit_2(tmp_path: Path) -> None:
     assert not out.exists()
 
 
+@pytest.mark.parametrize("host", ["demo", "localhost"])
+def test_a_file_url_with_a_host_is_one_line_exit_2(
+    host: str, sources: dict[str, Path], tmp_path: Path
+) -> None:
+    """fsspec reads file://demo/x as the relative path demo/x (and file://localhost/x as
+    localhost/x): the store labeled depended on the folder the workers ran in."""
+    url = f"file://{host}{sources['zarr'].resolve()}"
+    out = tmp_path / "labels.zarr"
+    done = skip_annotate(url, "--out", out)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and f"not the host {host!r}" in done.stderr
+    assert "file:///abs/path" in done.stderr and not out.exists()
+
+
 def test_output_inside_a_file_url_source_is_refused(sources: dict[str, Path]) -> None:
     url = sources["zarr"].resolve().as_uri()
     done = skip_annotate(url, "--out", sources["zarr"] / "labels.zarr")

@@ -22,9 +22,20 @@ def is_url(path: object) -> bool:
 
 def filesystem(url: str) -> tuple[Any, str]:
     """The fsspec filesystem of ``url`` and the path inside it (no trailing slash)."""
+    from urllib.parse import urlsplit
+
     from skip_cli.exceptions import install_hint
     from skip_cli.sources.base import SourceError
 
+    parts = urlsplit(url)
+    if parts.scheme.lower() in ("file", "local") and parts.netloc:
+        # fsspec reads file://demo/x as the relative path demo/x, and file://localhost/x
+        # as localhost/x: what a host means would depend on where the workers run.
+        raise SourceError(
+            f"a file URL names a path after three slashes (file:///abs/path), not the host "
+            f"{parts.netloc!r}; or give the path itself",
+            file=url,
+        )
     try:
         from fsspec.core import url_to_fs
     except ImportError:
