@@ -599,11 +599,19 @@ def unresumable(out: str | os.PathLike[str], manifest: Mapping[str, Any]) -> str
         return f"{partial}: the manifest's selectors are damaged"
     episodes, frames, segments = (int(c or 0) for c in counts)  # counts, checked above
 
-    def stored(name: str, n: int) -> np.ndarray[Any, Any]:
+    def chunks(name: str, n: int) -> Iterator[np.ndarray[Any, Any]]:
+        """Rows ``[0, n)`` of ``name``, decoded a chunk at a time: memory stays flat, and a
+        chunk that fails leaves no other read of zarr's pending, to be reported at exit."""
         node = group[name]
         if not isinstance(node, zarr.Array):
             raise KeyError(name)
-        return np.asarray(node[:n])
+        step = int(node.chunks[0]) or 1
+        for lo in range(0, min(n, int(node.shape[0])), step):
+            yield np.asarray(node[lo : min(lo + step, n)])
+
+    def stored(name: str, n: int) -> np.ndarray[Any, Any]:
+        parts = list(chunks(name, n))
+        return np.concatenate(parts) if parts else np.zeros(0)
 
     try:
         group = zarr.open_group(str(partial), mode="r", zarr_format=3)
@@ -616,7 +624,7 @@ def unresumable(out: str | os.PathLike[str], manifest: Mapping[str, Any]) -> str
             "segments/ends": len(segment_ends),
         }
         for name in FRAME_ARRAYS:
-            held[name] = len(stored(name, frames))
+            held[name] = sum(len(part) for part in chunks(name, frames))
         bounds = stored("segments/bounds", segments)
     except KeyError as e:
         return f"{partial}: an array the interrupted run wrote is missing ({e})"
