@@ -109,18 +109,20 @@ def check_waits(path: str | os.PathLike[str], *, source: str | None = None) -> N
     (anything not checked here) are no concern; each reader checks the files it reads."""
     import stat
 
-    if not isinstance(path, os.PathLike) and re.match(r"^[A-Za-z][A-Za-z0-9+.\-]*://", path):
-        return  # a URL: its filesystem has no FIFOs of this machine
+    from skip_cli.sources.remote import is_url
+
+    if is_url(path):
+        return  # its filesystem has no FIFOs of this machine
     try:
         mode = os.stat(path).st_mode
     except (OSError, ValueError):
         return  # not there: the reader that needs it says so
     if stat.S_ISFIFO(mode) or stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        # Named where it lies inside the source (the source itself: named once).
+        inside = "" if source is None else f"{os.fspath(path)} "
         raise SourceError(
-            f"{os.fspath(path)} is a FIFO or a device, not a file (reading it could wait forever)"
-            if source is not None
-            else "is a FIFO or a device, not a file (reading it could wait forever)",
-            file=source if source is not None else os.fspath(path),
+            f"{inside}is a FIFO or a device, not a file (reading it could wait forever)",
+            file=os.fspath(path) if source is None else source,
         )
 
 

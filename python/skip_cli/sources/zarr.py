@@ -133,10 +133,8 @@ class _DirectRows:
     def _chunk(self, part: Array, i: int) -> bool:
         """Decode chunk ``i`` into ``part``; False where zarr should read it instead."""
         index = (0,) * len(self.tail)
-        path = self.root / self.metadata.encode_chunk_key((i, *index))
-        check_waits(path)
         try:
-            data = path.read_bytes()
+            data = (self.root / self.metadata.encode_chunk_key((i, *index))).read_bytes()
         except FileNotFoundError:
             part[...] = self.fill
             return True
