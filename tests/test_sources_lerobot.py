@@ -285,6 +285,31 @@ def test_v21_rows_out_of_frame_order_are_refused(
     refused(root, tmp_path / "o.zarr", "episode_0", "key frame_index", "unsorted data file")
 
 
+def test_v21_frame_index_may_start_past_zero(fx: dict[str, Path], tmp_path: Path) -> None:
+    """A trimmed v2.1 copy numbers an episode's rows from its first kept frame: rows that
+    count up by one are in order, whatever the first number."""
+    import pyarrow as pa
+
+    root = shutil.copytree(fx["lerobot_v21"], tmp_path / "trimmed")
+    path = root / "data" / "chunk-000" / "episode_000001.parquet"
+    table = pq.read_table(path)
+    i = table.column_names.index("frame_index")
+    later = pa.array(np.arange(40, 40 + table.num_rows, dtype=np.int64))
+    pq.write_table(table.set_column(i, "frame_index", later), path)
+    got = annotate(root, tmp_path / "o.zarr")
+    ref = annotate(fx["lerobot_v21"], tmp_path / "ref.zarr")
+    assert got.names == ref.names
+    for a, b in zip(ref, got, strict=True):
+        assert b.frames == a.frames
+        for name in LABEL_ARRAYS:
+            np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)
+    # A gap is still out of order.
+    gap = np.arange(table.num_rows, dtype=np.int64)
+    gap[5:] += 1
+    pq.write_table(table.set_column(i, "frame_index", pa.array(gap)), path)
+    refused(root, tmp_path / "gap.zarr", "episode_1", "key frame_index", "unsorted data file")
+
+
 def test_v21_episode_listed_twice(fx: dict[str, Path], tmp_path: Path) -> None:
     root = shutil.copytree(fx["lerobot_v21"], tmp_path / "twice")
     listing = root / "meta" / "episodes.jsonl"

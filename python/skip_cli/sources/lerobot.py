@@ -454,17 +454,19 @@ class LeRobotSource(Source):
         if self._episodes[episode].start is None and "frame_index" in table.column_names:
             # v2.1 places an episode by its file alone: rows out of order (a file written
             # unsorted) would be labeled out of time order, as v3.0's index check refuses.
+            # LeRobot's writer numbers from 0; a trimmed copy may start later, so the
+            # check is that the rows count up by one from the first.
             frames = table.column("frame_index")
             try:
+                held = np.asarray(frames.to_numpy(), dtype=np.int64)
                 in_order = frames.null_count == 0 and np.array_equal(
-                    np.asarray(frames.to_numpy(), dtype=np.int64),
-                    np.arange(stop - start, dtype=np.int64),
+                    held, held[:1] + np.arange(stop - start, dtype=np.int64)
                 )
             except (TypeError, ValueError):
                 in_order = False
             if not in_order:
                 raise self.error(
-                    f"the rows' frame_index column is not 0, 1, ..., {stop - start - 1} "
+                    "the rows' frame_index column does not count up by one "
                     "(unsorted data file?)",
                     episode=episode,
                     key="frame_index",
