@@ -19,6 +19,8 @@ from typer.testing import CliRunner, Result
 
 from fixtures.make_fixtures import make_bad, make_fixtures
 from skip_cli.commands.annotate import app
+from skip_cli import labels
+from skip_cli.sources import open_source
 from tests.conftest import DATA, REPO, need
 
 
@@ -762,12 +764,27 @@ def test_a_huge_zarr_image_array_is_reported_without_reading(tmp_path: Path) -> 
 
 
 def test_an_episode_name_that_is_not_utf8(tmp_path: Path) -> None:
-    """h5py gives such a name as bytes: an AttributeError traceback before."""
+    """h5py gives such a name as bytes: an AttributeError traceback before, then the whole
+    file was refused. Now such an episode is refused where selected, as in an ACT folder."""
     bad = tmp_path / "bad.hdf5"
+    walk = np.cumsum(np.random.default_rng(0).normal(size=(60, 7)), axis=0)
     with h5py.File(bad, "w") as f:
         data = f.create_group("data")
-        h5py.Group(h5py.h5g.create(data.id, b"demo_\xff"))["actions"] = np.ones((60, 7))
-    refused(bad, out=tmp_path / "o.zarr", names=("bad.hdf5", "key data", "not valid UTF-8"))
+        h5py.Group(h5py.h5g.create(data.id, b"demo_\xff"))["actions"] = walk
+        data["demo_0/actions"] = walk
+        f["mask/good"] = np.array([b"demo_0"])
+        f["mask/odd"] = np.array([b"demo_\xff", b"demo_0"])
+    refused(bad, out=tmp_path / "o.zarr", names=("bad.hdf5", "'demo_\\udcff'", "not valid UTF-8"))
+    refused(bad, "--filter-key", "odd", out=tmp_path / "o.zarr", names=("not valid UTF-8",))
+    for picked in (["--episodes", "demo_0"], ["--filter-key", "good"]):
+        out = tmp_path / f"{picked[0][2:]}.zarr"
+        result = CliRunner().invoke(app, [str(bad), "--out", str(out), "--quiet", *picked])
+        assert result.exit_code == 0, result.stderr
+        assert labels.open(out).names == ["demo_0"]
+    with open_source(bad) as src:  # the API reads it under the name the OS would give
+        assert src.episodes() == ["demo_0", os.fsdecode(b"demo_\xff")]
+        np.testing.assert_array_equal(src.read(1).actions, walk)
+        assert "actions" in src.keys(1)
 
 
 def test_listing_an_episode_with_an_object_that_cannot_be_opened_is_damage() -> None:

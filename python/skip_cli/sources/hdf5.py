@@ -228,14 +228,13 @@ class Hdf5Source(Source):
         key = "data"
         try:
             for k in data:
-                if not isinstance(k, str):  # h5py gives bytes for a name it cannot decode
-                    self._file.close()
-                    raise SourceError(
-                        f"the episode name {k!r} is not valid UTF-8", file=self.path, key="data"
-                    )
-                key = f"data/{k}"
-                if h5py.h5o.get_info(data.id, k.encode()).type == group:
-                    names.append(k)
+                # h5py gives bytes for a name it cannot decode: kept as the OS gives such a
+                # file name (surrogate escapes), so it is refused only where selected.
+                raw = k if isinstance(k, bytes) else k.encode()
+                name = raw.decode("utf-8", "surrogateescape")
+                key = f"data/{name!r}" if isinstance(k, bytes) else f"data/{name}"
+                if h5py.h5o.get_info(data.id, raw).type == group:
+                    names.append(name)
         except H5_ERRORS as e:
             self._file.close()
             raise SourceError(damaged(e), file=self.path, key=key) from None
@@ -266,6 +265,13 @@ class Hdf5Source(Source):
     def episode_name(self, episode: int) -> str:
         return self._names[episode]
 
+    def _raw_name(self, episode: int) -> bytes:
+        """The episode group's name as the file holds it."""
+        return self._names[episode].encode("utf-8", "surrogateescape")
+
+    def _path(self, episode: int, key: str) -> bytes:
+        return b"data/" + self._raw_name(episode) + b"/" + key.lstrip("/").encode()
+
     def _dataset(self, episode: int, key: str) -> Any:
         hit = self._cache.get((episode, key))
         if hit is not None:
@@ -276,7 +282,7 @@ class Hdf5Source(Source):
             self._opened.add(episode)
         if len(self._cache) > 16:
             self._cache.clear()
-        path = f"data/{self._names[episode]}/{key.lstrip('/')}".encode()
+        path = self._path(episode, key)
         try:
             dsid = read_dataset(self._fid, path)
         except H5_ERRORS as e:
@@ -307,7 +313,7 @@ class Hdf5Source(Source):
 
     def keys(self, episode: int) -> list[str]:
         try:
-            return list_arrays(self._file["data"][self._names[episode]])
+            return list_arrays(self._file["data"][self._raw_name(episode)])
         except H5_ERRORS as e:
             raise self.error(damaged(e), episode=episode) from None
 
@@ -344,7 +350,7 @@ class Hdf5Source(Source):
         def dataset(e: int, key: str) -> Any:
             hit = opened.get((e, key))
             if hit is None:
-                path = f"data/{self._names[e]}/{key.lstrip('/')}".encode()
+                path = self._path(e, key)
                 hit = opened[(e, key)] = read_dataset(self._fid, path)
             return hit
 
@@ -527,7 +533,7 @@ class Hdf5Source(Source):
                 key=f"mask/{filter_key}",
             )
         listed = [
-            v.decode() if isinstance(v, bytes) else str(v)
+            v.decode("utf-8", "surrogateescape") if isinstance(v, bytes) else str(v)
             for v in np.asarray(names[()]).reshape(-1)
         ]
         position = {name: i for i, name in enumerate(self._names)}
