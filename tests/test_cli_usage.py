@@ -47,6 +47,10 @@ def test_a_usage_error_is_one_line(module: str, args: list[str], message: str) -
     line = result.stderr.strip()
     assert "\n" not in line, line
     assert line.startswith(f"{command}: error: {message}"), line
+    # Every one ends with where to look, also those Click raises without a context (an
+    # option missing its value).
+    sub = f" {args[0]}" if module == "bench" and args[0] in ("run", "demos") else ""
+    assert line.endswith(f"; see '{command}{sub} -h'"), line
     assert "Traceback" not in result.stderr and "╭" not in result.stderr
 
 

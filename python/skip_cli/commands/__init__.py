@@ -59,24 +59,27 @@ def _one_line_usage(base: type[Any], command: str) -> type[Any]:
     """
 
     @contextmanager
-    def on_one_line() -> Iterator[None]:
+    def on_one_line(path: str) -> Iterator[None]:
         try:
             yield
         except UsageError as e:
             if type(e).__name__ == "NoArgsIsHelpError":
                 raise
             message = e.format_message().strip().rstrip(".")
-            if e.ctx is not None:
-                message += f"; see '{e.ctx.command_path} -h'"
+            # Click gives some errors (an option missing its value) no context.
+            message += f"; see '{e.ctx.command_path if e.ctx is not None else path} -h'"
             fail(command, message, e.exit_code)
 
     class OneLineUsage(base):  # type: ignore[misc]
-        def make_context(self, *args: Any, **kwargs: Any) -> Any:
-            with on_one_line():
-                return super().make_context(*args, **kwargs)
+        def make_context(
+            self, info_name: str | None, args: list[str], parent: Any = None, **extra: Any
+        ) -> Any:
+            path = " ".join(n for n in (parent and parent.command_path, info_name) if n)
+            with on_one_line(path or command):
+                return super().make_context(info_name, args, parent=parent, **extra)
 
         def invoke(self, ctx: Any) -> Any:
-            with on_one_line():
+            with on_one_line(ctx.command_path):
                 return super().invoke(ctx)
 
     OneLineUsage.__name__ = OneLineUsage.__qualname__ = f"OneLineUsage{base.__name__}"

@@ -283,7 +283,9 @@ def train(
     if source is None and not isinstance(labels, Demonstrations):
         # The source the labels record is an input too: an --out naming it is said to be an
         # input, not to exist (which invited an --overwrite that is then refused).
-        recorded = (labels if isinstance(labels, Labels) else open_labels(labels)).source
+        if not isinstance(labels, Labels):
+            labels = open_labels(labels)  # opened once: read_demonstrations reads it on
+        recorded = labels.source
         if isinstance(recorded.get("path"), str) and recorded["path"]:
             given.append(recorded["path"])
     check_output(out_path, overwrite=overwrite, inputs=given)
