@@ -125,6 +125,27 @@ def test_bad_scheduler_is_one_line_exit_2(
     assert not Path(f"{out}.partial").exists()
 
 
+def test_a_server_that_never_answers_the_handshake_is_one_line(
+    source: Path, tmp_path: Path
+) -> None:
+    """A port that accepts and says nothing (a Dask dashboard's, another service's): Dask's
+    connect timeout does not cover the handshake, and the command waited without a word."""
+    import socket
+
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+        out = tmp_path / "labels.zarr"
+        done = skip_annotate(source, "--out", out, "--scheduler", address)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == (
+        f"skip-annotate: error: --scheduler {address}: cannot connect: no Dask scheduler "
+        "answered within 2 s (another service on that port?)\n"
+    )
+    assert not out.exists() and not Path(f"{out}.partial").exists()
+
+
 def test_scheduler_and_workers_exclude_each_other(source: Path, tmp_path: Path) -> None:
     done = skip_annotate(
         source, "--out", tmp_path / "l.zarr", "--scheduler", "local:2", "--workers", "2"

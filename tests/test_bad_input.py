@@ -18,8 +18,8 @@ import pytest
 from typer.testing import CliRunner, Result
 
 from fixtures.make_fixtures import make_bad, make_fixtures
-from skip_cli.commands.annotate import app
 from skip_cli import labels
+from skip_cli.commands.annotate import app
 from skip_cli.sources import open_source
 from tests.conftest import DATA, REPO, need
 

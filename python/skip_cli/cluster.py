@@ -193,6 +193,34 @@ def _absolute(job: Job) -> Job:
     return dataclasses.replace(job, source=source, external=external)
 
 
+def _handshake(address: str) -> None:
+    """Connect to ``address`` and exchange Dask's handshake within Dask's connect timeout.
+
+    ``Client`` bounds the connection but not the handshake that follows it, so a server that
+    accepts and never answers (a Dask dashboard's port, any other service) left the command
+    waiting without a word. Raises ``OSError`` naming the wait."""
+    import asyncio
+
+    import dask.config
+    from dask.utils import parse_timedelta
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    seconds = parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), "s")
+    args = Security().get_connection_args("client")
+
+    async def exchange() -> None:
+        comm = await connect(address, timeout=seconds, **args)
+        await comm.close()
+
+    try:
+        asyncio.run(asyncio.wait_for(exchange(), seconds))
+    except asyncio.TimeoutError:
+        raise OSError(
+            f"no Dask scheduler answered within {seconds:g} s (another service on that port?)"
+        ) from None
+
+
 def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
     """Label ``tasks`` on the cluster of ``scheduler`` (``local:N`` or an address); the
     results come back in the order given. Raises :class:`ClusterError` at once when the
@@ -227,6 +255,7 @@ def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
                 raise KeyboardInterrupt
             client = dask.Client(cluster)
         else:
+            _handshake(scheduler)
             client = dask.Client(scheduler)
     except Exception as e:
         if cluster is not None:

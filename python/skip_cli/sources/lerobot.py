@@ -466,8 +466,7 @@ class LeRobotSource(Source):
                 in_order = False
             if not in_order:
                 raise self.error(
-                    "the rows' frame_index column does not count up by one "
-                    "(unsorted data file?)",
+                    "the rows' frame_index column does not count up by one (unsorted data file?)",
                     episode=episode,
                     key="frame_index",
                 )
