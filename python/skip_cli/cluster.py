@@ -202,15 +202,15 @@ def _handshake(address: str) -> None:
     import asyncio
 
     import dask.config
+    import distributed
     from dask.utils import parse_timedelta
-    from distributed.comm import connect
-    from distributed.security import Security
 
+    dask_: Any = distributed  # untyped, as in run()
     seconds = parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), "s")
-    args = Security().get_connection_args("client")
+    args = dask_.Security().get_connection_args("client")
 
     async def exchange() -> None:
-        comm = await connect(address, timeout=seconds, **args)
+        comm = await dask_.comm.connect(address, timeout=seconds, **args)
         await comm.close()
 
     try:
