@@ -191,21 +191,29 @@ def test_relative_paths_reach_a_scheduler_whose_workers_run_elsewhere(tmp_path: 
     code = "from skip_cli.commands.annotate import main; main()"
     external = ["--labeler", "external", "--external", "masks.npz"]
 
-    def annotate_here(out: str, *args: str) -> None:
+    make_bad(work / "nan.hdf5", "nan")
+
+    def annotate_here(out: str, *args: str, source: str = "source.hdf5") -> str:
         done = subprocess.run(
-            [sys.executable, "-c", code, "source.hdf5", "--out", out, *external, *args, "--quiet"],
+            [sys.executable, "-c", code, source, "--out", out, *args, "--quiet"],
             cwd=work,
             capture_output=True,
             text=True,
             timeout=300,
         )
-        assert done.returncode == 0, done.stderr
+        assert done.returncode == (0 if source == "source.hdf5" else 2), done.stderr
+        return done.stderr
 
     with in_process_cluster() as cluster:
         assert not (Path.cwd() / "source.hdf5").exists()  # the workers' folder
-        annotate_here("there.zarr", "--scheduler", cluster.scheduler_address)
-    annotate_here("here.zarr", "--workers", "1")
+        annotate_here("there.zarr", *external, "--scheduler", cluster.scheduler_address)
+        # An error a worker finds names the file as it was given, not made absolute.
+        bad_there = annotate_here("bad.zarr", "--scheduler", cluster.scheduler_address,
+                                  source="nan.hdf5")  # fmt: skip
+    annotate_here("here.zarr", *external, "--workers", "1")
     assert_same_store(work / "there.zarr", work / "here.zarr")
+    bad_here = annotate_here("bad.zarr", "--workers", "1", source="nan.hdf5")
+    assert bad_there == bad_here and bad_here.startswith("skip-annotate: error: nan.hdf5: ")
 
 
 def test_external_masks_gone_before_a_worker_reads_them_say_so(tmp_path: Path) -> None:

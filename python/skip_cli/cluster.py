@@ -35,6 +35,7 @@ from skip_cli.annotate_job import (
 )
 from skip_cli.annotate_job import annotate_tasks as _annotate_tasks
 from skip_cli.exceptions import ParameterError, SkipError, first_line, install_hint
+from skip_cli.sources.base import SourceError
 from skip_cli.sources.remote import is_url
 
 LOCAL = "local:"
@@ -126,8 +127,17 @@ class ClusterResults(Results):
     """The ordered results of :func:`run`, as :class:`skip_cli.annotate_job.Results`:
     iterate once (or through :meth:`batches`), then (or on error) :meth:`close`."""
 
-    def __init__(self, client: Any, cluster: Any, job: Job, tasks: Sequence[Task]) -> None:
+    def __init__(
+        self,
+        client: Any,
+        cluster: Any,
+        job: Job,
+        tasks: Sequence[Task],
+        *,
+        given: Sequence[tuple[str, str]] = (),
+    ) -> None:
         self._client = client
+        self._given = given  # (absolute, as given) of the paths made absolute for the workers
         self._cluster = cluster
         self.workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
         size = batch_size(len(tasks), self.workers)
@@ -166,6 +176,8 @@ class ClusterResults(Results):
                         f"the cluster lost a batch ({reason}): did its workers or its "
                         "scheduler die?"
                     ) from None
+                except SourceError as e:
+                    raise self._as_given(e) from None
                 nxt = next(queue, None)
                 if nxt is not None:
                     pending.append(client.submit(annotate_tasks, job_future, nxt, pure=False))
@@ -173,6 +185,18 @@ class ClusterResults(Results):
         finally:
             for fut in pending:
                 fut.cancel()
+
+    def _as_given(self, e: SourceError) -> SourceError:
+        """``e`` naming its file as the user gave it, not as it was made for the workers."""
+        for absolute, given in self._given:
+            if e.file == absolute:
+                e.file = given
+            elif e.file is not None and e.file.startswith(absolute.rstrip(os.sep) + os.sep):
+                e.file = os.path.join(given, e.file[len(absolute.rstrip(os.sep)) + 1 :])
+            else:
+                continue
+            break
+        return e
 
     def close(self) -> None:
         """Cancel what is queued, disconnect, and stop a local cluster."""
@@ -184,13 +208,18 @@ class ClusterResults(Results):
                 self._cluster.close()
 
 
-def _absolute(job: Job) -> Job:
-    """``job`` with its local source and external mask paths absolute."""
+def _absolute(job: Job) -> tuple[Job, list[tuple[str, str]]]:
+    """``job`` with its local source and external mask paths absolute, and the pairs
+    (absolute, as given) of the paths it changed."""
     source = job.source if is_url(job.source) else os.path.abspath(job.source)
+    given = [(source, job.source)] if source != job.source else []
     external = job.external
     if external is not None:
-        external = dataclasses.replace(external, path=os.path.abspath(external.path))
-    return dataclasses.replace(job, source=source, external=external)
+        path = os.path.abspath(external.path)
+        if path != external.path:
+            given.append((path, external.path))
+        external = dataclasses.replace(external, path=path)
+    return dataclasses.replace(job, source=source, external=external), given
 
 
 def _handshake(address: str) -> None:
@@ -271,9 +300,9 @@ def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:
     if n is None:
         # The scheduler's workers may run in another folder (or on another machine that
         # mounts the same paths): a relative path is made absolute here, where it was given.
-        job = _absolute(job)
+        job, given = _absolute(job)
     try:
-        return ClusterResults(client, cluster, job, tasks)
+        return ClusterResults(client, cluster, job, tasks, given=given if n is None else ())
     except BaseException:
         client.close()
         if cluster is not None:
