@@ -523,6 +523,45 @@ def test_ranges_and_lists_select_as_episodes_does(robomimic_labels: Path, tmp_pa
     assert set(recordings(out)) == {names[0], "demo_10"}
 
 
+def test_positions_are_the_sources_in_labels_of_some_episodes(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """SPEC section 5: N, episode_N and A:B are positions in source order. In labels of the
+    source's episodes 1 and 2, ``episode_0`` (and ``0``) showed episode_1, silently."""
+    part = annotate(fx["pusht_v2"], tmp_path / "part.zarr", "--episodes", "1:3")
+    lab = labels_mod.open(part)
+    assert lab.names == ["episode_1", "episode_2"]
+    out = tmp_path / "x.rrd"
+    for which in ("episode_0", "0", "0:2"):
+        line = refused(which, "--labels", part, "--save", out, says="not hold")
+        assert "the source's episode episode_0" in line, line
+        assert "they hold 2 of the source's 3" in line, line
+    assert not out.exists()
+    picks = {"1": {"episode_1"}, "episode_2": {"episode_2"}, "1:": {"episode_1", "episode_2"}}
+    for which, names in picks.items():
+        ok(which, "--labels", part, "--save", out, "--overwrite")
+        recs = recordings(out)
+        assert set(recs) == names
+        for name in names:
+            _, key = recs[name].scalars("/signals/key")
+            np.testing.assert_array_equal(key, lab.episode(name).key)
+
+
+def test_a_name_with_spaces_is_found_as_given(tmp_path: Path) -> None:
+    """An exact name wins, spaces and all (the argument was stripped first)."""
+    src = tmp_path / "spaced.hdf5"
+    walk = np.cumsum(np.random.default_rng(3).normal(size=(80, 7)), axis=0)
+    with h5py.File(src, "w") as f:
+        f["data/ sp/actions"] = walk
+        f["data/sp/actions"] = walk[::-1].copy()
+    lab = annotate(src, tmp_path / "spaced.zarr")
+    out = tmp_path / "s.rrd"
+    ok(" sp", "--labels", lab, "--save", out)
+    assert set(recordings(out)) == {" sp"}
+    ok("sp", "--labels", lab, "--save", out, "--overwrite")
+    assert set(recordings(out)) == {"sp"}
+
+
 def test_all_episodes(robomimic_labels: Path, tmp_path: Path) -> None:
     out = tmp_path / "all.rrd"
     ok("--all", "--labels", robomimic_labels, "--save", out)

@@ -251,14 +251,40 @@ def require_rerun() -> None:
         raise ParameterError(f"skip-view needs rerun-sdk 0.41: {install_hint('view')}") from None
 
 
-def chosen_episodes(labels: Labels, opts: Options) -> list[int]:
-    """Positions in the labels of the episodes named (in the order given, without repeats)."""
+def chosen_episodes(labels: Labels, opts: Options, source_names: Sequence[str]) -> list[int]:
+    """Positions in the labels of the episodes named (in the order given, without repeats).
+
+    Each argument is taken as ``--episodes`` takes it (SPEC section 5): an exact name wins,
+    else ``N``, ``episode_N`` and ``A:B`` are positions in the source's order, which are the
+    labels' own only where every episode was labeled. An episode so named that the labels
+    do not hold is an error, not another episode."""
+    from skip_cli.exceptions import DataError, ParameterError
+    from skip_cli.selectors import select_episodes
+    from skip_cli.sources import SourceError
+
     if opts.all:
         return list(range(len(labels)))
+    in_labels = {name: i for i, name in enumerate(labels.names)}
     out: list[int] = []
     for which in opts.episodes:
-        # Each argument as --episodes takes it: a name, N, episode_N, A:B or a comma list.
-        for i in labels.select(which.strip()):
+        if which in in_labels or which.strip() in in_labels:
+            names = [which if which in in_labels else which.strip()]
+        else:
+            try:
+                picked = select_episodes(source_names, which, holder="its source")
+                names = [source_names[p] for p in picked]
+            except (DataError, ParameterError) as e:
+                raise SourceError(str(e), file=str(labels.path)) from None
+        missing = [n for n in names if n not in in_labels]
+        if missing:
+            held = ", ".join(labels.names[:3]) + (", ..." if len(labels) > 3 else "")
+            raise SourceError(
+                f"{which!r} selects the source's episode {missing[0]}, which these labels do "
+                f"not hold (they hold {len(labels)} of the source's {len(source_names)}: "
+                f"{held})",
+                file=str(labels.path),
+            )
+        for i in (in_labels[n] for n in names):
             if i not in out:
                 out.append(i)
     return out
@@ -279,7 +305,6 @@ def run_view(opts: Options) -> None:
     check_usage(opts)
     require_rerun()
     labels = open_labels(opts.labels)
-    positions = chosen_episodes(labels, opts)
     source_path = labels.source_path() if opts.source is None else as_source(opts.source)
     if opts.save is not None:
         check_output(
@@ -296,6 +321,7 @@ def run_view(opts: Options) -> None:
         open_source(source_path, format=labels.source.get("format")) as src,
         CameraFinder(src) as cameras,
     ):
+        positions = chosen_episodes(labels, opts, src.episodes())
         episodes = [
             load_episode(labels, i, src, selection=selection, cameras=cameras) for i in positions
         ]
