@@ -747,6 +747,54 @@ def test_connect_to_nothing_is_one_line(robomimic_labels: Path) -> None:
     assert len(result.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("server", ["silent", "http/1"])
+def test_connect_to_a_port_that_is_no_viewer_is_one_line(
+    server: str, robomimic_labels: Path
+) -> None:
+    """Something that accepts the connection but is no gRPC server (a service that says
+    nothing, an HTTP/1 server): the flush waited for ever, printing Rerun's warnings."""
+    import threading
+
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        port = listener.getsockname()[1]
+
+        def answer() -> None:
+            conn, _ = listener.accept()
+            with conn:
+                conn.recv(64)
+                conn.sendall(b"HTTP/1.0 400 Bad Request\r\n\r\n")
+
+        if server == "http/1":
+            threading.Thread(target=answer, daemon=True).start()
+        result = skip_view("demo_0", "--labels", robomimic_labels, "--connect", port)
+    assert result.exit_code == 1, result.output
+    assert result.stderr == (
+        f"skip-view: error: something listens at rerun+http://127.0.0.1:{port}/proxy, but no "
+        "Rerun viewer or server: it does not answer gRPC (another service on that port?)\n"
+    )
+
+
+def test_web_on_a_port_in_use_is_one_line(
+    robomimic_labels: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Rerun logged four lines, then skip-view blamed the viewer it could not reach."""
+    import skip_cli.commands.view as command
+
+    with socket.socket() as taken:
+        taken.bind(("0.0.0.0", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        monkeypatch.setattr(command, "GRPC_PORT", port)
+        result = skip_view("demo_0", "--labels", robomimic_labels, "--web")
+    assert result.exit_code == 1, result.output
+    assert result.stderr == (
+        f"skip-view: error: port {port}, which Rerun's gRPC server serves on, is in use "
+        "(another viewer or skip-view --web?): Address already in use\n"
+    )
+
+
 # -- the helpers of skip_cli.view ---------------------------------------------------------
 
 

@@ -21,6 +21,8 @@ from skip_cli.commands import fail, new_app
 from skip_cli.options import OverwriteOption
 
 if TYPE_CHECKING:
+    import socket
+
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -30,6 +32,9 @@ if TYPE_CHECKING:
 COMMAND = "skip-view"
 GRPC_PORT = 9876
 WEB_PORT = 9090
+FLUSH_S = 120.0
+"""The longest wait for a viewer to take the recordings."""
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
 
 app = new_app(COMMAND)
 
@@ -430,6 +435,8 @@ def stream(episodes: list[EpisodeData], blueprint: rrb.Blueprint, opts: Options)
     from skip_cli.view import grpc_url, has_display, log_episode, new_recording
 
     recs = [new_recording() for _ in episodes]
+    if opts.mode == "web":
+        check_ports_free((GRPC_PORT, "Rerun's gRPC server"), (WEB_PORT, "Rerun's web viewer"))
     try:
         if opts.mode == "web":
             # The server keeps the blueprint and the data for viewers that connect later.
@@ -462,7 +469,8 @@ def stream(episodes: list[EpisodeData], blueprint: rrb.Blueprint, opts: Options)
         log_episode(rec, ep)
     try:
         for rec in recs:
-            rec.flush()
+            # Bounded: a viewer that stops reading mid-stream would be waited on for ever.
+            rec.flush(timeout_sec=FLUSH_S)
     except RuntimeError as e:
         raise ViewerError(f"cannot reach the Rerun viewer at {url}: {e}") from None
     if opts.mode == "web":
@@ -495,7 +503,12 @@ def check_reachable(url: str, *, wait_s: float = 0.0) -> None:
     while True:
         try:
             port = parts.port or (443 if parts.scheme in ("https", "rerun") else 80)
-            with socket.create_connection((host, port), timeout=3):
+            with socket.create_connection((host, port), timeout=3) as conn:
+                if parts.scheme == "http" and not speaks_http2(conn):
+                    raise ViewerError(
+                        f"something listens at {url}, but no Rerun viewer or server: it does "
+                        "not answer gRPC (another service on that port?)"
+                    )
                 return
         except ValueError as e:
             raise ViewerError(f"{url}: not a viewer address ({e})") from None
@@ -503,6 +516,41 @@ def check_reachable(url: str, *, wait_s: float = 0.0) -> None:
             if time.monotonic() >= deadline:
                 raise ViewerError(f"no Rerun viewer or server answers at {url} ({e})") from None
             time.sleep(0.2)
+
+
+def speaks_http2(conn: socket.socket, timeout: float = 3.0) -> bool:
+    """Whether the server on ``conn`` answers HTTP/2's connection preface with its SETTINGS
+    frame, as every gRPC server (a Rerun viewer's) does at once. Something else on the port
+    (an HTTP/1 server, a service that says nothing) would take Rerun's data and never
+    acknowledge it, and the flush wait for ever."""
+    conn.settimeout(timeout)
+    try:
+        conn.sendall(HTTP2_PREFACE + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00")  # empty SETTINGS
+        head = b""
+        while len(head) < 9:
+            more = conn.recv(9 - len(head))
+            if not more:
+                return False
+            head += more
+    except OSError:  # a timeout included
+        return False
+    return head[3] == 0x04  # the frame type: SETTINGS
+
+
+def check_ports_free(*ports: tuple[int, str]) -> None:
+    """One line where a port ``--web`` serves on is taken (Rerun logs four lines, then fails
+    with a message about the viewer it could not reach)."""
+    import socket
+
+    for port, what in ports:
+        with socket.socket() as s:
+            try:
+                s.bind(("0.0.0.0", port))
+            except OSError as e:
+                raise ViewerError(
+                    f"port {port}, which {what} serves on, is in use (another viewer or "
+                    f"skip-view --web?): {e.strerror or e}"
+                ) from None
 
 
 _keep: list[rr.RecordingStream] = []
