@@ -337,6 +337,24 @@ HAND_EDITS: dict[str, tuple[Any, str]] = {
         "segments/bounds has shape",
     ),
     "t_star gone": (lambda r: shutil.rmtree(r / "t_star"), "'t_star' is missing"),
+    # skip-train's auto horizon trusts it: 0 said "no episode has a key segment", falsely.
+    "horizon 0 with segments": (
+        lambda r: _edit_attrs(r, lambda a: a.update(horizon=0)),
+        "horizon 0 is not the longest key segment",
+    ),
+    "horizon one too long": (
+        lambda r: _edit_attrs(r, lambda a: a.update(horizon=a["horizon"] + 1)),
+        "is not the longest key segment",
+    ),
+    # skip-view blamed an option it does not have ("--actions: selector ...").
+    "keys selector malformed": (
+        lambda r: _edit_attrs(r, lambda a: a["keys"].update(actions="[[[")),
+        "keys.actions '[[[' is no selector",
+    ),
+    "keys selector a number": (
+        lambda r: _edit_attrs(r, lambda a: a["keys"].update(eef=5)),
+        "keys.eef holds 5, not a selector",
+    ),
     # skip-train raised an IndexError, skip-view wrote an empty recording.
     "no episodes": (lambda r: _empty(r), "holds no episodes"),
 }
@@ -363,6 +381,30 @@ def test_a_store_edited_by_hand_is_refused_on_open(edit: str, store: Path, tmp_p
         labels.open(broken)
     assert says in str(info.value), str(info.value)
     assert str(broken) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_zarr_v2_group_is_no_labels_store(store: Path, tmp_path: Path) -> None:
+    """SPEC section 5: a zarr v3 group. A v2 group of the same attributes was read."""
+    import zarr
+
+    v2 = zarr.open_group(str(tmp_path / "v2.zarr"), mode="w", zarr_format=2)
+    v2.attrs.update(dict(zarr.open_group(str(store), mode="r").attrs.asdict()))
+    with pytest.raises(SourceError, match="a zarr v2 group, not a skip-labels/1 store"):
+        labels.open(tmp_path / "v2.zarr")
+
+
+def test_a_source_recorded_without_size_or_sha256(store: Path, tmp_path: Path) -> None:
+    """Said "changed size (None -> 86448 bytes)"; --strict compared with None."""
+    lab = labels.open(store)
+    source = lab.source_path()
+    bare = Path(shutil.copytree(store, tmp_path / "bare.zarr"))
+    _edit_attrs(bare, lambda a: a["source"].update(size=None, sha256=None))
+    [warning] = labels.open(bare).check_source(source)
+    assert "record no size for their source, so it cannot be checked" in warning, warning
+    assert "--strict" not in warning
+    with pytest.raises(SourceError, match=r"--strict: the labels .* record no SHA-256"):
+        labels.open(bare).check_source(source, strict=True)
+    assert lab.check_source(source, strict=True) == []
 
 
 def test_root_attributes_that_are_no_mapping_are_one_error(store: Path, tmp_path: Path) -> None:

@@ -1218,6 +1218,11 @@ class Labels:
                 "same command and --resume, then read the store it puts in place",
                 file=str(path),
             )
+        if not (self.path / "zarr.json").is_file() and (self.path / ".zgroup").is_file():
+            raise SourceError(
+                f"a zarr v2 group, not a {SCHEMA} store (SPEC section 5: a zarr v3 group)",
+                file=str(path),
+            )
         try:
             group: Any = zarr.open_group(str(self.path), mode="r")
             self.attrs: dict[str, Any] = dict(group.attrs.asdict())
@@ -1315,6 +1320,22 @@ class Labels:
             raise bad(f"source.size is {size!r}, not a count of bytes", "source")
         if digest is not None and not isinstance(digest, str):
             raise bad(f"source.sha256 is {digest!r}, not a string", "source")
+        from skip_cli.exceptions import ParameterError
+        from skip_cli.selectors import Selector
+
+        for signal in ("actions", "eef", "gripper"):
+            chosen = self.attrs["keys"].get(signal)
+            # A selector, a list of them (a default that resolved differently across
+            # episodes: each episode's), or null (none).
+            for one in chosen if isinstance(chosen, list) else [chosen]:
+                if one is None:
+                    continue
+                if not isinstance(one, str):
+                    raise bad(f"keys.{signal} holds {one!r}, not a selector", "keys")
+                try:
+                    Selector.parse(one)
+                except ParameterError as e:
+                    raise bad(f"keys.{signal} {one!r} is no selector: {e}", "keys") from None
         count = len(self.ends)
         for name, arr in (
             ("episodes/name", self.names),
@@ -1339,6 +1360,15 @@ class Labels:
             held = tuple(self._group[name].shape)  # there, an array: _check_arrays
             if held != shape:
                 raise bad(f"{name} has shape {held}, the episodes need {shape}", name)
+        # The horizon is the longest key segment (SPEC section 4): skip-train's auto horizon
+        # trusts it, and a wrong one trained another chunk length without a word.
+        bounds = np.asarray(self._read("segments/bounds"), dtype=np.int64).reshape(-1, 2)
+        longest = int((bounds[:, 1] - bounds[:, 0] + 1).max()) if len(bounds) else 0
+        if self.attrs["horizon"] != longest:
+            raise bad(
+                f"horizon {self.attrs['horizon']} is not the longest key segment, {longest}",
+                "horizon",
+            )
 
     def _read(self, name: str, sel: Any = Ellipsis) -> np.ndarray[Any, Any]:
         """``self._group[name][sel]``, a chunk that does not decode as a SourceError."""
@@ -1517,12 +1547,23 @@ class Labels:
             )
         warnings = []
         size = source_size(where)
-        if size != src.get("size"):
+        if src.get("size") is None:
+            warnings.append(
+                f"{where}: the labels {self.path} record no size for their source, so it "
+                "cannot be checked"
+                + ("" if src.get("sha256") is None else "; pass --strict to check its SHA-256")
+            )
+        elif size != src.get("size"):
             warnings.append(
                 f"{where}: the source has changed size since labeling "
                 f"({src.get('size')} -> {size} bytes); pass --strict to check its SHA-256"
             )
         if strict:
+            if src.get("sha256") is None:
+                raise SourceError(
+                    f"--strict: the labels {self.path} record no SHA-256 for their source",
+                    file=str(where),
+                )
             digest = source_sha256(where)
             if digest != src.get("sha256"):
                 raise SourceError(
