@@ -217,7 +217,7 @@ def test_a_run_that_fails_before_its_first_row_leaves_no_folder(
     result = CliRunner().invoke(main, [*args, "--stride", "500", "--out", str(out)])
     assert result.exit_code == 2 and out.is_dir() and not any(out.iterdir())
     # A folder that held a run is left as it was.
-    (out / "run.json").write_text(json.dumps({"format": "x", "config": {}}))
+    (out / "run.json").write_text(json.dumps({"format": bench_run.CONFIG_FORMAT, "config": {}}))
     (out / "work").mkdir()
     result = CliRunner().invoke(main, [*args, "--out", str(out)])
     assert result.exit_code == 2 and "another configuration" in result.output
@@ -242,6 +242,42 @@ def test_a_folder_of_something_else_is_refused(tmp_path: Path) -> None:
         assert result.exit_code == 2, result.output
         assert "not a skip-bench run folder" in result.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
+
+
+def test_overwrite_leaves_a_folder_whose_run_json_is_not_skip_benchs(tmp_path: Path) -> None:
+    """Any file named run.json let --overwrite remove the whole folder."""
+    (tmp_path / "run.json").write_text(json.dumps({"a": 1}))
+    (tmp_path / "notes.txt").write_text("important")
+    result = CliRunner().invoke(
+        main, ["run", "--demos", "3", "--seeds", "1", "--out", str(tmp_path), "--overwrite"]
+    )
+    assert result.exit_code == 2, result.output
+    assert "not a skip-bench run folder to overwrite" in result.output
+    assert (tmp_path / "notes.txt").read_text() == "important"
+    assert json.loads((tmp_path / "run.json").read_text()) == {"a": 1}
+
+
+def test_a_copied_run_folder_reads_its_own_demonstrations(
+    tiny_run: tuple[Path, list[dict[str, Any]]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The labels record the demos' path as the run gave it: a run resumed from another
+    folder found them gone (relative), and a copy of a run folder trained on the original's
+    demos (absolute), without a word."""
+    import shutil
+
+    import h5py
+
+    src, _ = tiny_run
+    copy = Path(shutil.copytree(src, tmp_path / "copy"))
+    (copy / "results.json").unlink()
+    for method in METHODS:
+        shutil.rmtree(copy / "work" / "pick-place-v3" / "seed0" / "policies" / method)
+    demos = copy / "work" / "pick-place-v3" / "seed0" / "demos.hdf5"
+    with h5py.File(demos, "r+") as f:
+        f["data/demo_0/actions"][3, 0] = np.nan
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match=f"{demos}: episode demo_0: .*non-finite"):
+        run_bench(TINY, copy)
 
 
 @pytest.mark.parametrize(

@@ -267,8 +267,8 @@ def check_config(out: Path, config: BenchConfig) -> None:
             stored = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as e:
             raise ValueError(f"{path}: cannot read: {e}") from None
-        if not isinstance(stored, dict):
-            raise ValueError(f"{path}: not a skip-bench configuration")
+        if not isinstance(stored, dict) or stored.get("format") != CONFIG_FORMAT:
+            raise ValueError(f"{path}: not a skip-bench configuration ({CONFIG_FORMAT})")
         if stored.get("config") != identity:
             old = stored.get("config") or {}
             diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
@@ -489,8 +489,10 @@ def prepare_seed(
     progress("annotate", task, seed, "")
     annotate(demos, work / "msk.zarr", "msk")
     annotate(demos, work / "keyframes.zarr", "keyframes")
-    skip_data = read_demonstrations(work / "msk.zarr")
-    keyframe_data = read_demonstrations(work / "keyframes.zarr")
+    # The source as it lies now: the labels record it relative to where the run started,
+    # and a run resumed from elsewhere (or a copied run folder) reads its own demos.
+    skip_data = read_demonstrations(work / "msk.zarr", demos)
+    keyframe_data = read_demonstrations(work / "keyframes.zarr", demos)
     horizon = skip_data.labels_horizon
     if horizon < 1:
         raise RuntimeError(f"{task} seed {seed}: the msk labels have no key segment (horizon 0)")

@@ -24,6 +24,7 @@ from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED, MAX_SEED, MIN_EXPERT_SPEE
 from skip_cli.bench.env import MAX_INNER_STEPS, MAX_TRAVEL, TASKS, TOLERANCE, WrapperSettings
 from skip_cli.bench.run import (
     CONFIG_FILE,
+    CONFIG_FORMAT,
     DEFAULT_BATCH,
     DEFAULT_HIDDEN,
     DEFAULT_LAYERS,
@@ -269,8 +270,13 @@ def run(
     from skip_cli.exceptions import SkipError
 
     if overwrite and out.is_dir() and any(out.iterdir()):
-        if not (out / CONFIG_FILE).is_file():
-            fail(name, f"{out} holds no {CONFIG_FILE}: not a skip-bench run folder to overwrite")
+        if not is_run_folder(out):
+            # Only a folder skip-bench wrote: any other run.json is someone else's.
+            fail(
+                name,
+                f"{out} holds no {CONFIG_FILE} of format {CONFIG_FORMAT}: not a skip-bench "
+                "run folder to overwrite",
+            )
         import shutil
 
         shutil.rmtree(out)
@@ -308,6 +314,16 @@ def run(
     elif not quiet:
         print((out / "results.md").read_text(encoding="utf-8"))
         print(f"{len(rows)} rows in {out}/results.json; {seconds:.0f} s")
+
+
+def is_run_folder(folder: Path) -> bool:
+    """True for a folder whose ``run.json`` skip-bench wrote: what ``--overwrite`` may
+    remove."""
+    try:
+        stored = json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(stored, dict) and stored.get("format") == CONFIG_FORMAT
 
 
 def is_demo_file(path: Path) -> bool:
