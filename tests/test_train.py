@@ -782,6 +782,48 @@ def test_validation_episodes_without_samples_train_without_validation(tmp_path: 
     assert config["val_episodes"] == ["demo_0"] and metrics["val_episodes"] == 1
 
 
+def test_values_past_float32_are_one_line(tmp_path: Path) -> None:
+    """Training runs in float32: an action of 1e39 became inf in the targets and the
+    normaliser garbage, exit 0; an observation of 1e39 was called NaN or Inf."""
+    src = _demos(tmp_path / "big.hdf5", [60, 60, 60])
+    with h5py.File(src, "r+") as f:
+        f["data/demo_1/obs/big"] = f["data/demo_1/obs/robot0_eef_pos"][...]
+        f["data/demo_1/obs/big"][7, 2] = 1e39
+        for name in ("demo_0", "demo_2"):
+            f[f"data/{name}/obs/big"] = f[f"data/{name}/obs/robot0_eef_pos"][...]
+    store = annotate(src, tmp_path / "big.zarr")
+    refused("--labels", store, *TINY, "--obs", "obs/big", "--out", tmp_path / "a",
+            names=("big.hdf5", "episode demo_1", "key obs/big", "observations hold 1e+39 at "
+                   "frame 7, column 2, past the range of float32"))  # fmt: skip
+    with h5py.File(src, "r+") as f:
+        f["data/demo_2/actions"][10, 0] = -3e38 * 2
+    store = annotate(src, tmp_path / "big2.zarr")
+    refused("--labels", store, *TINY, "--obs", "obs/robot0_eef_pos", "--out", tmp_path / "b",
+            names=("episode demo_2", "key actions", "actions hold -6e+38 at frame 10, "
+                   "column 0, past the range of float32"))  # fmt: skip
+
+
+def test_a_horizon_past_memory_is_one_line(fx: dict[str, Path], tmp_path: Path) -> None:
+    """np.arange of the horizon raised first: a MemoryError or ValueError traceback."""
+    for horizon in (10**10, 10**20):
+        refused("--labels", fx["rm_labels"], *TINY, "--horizon", horizon, "--out",
+                tmp_path / "h", names=(f"horizon {horizon} does not fit in memory",))  # fmt: skip
+
+
+def test_a_default_observation_missing_later_is_not_called_an_obs_option(
+    tmp_path: Path,
+) -> None:
+    src = _demos(tmp_path / "later.hdf5", [60, 60])
+    with h5py.File(src, "r+") as f:
+        del f["data/demo_1/obs/robot0_eef_pos"]
+        f["data/demo_1/obs/other"] = f["data/demo_0/obs/robot0_eef_pos"][...]
+    store = annotate(src, tmp_path / "later.zarr", "--eef", "actions[0:3]")
+    line = refused("--labels", store, *TINY, "--out", tmp_path / "a",
+                   names=("episode demo_1", "a default observation, found in the first "
+                          "episode"))  # fmt: skip
+    assert "--obs" not in line.split(": error: ")[1].split("(it holds")[0], line
+
+
 def test_a_model_too_large_for_memory_is_one_line(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "huge"
     refused("--labels", fx["rm_labels"], "--hidden", 10_000_000, "--layers", 2, "--device",

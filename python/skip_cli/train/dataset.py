@@ -35,7 +35,7 @@ import torch
 from torch.utils.data import Dataset
 
 from skip_cli import relabel_chunks
-from skip_cli.exceptions import ParameterError
+from skip_cli.exceptions import ParameterError, first_line
 from skip_cli.labels import Labels, relabel_problem
 from skip_cli.selectors import Selector
 from skip_cli.sources import KeySelection, Source, SourceError, as_source, open_source
@@ -153,14 +153,40 @@ def default_obs(src: Source, episode: int = 0) -> list[str]:
     return []
 
 
-def _read_obs(src: Source, episode: int, sel: Selector, frames: int) -> Array:
-    """One observation selector's (T, k) float32 columns, with SPEC section 6's checks."""
+def _float32_problem(arr: Array) -> str | None:
+    """Where the (T, k) ``arr`` first holds a value that is not finite or that float32, in
+    which training runs, cannot hold (``1e+39 at frame 7, column 2, ...``); None where
+    every value fits."""
+    values = np.asarray(arr)
+    if values.dtype.kind != "f":
+        values = values.astype(np.float64)
+    finite = np.isfinite(values)
+    if not finite.all():
+        t, c = (int(i) for i in np.argwhere(~finite)[0])
+        return f"a non-finite value (NaN or Inf) at frame {t}, column {c}"
+    if values.dtype.itemsize > 4:
+        big = np.abs(values) > np.finfo(np.float32).max
+        if big.any():
+            t, c = (int(i) for i in np.argwhere(big)[0])
+            return (
+                f"{values[t, c]:.6g} at frame {t}, column {c}, past the range of float32, "
+                "in which training runs"
+            )
+    return None
+
+
+def _read_obs(
+    src: Source, episode: int, sel: Selector, frames: int, *, chosen: bool = True
+) -> Array:
+    """One observation selector's (T, k) float32 columns, with SPEC section 6's checks;
+    ``chosen`` says whether the user named it (``--obs``) or it is a format default."""
     key = str(sel)
     raw = src.read_array(episode, sel.path)
     if raw is None:
         held = src.keys(episode)
         hint = f" (it holds: {', '.join(held)})" if held else ""
-        raise src.error(f"no such array for --obs{hint}", episode=episode, key=sel.path)
+        what = "for --obs" if chosen else "(a default observation, found in the first episode)"
+        raise src.error(f"no such array {what}{hint}", episode=episode, key=sel.path)
     arr = np.asarray(raw)
     if arr.dtype.kind not in "fiub":
         raise src.error(
@@ -183,16 +209,10 @@ def _read_obs(src: Source, episode: int, sel: Selector, frames: int) -> Array:
             episode=episode,
             key=key,
         )
-    out = np.ascontiguousarray(arr, dtype=np.float32)
-    bad = ~np.isfinite(out)
-    if bad.any():
-        t, c = (int(i) for i in np.argwhere(bad)[0])
-        raise src.error(
-            f"observations hold a non-finite value (NaN or Inf) at frame {t}, column {c}",
-            episode=episode,
-            key=key,
-        )
-    return out
+    problem = _float32_problem(arr.reshape(len(arr), -1))
+    if problem is not None:
+        raise src.error(f"observations hold {problem}", episode=episode, key=key)
+    return np.ascontiguousarray(arr, dtype=np.float32)
 
 
 def read_demonstrations(
@@ -250,6 +270,7 @@ def read_demonstrations(
                     episode=first,
                 )
             obs_selectors = [Selector(k) for k in found]
+        chosen = obs is not None
         obs_list: list[Array] = []
         actions_list: list[Array] = []
         t_star_list: list[Array] = []
@@ -263,11 +284,12 @@ def read_demonstrations(
             if frames != stop - start:
                 raise src.error(
                     f"the episode has {frames} frames but the labels {lab.path} have "
-                    f"{stop - start}: the source changed since labeling",
+                    f"{stop - start}: the source changed since labeling (or the labels were "
+                    "edited)",
                     episode=pos,
                     key=signals.keys.get("actions"),
                 )
-            parts = [_read_obs(src, pos, sel, frames) for sel in obs_selectors]
+            parts = [_read_obs(src, pos, sel, frames, chosen=chosen) for sel in obs_selectors]
             part_widths = tuple(int(p.shape[1]) for p in parts)
             if widths and part_widths != widths:
                 raise src.error(
@@ -285,6 +307,15 @@ def read_demonstrations(
                     key=signals.keys.get("actions"),
                 )
             action_key = action_key or str(signals.keys.get("actions"))
+            # Finite, as the labeling checked; also within float32 (a 1e39 became inf in the
+            # targets, and the policy's normaliser garbage, exit 0).
+            overflow = _float32_problem(signals.actions)
+            if overflow is not None:
+                raise src.error(
+                    f"actions hold {overflow}",
+                    episode=pos,
+                    key=signals.keys.get("actions"),
+                )
             obs_list.append(np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0])
             actions_list.append(np.ascontiguousarray(signals.actions, dtype=np.float64))
             t_star = t_star_all[start:stop]
@@ -553,7 +584,13 @@ class SkipChunkDataset(Dataset[Sample]):
         self._actions_np = np.concatenate(action_parts)
         self._start_np = np.concatenate(starts)
         self._count_np = np.concatenate(counts)
-        self._steps_np = np.arange(h, dtype=np.int64)
+        try:
+            self._steps_np = np.arange(h, dtype=np.int64)
+        except (MemoryError, ValueError) as e:  # ValueError: past NumPy's largest array
+            raise ParameterError(
+                f"horizon {h} does not fit in memory: {first_line(e)}; choose a --horizon "
+                "near the episodes' lengths"
+            ) from None
         self._device = torch.device("cpu")
         self._tensors: tuple[torch.Tensor, ...] = ()
 
