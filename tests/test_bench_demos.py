@@ -127,6 +127,43 @@ def test_an_output_nothing_can_be_written_to_is_refused_first(tmp_path: Path) ->
     assert (tmp_path / "afile").read_text() == "keep"
 
 
+def test_a_folder_or_a_dangling_link_as_the_output_is_said_so(tmp_path: Path) -> None:
+    """A folder was told "pass --overwrite", then refused with it; a link to nothing gave
+    "File exists" after the demonstrations were generated."""
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    for extra in ([], ["--overwrite"]):
+        code, output = _run_cli("demos", "--out", str(folder), *extra)
+        assert code == 2
+        assert output.strip() == (
+            f"skip-bench demos: error: {folder} is a directory, not a demonstrations file"
+        )
+    link = tmp_path / "d.hdf5"
+    link.symlink_to(tmp_path / "gone" / "d.hdf5")
+    code, output = _run_cli("demos", "--out", str(link))
+    assert code == 2
+    assert output.strip() == (
+        f"skip-bench demos: error: {link} is a link to nothing ({tmp_path / 'gone' / 'd.hdf5'}):"
+        " remove it or choose another"
+    )
+
+
+def test_an_interrupted_run_leaves_no_folder_it_made(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """It said "nothing written" and left the folders made for the output."""
+    import skip_cli.commands.bench as bench
+
+    def interrupted(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bench, "_generate", interrupted)
+    out = tmp_path / "new" / "sub" / "d.hdf5"
+    code, output = _run_cli("demos", "--out", str(out))
+    assert code == 130 and "nothing written" in output, output
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
 def test_help_shows_the_default_expert_speed() -> None:
     code, output = _run_cli("demos", "--help")
     assert code == 0

@@ -782,6 +782,23 @@ def test_validation_episodes_without_samples_train_without_validation(tmp_path: 
     assert config["val_episodes"] == ["demo_0"] and metrics["val_episodes"] == 1
 
 
+def test_a_failed_write_leaves_no_folder_it_made(
+    fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The folders made for ``--out`` stayed behind when the policy could not be put in
+    place."""
+    from skip_cli.train import loop
+
+    def full(*args: object, **kwargs: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(loop, "_publish", full)
+    out = tmp_path / "new" / "sub" / "policy"
+    refused("--labels", fx["rm_labels"], "--out", out, "--steps", 1, *TINY,
+            names=("cannot write the output", "No space left"))  # fmt: skip
+    assert not (tmp_path / "new").exists()
+
+
 def test_values_past_float32_are_one_line(tmp_path: Path) -> None:
     """Training runs in float32: an action of 1e39 became inf in the targets and the
     normaliser garbage, exit 0; an observation of 1e39 was called NaN or Inf."""

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from skip_cli._paths import missing_folders, remove_empty
 from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED, MAX_SEED, MIN_EXPERT_SPEED
 from skip_cli.bench.env import MAX_INNER_STEPS, MAX_TRAVEL, TASKS, TOLERANCE, WrapperSettings
 from skip_cli.bench.run import (
@@ -103,10 +104,12 @@ def demos(
             name,
             "--tolerance and --max-travel must be positive and finite, --max-inner-steps >= 1",
         )
+    if out.is_dir():
+        fail(name, f"{out} is a directory, not a demonstrations file")
+    if out.is_symlink() and not out.exists():
+        fail(name, f"{out} is a link to nothing ({os.readlink(out)}): remove it or choose another")
     if out.exists() and not overwrite:
         fail(name, f"{out} exists; pass --overwrite to replace it")
-    if out.exists() and out.is_dir():
-        fail(name, f"{out} is a directory")
     if out.exists() and not is_demo_file(out):
         fail(
             name,
@@ -114,8 +117,10 @@ def demos(
             "only that (remove it yourself if it should go)",
         )
     # Before the demonstrations are generated: a place nothing can be written is one line.
+    made = missing_folders(out.parent)
     problem = _unwritable(out.parent)
     if problem is not None:
+        remove_empty(made)
         fail(name, f"cannot write {out}: {problem}")
 
     try:
@@ -138,10 +143,13 @@ def demos(
         demo_set = _generate(task, count, expert_speed, seed, settings, quiet=quiet or as_json)
         write_hdf5(demo_set, out, overwrite=overwrite)
     except OSError as e:
+        remove_empty(made)
         fail(name, f"cannot write {out}: {e.strerror or e}")
     except RuntimeError as e:
+        remove_empty(made)
         fail(name, str(e), code=1)
     except KeyboardInterrupt:
+        remove_empty(made)  # "nothing written": the folders made for the file go too
         print(f"{name}: interrupted; nothing written", file=sys.stderr)
         raise typer.Exit(130) from None
     seconds = time.perf_counter() - started

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from skip_cli._paths import missing_folders, remove_empty
 from skip_cli.exceptions import ParameterError, first_line, replay_warnings
 from skip_cli.labels import (
     Labels,
@@ -448,6 +449,7 @@ def train(
     # A name of this run's own beside the output: a fixed ``<out>.partial`` was removed
     # first, whatever it was (another run's, a user's folder, this run's own input).
     partial = out_path.with_name(f".{out_path.name}.{uuid.uuid4().hex[:8]}.partial")
+    made = missing_folders(out_path.parent)
     try:
         out_path.parent.mkdir(parents=True, exist_ok=True)
         partial.mkdir()
@@ -471,9 +473,11 @@ def train(
         _publish(partial, out_path, overwrite=overwrite, inputs=inputs)
     except OSError as e:
         shutil.rmtree(partial, ignore_errors=True)
+        remove_empty(made)
         raise OutputError(f"{out_path}: cannot write the output: {e}") from None
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
+        remove_empty(made)
         raise
     return out_path
 

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from skip_cli.exceptions import DataError, ParameterError
+from skip_cli.exceptions import DataError, ParameterError, first_line
 from skip_cli.selectors import Selector
 from skip_cli.train.dataset import Normalizer
 
@@ -283,7 +283,9 @@ def load_policy(
     try:
         checkpoint = torch.load(file, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises several types for a damaged or foreign file
-        raise DataError(f"{file}: cannot read as a policy: {e}") from None
+        # torch's message is a paragraph (and suggests weights_only=False, which would run
+        # code from the file): its first line says what is wrong.
+        raise DataError(f"{file}: cannot read as a policy: {first_line(e)}") from None
     if not isinstance(checkpoint, dict) or checkpoint.get("format") != POLICY_FORMAT:
         found = checkpoint.get("format") if isinstance(checkpoint, dict) else type(checkpoint)
         raise DataError(f"{file}: not a {POLICY_FORMAT} file (format {found!r})")
