@@ -330,12 +330,20 @@ def test_the_report_leaves_out_seeds_past_the_configured_count(
     assert str(first["step_limit"]) in report and "987654" not in report
 
 
-def test_compression_counts_frames_per_decision() -> None:
+def test_compression_counts_frames_per_executed_action() -> None:
     # t_star of 10 frames: key frames 0-1 step by one, 2 jumps to 6, 6-9 step by one.
     ts = np.array([1, 2, 6, 6, 6, 6, 7, 8, 9, 10])
-    # The path from 0 visits 0, 1, 2, 6, 7, 8, 9: seven frames of ten.
-    assert compression([ts]) == pytest.approx(10 / 7)
-    assert compression([np.arange(1, 11)]) == 1.0
+    # One action a decision: the path from 0 executes 1, 2, 6, 7, 8, 9: 9 frames in 6.
+    assert compression([ts]) == pytest.approx(9 / 6)
+    # Chunks of 3 executed whole, as the rollouts do: from 0 the chunk is frames 1-3 (the
+    # jump at 2 is never a decision), then 4 jumps to 6 and executes 6-8, then 8 -> 9.
+    assert compression([ts], 3) == pytest.approx(9 / 7)
+    # Chunks of 2: 1-2, then 2 jumps: 6-7, then 8-9: 9 frames in 6 actions.
+    assert compression([ts], 2) == pytest.approx(9 / 6)
+    for horizon in (1, 4, 30):  # dense labels advance a frame an action at any H
+        assert compression([np.arange(1, 11)], horizon) == 1.0
+    with pytest.raises(ValueError, match="horizon"):
+        compression([ts], 0)
 
 
 def test_report_averages_over_seeds() -> None:

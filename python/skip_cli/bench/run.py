@@ -9,9 +9,10 @@ rate) and horizon H, the ``msk`` labels' own (their longest key segment, SPEC se
 - ``dense``: the dense baseline, ``t_star = t + 1`` (``skip-train --dense``);
 - ``keyframes``: SkiP's relabeling on the ``keyframes`` labeler's segments (the paper's KF-only);
 - ``subsample``: dense targets on every K-th frame, K frames apart (``--dense --stride K``).
-  K defaults to :func:`compression` of the ``msk`` labels rounded (at least 2): the frames per
-  decision a policy that follows the labels' ``t_star`` takes through the demonstrations, so
-  the baseline skips as much as SkiP does, uniformly instead of where the labels say.
+  K defaults to :func:`compression` of the ``msk`` labels at their horizon, rounded (at
+  least 2): the demonstration frames per executed action when SkiP's chunks are executed
+  whole through the demonstrations, as the rollouts execute them, so the baseline skips as
+  much as SkiP does, uniformly instead of where the labels say.
 
 **Rollouts** follow the paper's protocol: each policy call yields an (H, d) chunk of absolute
 targets executed whole (stopping only at success or the step limit) before the next call; no
@@ -122,7 +123,8 @@ class BenchConfig:
     layers: int = DEFAULT_LAYERS
     lr: float = DEFAULT_LR
     stride: int | None = None
-    """K of the subsample baseline; None: the msk labels' :func:`compression`, rounded."""
+    """K of the subsample baseline; None: the msk labels' :func:`compression` at their
+    horizon, rounded."""
     limit_factor: float = LIMIT_FACTOR
     device: str = "auto"
     """Training device (rollouts predict on CPU)."""
@@ -292,18 +294,29 @@ def check_config(out: Path, config: BenchConfig) -> None:
 # -- the pieces --------------------------------------------------------------------------
 
 
-def compression(t_star: Iterable[np.ndarray[Any, Any]]) -> float:
-    """Mean over episodes of T / (frames a policy following ``t_star`` from frame 0 visits,
-    frame 0 included): the frames per decision that the labels' relabeling gives (1 for
-    dense labels)."""
+def compression(t_star: Iterable[np.ndarray[Any, Any]], horizon: int = 1) -> float:
+    """Mean over episodes of the demonstration frames advanced per executed action when
+    each decision, at frame t, executes the chunk ``a[t_star[t]], ..., a[t_star[t] + H - 1]``
+    whole, as the rollouts do: (T - 1) over the actions executed from frame 0 to the last
+    frame. 1 for dense labels at any H; K for the subsample baseline of stride K (H actions
+    K frames apart advance H K frames)."""
+    if horizon < 1:
+        raise ValueError(f"horizon must be at least 1, got {horizon}")
     ratios = []
     for ts in t_star:
         ts = np.asarray(ts, dtype=np.int64)
-        t, visits = 0, 1
-        while t < len(ts) - 1:
-            t = max(int(ts[t]), t + 1)
-            visits += 1 if t < len(ts) else 0
-        ratios.append(len(ts) / visits)
+        frames = len(ts)
+        if frames < 2:
+            continue
+        t, executed = 0, 0
+        while t < frames - 1:
+            start = max(int(ts[t]), t + 1)
+            if start >= frames:
+                break
+            n = min(horizon, frames - start)  # the chunk's targets inside the episode
+            executed += n
+            t = start + n - 1
+        ratios.append((frames - 1) / max(executed, 1))
     return float(np.mean(ratios)) if ratios else 1.0
 
 
@@ -496,7 +509,7 @@ def prepare_seed(
     horizon = skip_data.labels_horizon
     if horizon < 1:
         raise RuntimeError(f"{task} seed {seed}: the msk labels have no key segment (horizon 0)")
-    stride = config.stride or max(2, round(compression(skip_data.t_star)))
+    stride = config.stride or max(2, round(compression(skip_data.t_star, horizon)))
     with h5py.File(demos, "r") as f:
         env_args = json.loads(f["data"].attrs["env_args"])
     lengths = [len(a) for a in skip_data.actions]
