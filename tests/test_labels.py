@@ -205,6 +205,42 @@ def test_reader_by_name_and_position(store: Path) -> None:
             lab.episode(bad)
 
 
+def test_positions_in_labels_of_some_episodes_are_the_sources(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """SPEC section 5: ``N``, ``episode_N`` and ``A:B`` are positions in source order. In
+    labels of the ACT source's episodes 0 and 2, ``episode_1`` read episode_2."""
+    from typer.testing import CliRunner
+
+    from skip_cli.commands.annotate import app
+
+    part = tmp_path / "part.zarr"
+    done = CliRunner().invoke(
+        app, [str(fx["act"]), "--out", str(part), "--episodes", "episode_0,episode_2", "--quiet"]
+    )
+    assert done.exit_code == 0, done.stderr
+    lab = labels.open(part)
+    assert lab.names == ["episode_0", "episode_2"] and not lab.holds_whole_source
+    assert lab.episode("episode_2").name == "episode_2"  # a name
+    assert lab.episode("2").name == "episode_2"  # the source's position 2
+    assert lab.episode(1).name == "episode_2"  # an int: the store's own position
+    assert lab.select("2:3") == [1] and lab.select("2,0") == [0, 1]
+    for which in ("episode_1", "1", "0:2"):
+        with pytest.raises(SourceError, match="the source's episode episode_1, which these"):
+            lab.select(which)
+    # The source's list may be given (skip-view has the source open).
+    assert lab.select("1", ["x", "episode_2", "episode_0"]) == [1]
+    # Without the source, positions cannot be resolved: said so, names still work.
+    moved = Path(shutil.copytree(fx["act"], tmp_path / "act_moved"))
+    shutil.rmtree(moved)
+    gone = Path(shutil.copytree(part, tmp_path / "gone.zarr"))
+    _edit_attrs(gone, lambda a: a["source"].update(path=str(moved)))
+    lab = labels.open(gone)
+    assert lab.episode("episode_0").name == "episode_0"
+    with pytest.raises(SourceError, match=r"positions .* are the source's"):
+        lab.episode("0")
+
+
 def test_reader_opens_the_recorded_source(store: Path, fx: dict[str, Path]) -> None:
     lab = labels.open(store)
     assert lab.check_source(strict=True) == []

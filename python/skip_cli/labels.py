@@ -1250,6 +1250,7 @@ class Labels:
         self._check_structure()
         self.starts = np.concatenate([[0], self.ends[:-1]]).astype(np.int64)
         self._by_name = {name: i for i, name in enumerate(self.names)}
+        self._source_episodes: list[str] | None = None
 
     def _check_arrays(self) -> None:
         """Every array of SPEC section 5 is there, an array (not a group, with metadata that
@@ -1434,8 +1435,10 @@ class Labels:
         return name in self._by_name
 
     # episodes
-    def index(self, which: str | int) -> int:
-        """The position of one episode: an exact name wins, else ``episode_N`` or ``N``."""
+    def index(self, which: str | int, source_names: Sequence[str] | None = None) -> int:
+        """The position in the store of one episode: an int is that position; a string is
+        an exact name, else ``episode_N`` or ``N``, a position in the *source's* order
+        (SPEC section 5; see :meth:`select`)."""
         if isinstance(which, (int, np.integer)) and not isinstance(which, bool):
             if not 0 <= int(which) < len(self):
                 raise SourceError(
@@ -1443,22 +1446,72 @@ class Labels:
                     file=str(self.path),
                 )
             return int(which)
-        text = str(which)
-        if text in self._by_name:
-            return self._by_name[text]
-        if ":" in text or "," in text:
-            raise SourceError(f"{text!r} names several episodes; use select()", file=str(self.path))
-        try:
-            return select_episodes(self.names, text, holder="the labels store")[0]
-        except DataError as e:
-            raise SourceError(str(e), file=str(self.path)) from None
+        if not isinstance(which, str):
+            raise SourceError(
+                f"an episode is a name or a position, not {which!r}", file=str(self.path)
+            )
+        if which in self._by_name or which.strip() in self._by_name:
+            return self._by_name[which if which in self._by_name else which.strip()]
+        if ":" in which or "," in which:
+            raise SourceError(
+                f"{which!r} names several episodes; use select()", file=str(self.path)
+            )
+        return self.select(which, source_names)[0]
 
-    def select(self, spec: str | None) -> list[int]:
-        """Positions of the episodes a selection (names, ``N``, ``A:B``, comma lists) names."""
+    def select(self, spec: str | None, source_names: Sequence[str] | None = None) -> list[int]:
+        """Positions in the store of the episodes a selection (names, ``N``, ``episode_N``,
+        ``A:B``, comma lists) names, as ``--episodes`` takes it (SPEC section 5): an exact
+        name wins, and positions are in the source's order. Where the store holds some of
+        its source's episodes (labeled with ``--episodes`` or ``--filter-key``) they are
+        resolved against ``source_names`` (the source's :meth:`~Source.episodes`), or
+        against the recorded source, opened for its list; an episode so named that the
+        store does not hold is an error, never another episode."""
+        if spec is None:
+            return list(range(len(self)))
+        for whole in (spec, spec.strip()):
+            if whole in self._by_name:
+                return [self._by_name[whole]]
+        names = source_names
+        if names is None:
+            names = self.names if self.holds_whole_source else self._source_names()
         try:
-            return select_episodes(self.names, spec, holder="the labels store")
+            picked = [names[p] for p in select_episodes(names, spec, holder="its source")]
         except (DataError, ParameterError) as e:  # ParameterError: an empty selection
             raise SourceError(str(e), file=str(self.path)) from None
+        missing = [n for n in picked if n not in self._by_name]
+        if missing:
+            held = ", ".join(self.names[:3]) + (", ..." if len(self) > 3 else "")
+            raise SourceError(
+                f"{spec!r} selects the source's episode {missing[0]}, which these labels do "
+                f"not hold (they hold {len(self)} of the source's {len(names)}: {held})",
+                file=str(self.path),
+            )
+        return [self._by_name[n] for n in picked]
+
+    @property
+    def holds_whole_source(self) -> bool:
+        """Whether the store was labeled from every episode of its source, in its order
+        (no ``--episodes`` or ``--filter-key`` recorded): then the store's positions are the
+        source's."""
+        params = self.attrs.get("params") or {}
+        return params.get("episodes") is None and params.get("filter_key") is None
+
+    def _source_names(self) -> list[str]:
+        """The recorded source's episode names (opened once), for positions in its order."""
+        if self._source_episodes is None:
+            from skip_cli.sources import source_exists
+
+            where = self.source_path()
+            if not source_exists(where):
+                raise SourceError(
+                    "positions (N, episode_N, A:B) are the source's, and these labels hold "
+                    f"some of its episodes: its list is needed, but it is not at {where}; "
+                    "name the episodes, or pass the source's episode list",
+                    file=str(self.path),
+                )
+            with self.open_source() as src:
+                self._source_episodes = list(src.episodes())
+        return self._source_episodes
 
     def episode(self, which: str | int) -> LabeledEpisode:
         """One episode's labels, by name or position (SPEC section 5)."""

@@ -261,35 +261,12 @@ def chosen_episodes(labels: Labels, opts: Options, source_names: Sequence[str]) 
 
     Each argument is taken as ``--episodes`` takes it (SPEC section 5): an exact name wins,
     else ``N``, ``episode_N`` and ``A:B`` are positions in the source's order, which are the
-    labels' own only where every episode was labeled. An episode so named that the labels
-    do not hold is an error, not another episode."""
-    from skip_cli.exceptions import DataError, ParameterError
-    from skip_cli.selectors import select_episodes
-    from skip_cli.sources import SourceError
-
+    labels' own only where every episode was labeled (:meth:`Labels.select`)."""
     if opts.all:
         return list(range(len(labels)))
-    in_labels = {name: i for i, name in enumerate(labels.names)}
     out: list[int] = []
     for which in opts.episodes:
-        if which in in_labels or which.strip() in in_labels:
-            names = [which if which in in_labels else which.strip()]
-        else:
-            try:
-                picked = select_episodes(source_names, which, holder="its source")
-                names = [source_names[p] for p in picked]
-            except (DataError, ParameterError) as e:
-                raise SourceError(str(e), file=str(labels.path)) from None
-        missing = [n for n in names if n not in in_labels]
-        if missing:
-            held = ", ".join(labels.names[:3]) + (", ..." if len(labels) > 3 else "")
-            raise SourceError(
-                f"{which!r} selects the source's episode {missing[0]}, which these labels do "
-                f"not hold (they hold {len(labels)} of the source's {len(source_names)}: "
-                f"{held})",
-                file=str(labels.path),
-            )
-        for i in (in_labels[n] for n in names):
+        for i in labels.select(which, source_names):
             if i not in out:
                 out.append(i)
     return out
