@@ -21,6 +21,7 @@ import skip_cli
 from fixtures.make_fixtures import make_fixtures
 from skip_cli import labels
 from skip_cli.commands.annotate import app
+from skip_cli.labels import OutputError
 from skip_cli.sources import SourceError
 from tests.conftest import assert_exact, run_annotate
 
@@ -417,6 +418,24 @@ def test_a_store_edited_by_hand_is_refused_on_open(edit: str, store: Path, tmp_p
         labels.open(broken)
     assert says in str(info.value), str(info.value)
     assert str(broken) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_the_writer_refuses_what_the_reader_would(tmp_path: Path) -> None:
+    """A name twice and an unknown labeler were written, then refused on open; labels of
+    the wrong kind were an AttributeError."""
+    ep = _random_episode(np.random.default_rng(0), 30)
+    writer = labels.LabelsWriter(tmp_path / "twice.zarr")
+    writer.append("ep", ep)
+    with pytest.raises(OutputError, match="episode ep: appended twice"):
+        writer.append("ep", ep)
+    with pytest.raises(OutputError, match="episode b: appended twice"):
+        writer.append_many([("b", ep, None), ("b", ep, None)])
+    with pytest.raises(OutputError, match="no episode's labels"):
+        writer.append("c", None)  # type: ignore[arg-type]
+    with pytest.raises(OutputError, match="labeler 'nope' is none of msk"):
+        writer.finish(labeler="nope", params={}, source={"path": "x"}, dims=None)
+    writer.finish(labeler="msk", params={}, source={"path": "x"}, dims=None)
+    assert labels.open(tmp_path / "twice.zarr").names == ["ep"]
 
 
 def test_a_zarr_v2_group_is_no_labels_store(store: Path, tmp_path: Path) -> None:

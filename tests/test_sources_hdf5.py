@@ -167,6 +167,11 @@ def test_robosuite_raw_real_file() -> None:
         assert sig.gripper is not None and set(np.unique(sig.gripper)) == {-1.0, 1.0}
 
 
+def sig_last_actions(fx: dict[str, Path]) -> np.ndarray:
+    with h5py.File(fx["act"] / "episode_10.hdf5", "r") as f:
+        return np.asarray(f["action"][()])
+
+
 def test_act_folder(fx: dict[str, Path]) -> None:
     with open_source(fx["act"]) as src:
         assert src.format == "act"
@@ -179,6 +184,11 @@ def test_act_folder(fx: dict[str, Path]) -> None:
         assert sig.keys["gripper"] == "action[-1]"
         sig = src.read(3, KeySelection.parse(actions="observations/qpos[0:7]"))
         assert np.array_equal(sig.actions, qpos[:, :7])
+    # -1 is the last episode, as for every format (it meant "no file open": an
+    # AttributeError on a fresh or closed source).
+    with open_source(fx["act"]) as src:
+        assert np.array_equal(src.read(-1).actions, sig_last_actions(fx))
+        assert src.frames(-1) == src.frames(3)
 
 
 def test_act_errors_name_the_episode_file(fx: dict[str, Path]) -> None:

@@ -149,6 +149,53 @@ def test_skip_and_dense_against_relabel_chunks(fx: dict[str, Path]) -> None:
     assert skip_frames > 0, "the fixture has frames that skip"
 
 
+def test_batch_indexes_as_numpy_takes_them(fx: dict[str, Path]) -> None:
+    """A boolean mask was read as the indices 0 and 1, floats were cut to integers, and a
+    slice of negative step failed in torch."""
+    import torch
+
+    ds = SkipChunkDataset(fx["rm_labels"], horizon=4)
+    mask = np.zeros(len(ds), dtype=bool)
+    mask[[10, 20]] = True
+    for index in (
+        mask,
+        torch.from_numpy(mask),
+        [10, 20],
+        np.array([10, 20]),
+        torch.tensor([10, 20]),
+    ):
+        obs, target, _ = ds[index]
+        want = ds[[10, 20]]
+        assert obs.shape[0] == 2 and torch.equal(obs, want[0]) and torch.equal(target, want[1])
+    obs, _, _ = ds[::-1]
+    assert obs.shape[0] == len(ds) and torch.equal(obs[0], ds[len(ds) - 1][0])
+    for bad, says in ((np.array([0.9, 1.9]), "integers"), (mask[:-1], "entries")):
+        with pytest.raises(IndexError, match=says):
+            ds[bad]
+    for size in (2.5, "3", True):
+        with pytest.raises(ParameterError, match="--batch-size must be a whole number"):
+            next(ds.batches(size))  # type: ignore[arg-type]
+
+
+def test_options_of_the_wrong_type_are_parameter_errors(fx: dict[str, Path]) -> None:
+    """A TypeError before; a string of obs or episodes was read character by character,
+    True and 1.5 as episode 1."""
+    for options, says in (
+        (TrainOptions(lr="1e-3"), "--lr must be a number"),  # type: ignore[arg-type]
+        (TrainOptions(weight_decay="0"), "--weight-decay must be a number"),  # type: ignore[arg-type]
+        (TrainOptions(val_fraction=None), "--val-fraction must be a number"),  # type: ignore[arg-type]
+        (TrainOptions(obs="obs/robot0_eef_pos"), "not one string"),  # type: ignore[arg-type]
+    ):
+        with pytest.raises(ParameterError, match=says):
+            options.check()
+    with pytest.raises(ParameterError, match="not one string"):
+        read_demonstrations(fx["rm_labels"], obs="obs/robot0_eef_pos")
+    for episodes, says in (("demo_0", "not one string"), ([True], "not True"), ([1.5], "not 1.5")):
+        with pytest.raises(ParameterError, match=says):
+            SkipChunkDataset(fx["rm_labels"], horizon=4, episodes=episodes)  # type: ignore[arg-type]
+    assert SkipChunkDataset(fx["rm_labels"], horizon=4, episodes=[np.int64(1)]).episodes == [1]
+
+
 def test_observations_are_the_default_low_dim_arrays(fx: dict[str, Path]) -> None:
     ds = SkipChunkDataset(fx["rm_labels"], horizon=4)
     assert ds.obs_keys == ("obs/robot0_eef_pos", "obs/robot0_eef_quat", "obs/robot0_gripper_qpos")

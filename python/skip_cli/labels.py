@@ -792,6 +792,9 @@ class LabelsWriter:
         self.episodes = 0
         self.frames = 0
         self.segments = 0
+        # The names appended by this writer: a name twice makes a store the reader refuses.
+        # (A resumed run's earlier names come from the same source listing, unique.)
+        self._seen: set[str] = set()
         self._key_frames = 0
         self._segment_frames = 0
         self._horizon = 0
@@ -879,6 +882,15 @@ class LabelsWriter:
         lengths: list[int] = []
         counts: list[int] = []
         for i, (name, labels, _keys) in enumerate(episodes):
+            missing = [
+                a for a in (*FRAME_ARRAYS, "segments", "threshold") if not hasattr(labels, a)
+            ]
+            if missing:
+                self.append_many(episodes[:i])
+                raise OutputError(
+                    f"episode {name}: {type(labels).__name__} is no episode's labels (it has "
+                    f"no {missing[0]}; an EpisodeLabels has)"
+                )
             key = np.asarray(labels.key, dtype=bool)
             frames = len(key)
             columns = (
@@ -959,6 +971,14 @@ class LabelsWriter:
     ) -> None:
         """Add consecutive episodes: per-frame columns (as parts, in order), frame counts,
         segment bounds (as parts) and counts, thresholds and the selectors per episode."""
+        batch: set[str] = set()
+        for name in names:
+            if not isinstance(name, str) or not name:
+                raise OutputError(f"an episode name must be a non-empty string, got {name!r}")
+            if name in self._seen or name in batch:
+                raise OutputError(f"episode {name}: appended twice (episode names are unique)")
+            batch.add(name)
+        self._seen.update(batch)
         total = int(lengths.sum())
         for col_name, parts in columns.items():
             self._frames[col_name].add_many(parts, total)
@@ -1032,6 +1052,10 @@ class LabelsWriter:
         """Write the remaining chunks and the attributes, then rename to ``out``."""
         if self.episodes == 0:
             raise OutputError("no episodes to write")
+        from skip_cli._core import LABELERS
+
+        if labeler not in LABELERS:  # a store the reader would refuse
+            raise OutputError(f"labeler {labeler!r} is none of {', '.join(LABELERS)}")
         try:
             for column in self._columns():
                 column.finish()

@@ -62,7 +62,7 @@ class ActSource(FilePerEpisode):
         else:
             self._files = [root]
         self._names = [p.stem for p in self._files]
-        self._open_index = -1
+        self._open_index: int | None = None  # the episode whose file is open (-1 is one)
         self._open: Any = None
         self._fd: int | None = None
 
@@ -73,7 +73,8 @@ class ActSource(FilePerEpisode):
         return is_hdf5_file(path) and _has_root_action(path)
 
     def _handle(self, episode: int) -> Any:
-        if self._open_index != episode:
+        episode = range(len(self._files))[episode]  # -1 is the last, as for every format
+        if self._open_index != episode or self._open is None:
             self.close()
             self._open = open_hdf5(self.episode_file(episode))
             self._fd = os.open(self.episode_file(episode), os.O_RDONLY)
@@ -127,4 +128,4 @@ class ActSource(FilePerEpisode):
         if self._open is not None:
             self._open.close()
         self._open = None
-        self._open_index = -1
+        self._open_index = None

@@ -96,6 +96,10 @@ class Demonstrations:
         """Positions of ``episodes`` (positions or exact names); all when None."""
         if episodes is None:
             return list(range(len(self)))
+        if isinstance(episodes, str):  # its characters were read as names
+            raise ParameterError(
+                f"episodes is a sequence of positions or names, not one string: give [{episodes!r}]"
+            )
         by_name = {name: i for i, name in enumerate(self.names)}
         out: list[int] = []
         for e in episodes:
@@ -106,6 +110,9 @@ class Demonstrations:
                     )
                 pos = by_name[e]
             else:
+                if isinstance(e, (bool, np.bool_)) or not isinstance(e, (int, np.integer)):
+                    # True trained on episode 1, 1.5 on episode 1.
+                    raise ParameterError(f"an episode is a position or a name, not {e!r}")
                 pos = int(e)
                 if not 0 <= pos < len(self):
                     raise SourceError(
@@ -237,6 +244,8 @@ def read_demonstrations(
     path = lab.source_path() if source is None else as_source(source)
     for message in lab.check_source(path, strict=strict):
         warnings.warn(message, SourceChangedWarning, stacklevel=2)
+    if isinstance(obs, str):  # its characters were read as selectors
+        raise ParameterError(f"obs is a sequence of selectors, not one string: give [{obs!r}]")
     obs_selectors = None if obs is None else [Selector.parse(s) for s in obs]
     if obs_selectors is not None and not obs_selectors:
         raise ParameterError("--obs names no observations")
@@ -462,12 +471,21 @@ class Normalizer:
 
 
 def _as_index(index: Any, length: int) -> torch.Tensor:
+    """A batch index as 1-D int64 positions: a slice (any step), integers, or a boolean
+    mask of ``length`` entries (as NumPy takes one; torch.long read it as 0s and 1s)."""
     if isinstance(index, slice):
-        return torch.arange(length)[index]
-    idx = torch.as_tensor(index, dtype=torch.long)
-    if idx.ndim != 1:
-        raise IndexError(f"a batch index must be 1-D, got shape {tuple(idx.shape)}")
-    return idx
+        return torch.from_numpy(np.ascontiguousarray(np.arange(length, dtype=np.int64)[index]))
+    held = index.cpu().numpy() if isinstance(index, torch.Tensor) else np.asarray(index)
+    if held.ndim != 1:
+        raise IndexError(f"a batch index must be 1-D, got shape {tuple(held.shape)}")
+    if held.dtype == np.bool_:
+        if len(held) != length:
+            raise IndexError(f"a boolean batch index must have {length} entries, got {len(held)}")
+        return torch.from_numpy(np.flatnonzero(held).astype(np.int64))
+    if held.size and held.dtype.kind not in "iu":
+        # 1.9 was cut to 1 without a word.
+        raise IndexError(f"a batch index must hold integers, got {held.dtype}")
+    return torch.from_numpy(held.astype(np.int64))
 
 
 class SkipChunkDataset(Dataset[Sample]):
@@ -684,8 +702,12 @@ class SkipChunkDataset(Dataset[Sample]):
         drop_last: bool = False,
     ) -> Iterator[Sample]:
         """One pass over the samples in batches (shuffled with ``generator`` when given)."""
-        if batch_size < 1:
-            raise ParameterError(f"--batch-size must be at least 1, got {batch_size}")
+        if (
+            isinstance(batch_size, (bool, np.bool_))
+            or not isinstance(batch_size, (int, np.integer))
+            or batch_size < 1
+        ):
+            raise ParameterError(f"--batch-size must be a whole number >= 1, got {batch_size!r}")
         n = len(self)
         order = torch.randperm(n, generator=generator) if shuffle else torch.arange(n)
         order = order.to(self.device)

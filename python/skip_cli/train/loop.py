@@ -127,6 +127,18 @@ class TrainOptions:
         ):
             if value is not None and value < 1:
                 raise ParameterError(f"--{name} must be at least 1, got {value}")
+        for name, real in (
+            ("lr", self.lr),
+            ("weight-decay", self.weight_decay),
+            ("val-fraction", self.val_fraction),
+        ):
+            if isinstance(real, bool) or not isinstance(real, numbers.Real):
+                # A string "1e-3" or None raised a TypeError.
+                raise ParameterError(f"--{name} must be a number, got {real!r}")
+        if isinstance(self.obs, str):
+            raise ParameterError(
+                f"obs is a sequence of selectors, not one string: give [{self.obs!r}]"
+            )
         if not 0 <= self.seed < 2**63:
             # numpy's generators take no negative seed, torch's none past 2**63 - 1.
             raise ParameterError(f"--seed must lie in [0, 2**63), got {self.seed}")
