@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -383,6 +384,10 @@ HAND_EDITS: dict[str, tuple[Any, str]] = {
         lambda r: _edit_attrs(r, lambda a: a.update(horizon=a["horizon"] + 1)),
         "is not the longest key segment",
     ),
+    "segment inverted": (
+        _set("segments/bounds", lambda v: v[:, ::-1].copy()),
+        "ends before it starts",
+    ),
     # skip-view blamed an option it does not have ("--actions: selector ...").
     "keys selector malformed": (
         lambda r: _edit_attrs(r, lambda a: a["keys"].update(actions="[[[")),
@@ -432,6 +437,18 @@ def test_the_writer_refuses_what_the_reader_would(tmp_path: Path) -> None:
         writer.append_many([("b", ep, None), ("b", ep, None)])
     with pytest.raises(OutputError, match="no episode's labels"):
         writer.append("c", None)  # type: ignore[arg-type]
+    odd = os.fsdecode(b"demo_\xff")  # as an HDF5 reader names such a group
+    with pytest.raises(OutputError, match="is not valid UTF-8"):
+        writer.append(odd, ep)
+    for bounds, says in (
+        ([[5, 3]], r"segment \[5, 3\] is no run of frames 0..29"),
+        ([[0, 30]], r"segment \[0, 30\] is no run"),
+        ([[0, 3], [4, 6]], r"segments \[0, 3\] and \[4, 6\] overlap, touch"),
+        ([[8, 9], [0, 3]], "out of order"),
+    ):
+        wrong = dataclasses.replace(ep, segments=np.array(bounds))
+        with pytest.raises(OutputError, match=says):
+            writer.append("d", wrong)
     with pytest.raises(OutputError, match="labeler 'nope' is none of msk"):
         writer.finish(labeler="nope", params={}, source={"path": "x"}, dims=None)
     writer.finish(labeler="msk", params={}, source={"path": "x"}, dims=None)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -303,6 +304,13 @@ def test_v21_frame_index_may_start_past_zero(fx: dict[str, Path], tmp_path: Path
         assert b.frames == a.frames
         for name in LABEL_ARRAYS:
             np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)
+    # A null is no frame number: one line (NumPy's cast warned twice before it).
+    nulls = pa.array([0, 1, None, *range(3, table.num_rows)], type=pa.int64())
+    pq.write_table(table.set_column(i, "frame_index", nulls), path)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        refused(root, tmp_path / "null.zarr", "episode_1", "key frame_index", "unsorted data file")
+    assert not caught, [str(w.message) for w in caught]
     # A gap is still out of order.
     gap = np.arange(table.num_rows, dtype=np.int64)
     gap[5:] += 1

@@ -867,11 +867,25 @@ def test_values_past_float32_are_one_line(tmp_path: Path) -> None:
                    "column 0, past the range of float32"))  # fmt: skip
 
 
-def test_a_horizon_past_memory_is_one_line(fx: dict[str, Path], tmp_path: Path) -> None:
-    """np.arange of the horizon raised first: a MemoryError or ValueError traceback."""
+def test_a_horizon_past_memory_is_one_line(
+    fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """np.arange of the horizon raised first: a MemoryError or ValueError traceback; one
+    that overcommit granted was filled for minutes before the OOM killer came."""
     for horizon in (10**10, 10**20):
         refused("--labels", fx["rm_labels"], *TINY, "--horizon", horizon, "--out",
                 tmp_path / "h", names=(f"horizon {horizon} does not fit in memory",))  # fmt: skip
+    import skip_cli._core
+
+    # A machine of 1 GiB available: refused before anything of that size is made.
+    monkeypatch.setattr(skip_cli._core, "available_memory", lambda: 2**30)
+    refused("--labels", fx["rm_labels"], *TINY, "--horizon", 2**28, "--out", tmp_path / "h",
+            names=("horizon 268435456 does not fit in memory", "2.0 GiB for its steps",
+                   "1.0 GiB available"))  # fmt: skip
+    refused("--labels", fx["rm_labels"], *TINY, "--horizon", 10**6, "--device", "cpu",
+            "--out", tmp_path / "h", names=("the model does not fit in memory",
+                                            "horizon 1000000", "1.0 GiB available"))  # fmt: skip
+    assert not (tmp_path / "h").exists()
 
 
 def test_a_default_observation_missing_later_is_not_called_an_obs_option(

@@ -795,6 +795,23 @@ def test_web_on_a_port_in_use_is_one_line(
     )
 
 
+def test_a_port_in_time_wait_is_free_for_web() -> None:
+    """Only closed connections (TIME_WAIT, left by a viewer of a --web run just ended) were
+    taken for a port in use, which Rerun's own server binds."""
+    from skip_cli.commands.view import check_ports_free
+
+    with socket.socket() as server:
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        server.bind(("0.0.0.0", 0))
+        server.listen()
+        port = server.getsockname()[1]
+        client = socket.create_connection(("127.0.0.1", port))
+        conn, _ = server.accept()
+        conn.close()  # the server's side closes first: it keeps the TIME_WAIT
+        client.close()
+    check_ports_free((port, "a test server"))
+
+
 # -- the helpers of skip_cli.view ---------------------------------------------------------
 
 

@@ -245,9 +245,29 @@ def _handshake(address: str) -> None:
     try:
         asyncio.run(asyncio.wait_for(exchange(), seconds))
     except asyncio.TimeoutError:
-        raise OSError(
-            f"no Dask scheduler answered within {seconds:g} s (another service on that port?)"
-        ) from None
+        # The connect and the handshake share the budget: which one ran out decides.
+        if _accepts(address):
+            raise OSError(
+                f"no Dask scheduler answered within {seconds:g} s (another service on that port?)"
+            ) from None
+        raise OSError(f"nothing accepted a connection within {seconds:g} s") from None
+
+
+def _accepts(address: str) -> bool:
+    """Whether a TCP connection to ``address`` (``tcp://`` or ``tls://``) opens now."""
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        scheme, location = parse_address(address)
+        if scheme not in ("tcp", "tls"):
+            return False
+        host, port = parse_host_port(location)
+        with socket.create_connection((host, port), timeout=2):
+            return True
+    except (OSError, ValueError):
+        return False
 
 
 def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:

@@ -543,6 +543,25 @@ def kept_episodes(manifest: Mapping[str, Any] | None) -> int:
     return kept if isinstance(kept, int) and not isinstance(kept, bool) and kept > 0 else 0
 
 
+def _bounds_problem(bounds: np.ndarray[Any, Any], frames: int) -> str | None:
+    """What is wrong with one episode's (M, 2) inclusive segment bounds, or None: each
+    inside [0, frames), ending at or after its start, in order and apart (SPEC section 2,
+    step 9: maximal runs)."""
+    if not len(bounds):
+        return None
+    starts, ends = bounds[:, 0], bounds[:, 1]
+    bad = np.flatnonzero((starts < 0) | (ends < starts) | (ends >= frames))
+    if bad.size:
+        s, e = (int(v) for v in bounds[bad[0]])
+        return f"segment [{s}, {e}] is no run of frames 0..{frames - 1}"
+    apart = np.flatnonzero(starts[1:] <= ends[:-1] + 1)
+    if apart.size:
+        i = int(apart[0])
+        pair = f"{bounds[i].tolist()} and {bounds[i + 1].tolist()}"
+        return f"segments {pair} overlap, touch or are out of order (not maximal runs)"
+    return None
+
+
 def segment_state(bounds: np.ndarray[Any, Any], counts: np.ndarray[Any, Any]) -> list[int]:
     """What the statistics sum over the segments ``bounds`` ((M, 2), episode-local) of
     consecutive episodes holding ``counts`` of them each: key frames, the longest segment,
@@ -910,6 +929,10 @@ class LabelsWriter:
                     )
                 frame_parts[col_name].append(values)
             bounds = np.asarray(labels.segments, dtype=np.int64).reshape(-1, 2)
+            problem = _bounds_problem(bounds, frames)
+            if problem is not None:
+                self.append_many(episodes[:i])
+                raise OutputError(f"episode {name}: {problem}")
             bound_parts.append(bounds)
             lengths.append(frames)
             counts.append(len(bounds))
@@ -975,6 +998,12 @@ class LabelsWriter:
         for name in names:
             if not isinstance(name, str) or not name:
                 raise OutputError(f"an episode name must be a non-empty string, got {name!r}")
+            try:
+                name.encode("utf-8")
+            except UnicodeEncodeError:  # a file name of other bytes, as the OS gives it
+                raise OutputError(
+                    f"the episode name {name!r} is not valid UTF-8, as labels.zarr stores names"
+                ) from None
             if name in self._seen or name in batch:
                 raise OutputError(f"episode {name}: appended twice (episode names are unique)")
             batch.add(name)
@@ -1388,6 +1417,10 @@ class Labels:
         # The horizon is the longest key segment (SPEC section 4): skip-train's auto horizon
         # trusts it, and a wrong one trained another chunk length without a word.
         bounds = np.asarray(self._read("segments/bounds"), dtype=np.int64).reshape(-1, 2)
+        inverted = np.flatnonzero(bounds[:, 1] < bounds[:, 0])
+        if inverted.size:
+            lo, hi = (int(v) for v in bounds[inverted[0]])
+            raise bad(f"segment [{lo}, {hi}] ends before it starts", "segments/bounds")
         longest = int((bounds[:, 1] - bounds[:, 0] + 1).max()) if len(bounds) else 0
         if self.attrs["horizon"] != longest:
             raise bad(

@@ -521,6 +521,8 @@ def check_ports_free(*ports: tuple[int, str]) -> None:
 
     for port, what in ports:
         with socket.socket() as s:
+            # As a server binds: a port left in TIME_WAIT by a viewer just closed is free.
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             try:
                 s.bind(("0.0.0.0", port))
             except OSError as e:

@@ -457,11 +457,13 @@ class LeRobotSource(Source):
             # LeRobot's writer numbers from 0; a trimmed copy may start later, so the
             # check is that the rows count up by one from the first.
             frames = table.column("frame_index")
+            in_order = frames.null_count == 0  # a null (NaN as int64) is no frame number
             try:
-                held = np.asarray(frames.to_numpy(), dtype=np.int64)
-                in_order = frames.null_count == 0 and np.array_equal(
-                    held, held[:1] + np.arange(stop - start, dtype=np.int64)
-                )
+                if in_order:
+                    held = np.asarray(frames.to_numpy(), dtype=np.int64)
+                    in_order = np.array_equal(
+                        held, held[:1] + np.arange(stop - start, dtype=np.int64)
+                    )
             except (TypeError, ValueError):
                 in_order = False
             if not in_order:

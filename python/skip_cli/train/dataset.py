@@ -602,6 +602,15 @@ class SkipChunkDataset(Dataset[Sample]):
         self._actions_np = np.concatenate(action_parts)
         self._start_np = np.concatenate(starts)
         self._count_np = np.concatenate(counts)
+        from skip_cli._core import available_memory
+
+        free = available_memory()
+        if free is not None and h * 8 > free:  # granted by overcommit, then filled
+            raise ParameterError(
+                f"horizon {h} does not fit in memory: {h * 8 / 2**30:.1f} GiB for its steps "
+                f"alone, {free / 2**30:.1f} GiB available; choose a --horizon near the "
+                "episodes' lengths"
+            )
         try:
             self._steps_np = np.arange(h, dtype=np.int64)
         except (MemoryError, ValueError) as e:  # ValueError: past NumPy's largest array

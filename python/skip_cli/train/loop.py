@@ -189,6 +189,27 @@ def _memory_is_a_parameter(opts: TrainOptions, horizon: int) -> Iterator[None]:
         ) from None
 
 
+def _check_fits(opts: TrainOptions, horizon: int, dims: int, device: torch.device) -> None:
+    """A :class:`ParameterError` before the model is made where its output layer (weights,
+    gradients and AdamW's two moments) and a batch's targets cannot fit in the memory
+    available: the kernel would grant it (overcommit) and the OOM killer end the run later,
+    after minutes of filling it."""
+    from skip_cli._core import available_memory
+
+    if device.type != "cpu":
+        return  # torch refuses a CUDA allocation at once (_memory_is_a_parameter)
+    free = available_memory()
+    outputs = horizon * dims
+    need = 4 * (4 * (opts.hidden + 1) * outputs + 3 * opts.batch_size * outputs)
+    if free is not None and need > free:
+        raise ParameterError(
+            f"the model does not fit in memory (--hidden {opts.hidden}, --layers "
+            f"{opts.layers}, horizon {horizon}, --batch-size {opts.batch_size}): its output "
+            f"layer and a batch's targets need {need / 2**30:.1f} GiB, "
+            f"{free / 2**30:.1f} GiB available"
+        )
+
+
 @contextmanager
 def _seeded(seed: int, device: torch.device) -> Iterator[None]:
     """Seed torch's global generators for the run and restore the caller's state after."""
@@ -355,6 +376,7 @@ def train(
         total_steps = epochs * per_epoch
 
     history: list[dict[str, Any]] = []
+    _check_fits(opts, train_ds.horizon, train_ds.action_dim, device)
     with _seeded(opts.seed, device), _memory_is_a_parameter(opts, train_ds.horizon):
         model = MLPPolicy(
             train_ds.obs_dim,
