@@ -378,7 +378,9 @@ def _zip_with_a_flipped_byte(path: Path) -> None:
     path.write_bytes(bytes(data))
 
 
-@pytest.mark.parametrize("damage", ["truncated", "not-a-zip", "bad-crc", "objects", "zarr-chunk"])
+@pytest.mark.parametrize(
+    "damage", ["truncated", "not-a-zip", "bad-crc", "objects", "zarr-chunk", "not-npy"]
+)
 def test_external_masks_that_do_not_read(damage: str, fx: dict[str, Path], tmp_path: Path) -> None:
     """numpy's, zipfile's and zarr's own errors of a damaged mask file are one line too."""
     masks = _masks(fx)
@@ -392,6 +394,9 @@ def test_external_masks_that_do_not_read(damage: str, fx: dict[str, Path], tmp_p
         _zip_with_a_flipped_byte(path)
     elif damage == "objects":
         np.savez(path, **{**masks, "demo_1": np.array([None] * len(masks["demo_1"]))})
+    elif damage == "not-npy":  # numpy called it pickled data, and advised allow_pickle
+        path = tmp_path / "masks.npy"
+        path.write_text("hello\n")
     else:
         import zarr
 
@@ -410,6 +415,51 @@ def test_external_masks_that_do_not_read(damage: str, fx: dict[str, Path], tmp_p
     )
     if damage != "objects":  # numpy's advice to allow pickles, for a file that is no zip
         assert "allow_pickle" not in line, line
+
+
+@pytest.mark.parametrize("out", [".", "", "/"])
+def test_an_output_named_dot_or_root_is_one_line(
+    out: str, fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A ValueError traceback ("has an empty name"), exit 1."""
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(app, [str(fx["robomimic"]), "--out", out, "--quiet"])
+    assert result.exit_code == 2, result.output
+    line = result.stderr.strip()
+    assert line.startswith("skip-annotate: error: ") and "\n" not in line, line
+    assert "name the output itself (a file or folder name)" in line, line
+    assert sorted(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("kind", ["folder", "file"])
+def test_a_partial_name_holding_something_else_is_refused(
+    kind: str, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """A user's folder or file at <out>.partial was removed without a word, exit 0."""
+    partial = tmp_path / "notes.zarr.partial"
+    if kind == "folder":
+        partial.mkdir()
+        (partial / "my_notes.txt").write_text("precious")
+    else:
+        partial.write_text("precious")
+    result = CliRunner().invoke(app, [str(fx["robomimic"]), "--out", str(tmp_path / "notes.zarr")])
+    assert result.exit_code == 2, result.output
+    line = result.stderr.strip()
+    assert "\n" not in line and line.startswith("skip-annotate: error: "), line
+    assert f"{partial}: exists and is not an interrupted skip-annotate run" in line, line
+    assert not (tmp_path / "notes.zarr").exists()
+    held = partial / "my_notes.txt" if kind == "folder" else partial
+    assert held.read_text() == "precious"
+    # What a run leaves (here one killed before its first manifest) is replaced.
+    if kind == "folder":
+        (partial / "my_notes.txt").unlink()
+        (partial / "zarr.json").write_text("{}")
+        (partial / "key").mkdir()
+        ok = CliRunner().invoke(
+            app, [str(fx["robomimic"]), "--out", str(tmp_path / "notes.zarr"), "--quiet"]
+        )
+        assert ok.exit_code == 0, ok.stderr
+        assert not partial.exists()
 
 
 def test_infinities_of_both_signs_are_one_line_without_numpy_warnings(

@@ -95,6 +95,15 @@ def signals_used(params: dict[str, Any]) -> tuple[bool, bool]:
     return _msk.signals_used(_core.params_of(params))
 
 
+def _is_npy(path: str) -> bool:
+    """Whether ``path`` begins with the ``.npy`` format's magic bytes."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(6) == b"\x93NUMPY"
+    except OSError:
+        return True  # left to np.load, which names what went wrong
+
+
 @dataclass(frozen=True)
 class External:
     """The external labeler's masks (SPEC section 5): a ``.npz`` of one 0/1 array per
@@ -128,6 +137,14 @@ class External:
         if not Path(self.path).exists():
             # Gone since the run checked it, or not at this path on a cluster's worker.
             raise SourceError("no such external mask file", file=self.path, key="--external")
+        if self.kind == "npy" and not _is_npy(self.path):
+            # numpy says "pickled data" of any file without its magic, and suggests
+            # allow_pickle, which would run code from the file.
+            raise SourceError(
+                "cannot read the external masks: not a .npy file (no NumPy array header)",
+                file=self.path,
+                key="--external",
+            )
         if self.kind == "npz" and not zipfile.is_zipfile(self.path):
             # numpy would say the file holds pickled data and suggest allow_pickle.
             raise SourceError(

@@ -129,10 +129,26 @@ def utc_now() -> str:
     return datetime.now(timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
 
+def is_partial_run(path: Path) -> bool:
+    """Whether ``path`` is what a run leaves in ``<out>.partial``: a folder holding its
+    manifest, or, killed before the first one, only a zarr group of the store's own arrays
+    (or nothing)."""
+    if not path.is_dir():
+        return False
+    try:
+        names = {p.name for p in path.iterdir()}
+    except OSError:
+        return False
+    if MANIFEST in names:
+        return True
+    own = {"zarr.json", *(n.split("/")[0] for n in (*FRAME_ARRAYS, *_INDEX_DTYPES))}
+    return names <= own
+
+
 def partial_path(out: str | os.PathLike[str]) -> Path:
     """Where a run builds ``out`` before the rename: the sibling ``<out>.partial``."""
     p = Path(out)
-    return p.with_name(p.name + ".partial")
+    return p.parent / (p.name + ".partial")  # "." has no name to change: check_output says so
 
 
 class OutputError(DataError):
@@ -726,6 +742,14 @@ class LabelsWriter:
         if stale is not None:
             stale()
         if resume is None:
+            if (self.partial.exists() or self.partial.is_symlink()) and not is_partial_run(
+                self.partial
+            ):
+                # A user's file or folder of that name was removed without a word.
+                raise OutputError(
+                    f"{self.partial}: exists and is not an interrupted skip-annotate run, "
+                    "which a fresh start would replace; remove it yourself if it should go"
+                )
             if self.partial.is_dir():
                 # Another run's store (or the folder a link points to) is never removed
                 # under it.
@@ -1167,6 +1191,9 @@ def check_output(
     command writes and removes (skip-annotate's ``<out>.partial``), held to the same rule."""
     from skip_cli.sources.remote import is_url, local_path
 
+    if out.name in ("", ".", ".."):
+        # "." and "/" have no name to build a working copy beside (a traceback before).
+        raise OutputError(f"{out}: name the output itself (a file or folder name), not '{out}'")
     for given in inputs:
         source = str(given)
         if is_url(source):
