@@ -195,6 +195,22 @@ def test_a_run_with_another_configuration_is_refused(
     assert (out / "results.json").read_text() == before
 
 
+def test_a_run_begun_under_the_earlier_stride_rule_is_another_configuration(
+    tiny_run: tuple[Path, list[dict[str, Any]]], tmp_path: Path
+) -> None:
+    """K was once the frames per decision of a one-step policy: rows of such a run are not
+    resumed into a table of this rule's K."""
+    src, _ = tiny_run
+    out = tmp_path / "out"
+    copy_files(src, out, "run.json", "results.json")
+    stored = json.loads((out / "run.json").read_text())
+    assert stored["config"]["stride_rule"] == bench_run.STRIDE_RULE
+    del stored["config"]["stride_rule"]
+    (out / "run.json").write_text(json.dumps(stored))
+    with pytest.raises(bench_run.ConfigMismatchError, match="differs in: stride_rule"):
+        run_bench(TINY, out)
+
+
 def test_a_run_that_fails_before_its_first_row_leaves_no_folder(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -239,8 +239,18 @@ def test_positions_in_labels_of_some_episodes_are_the_sources(
     _edit_attrs(gone, lambda a: a["source"].update(path=str(moved)))
     lab = labels.open(gone)
     assert lab.episode("episode_0").name == "episode_0"
+    assert lab.select("episode_2, episode_0") == [0, 1]  # names alone need no source
     with pytest.raises(SourceError, match=r"positions .* are the source's"):
         lab.episode("0")
+    # A store that does not record its selection (another writer's) may hold some of the
+    # source's episodes: its positions are the source's too, never taken as the store's.
+    unrecorded = Path(shutil.copytree(part, tmp_path / "unrecorded.zarr"))
+    _edit_attrs(unrecorded, lambda a: a.update(params={"window": 16}))
+    lab = labels.open(unrecorded)
+    assert not lab.holds_whole_source
+    assert lab.episode("2").name == "episode_2"
+    with pytest.raises(SourceError, match="the source's episode episode_1"):
+        lab.episode("episode_1")
 
 
 def test_reader_opens_the_recorded_source(store: Path, fx: dict[str, Path]) -> None:

@@ -169,7 +169,12 @@ def test_batch_indexes_as_numpy_takes_them(fx: dict[str, Path]) -> None:
         assert obs.shape[0] == 2 and torch.equal(obs, want[0]) and torch.equal(target, want[1])
     obs, _, _ = ds[::-1]
     assert obs.shape[0] == len(ds) and torch.equal(obs[0], ds[len(ds) - 1][0])
-    for bad, says in ((np.array([0.9, 1.9]), "integers"), (mask[:-1], "entries")):
+    for bad, says in (
+        (np.array([0.9, 1.9]), "integers"),
+        (mask[:-1], "entries"),
+        (np.array([2**64 - 1], dtype=np.uint64), "out of range"),  # wrapped to -1
+        (torch.tensor([1.0], requires_grad=True), "integers"),
+    ):
         with pytest.raises(IndexError, match=says):
             ds[bad]
     for size in (2.5, "3", True):
@@ -886,6 +891,9 @@ def test_a_horizon_past_memory_is_one_line(
             "--out", tmp_path / "h", names=("the model does not fit in memory",
                                             "horizon 1000000", "1.0 GiB available"))  # fmt: skip
     assert not (tmp_path / "h").exists()
+    # No batch holds more than the samples: a --batch-size past them is no reason to refuse.
+    ok("--labels", fx["rm_labels"], *TINY, "--horizon", 1000, "--batch-size", 10**6,
+       "--steps", 1, "--device", "cpu", "--out", tmp_path / "fits")  # fmt: skip
 
 
 def test_a_default_observation_missing_later_is_not_called_an_obs_option(

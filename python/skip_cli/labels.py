@@ -1555,6 +1555,10 @@ class Labels:
         for whole in (spec, spec.strip()):
             if whole in self._by_name:
                 return [self._by_name[whole]]
+        items = [item.strip() for item in spec.split(",") if item.strip()]
+        if items and all(item in self._by_name for item in items):
+            # Names only: no position to resolve, so no need of the source's list.
+            return sorted({self._by_name[item] for item in items})
         names = source_names
         if names is None:
             names = self.names if self.holds_whole_source else self._source_names()
@@ -1578,7 +1582,10 @@ class Labels:
         (no ``--episodes`` or ``--filter-key`` recorded): then the store's positions are the
         source's."""
         params = self.attrs.get("params") or {}
-        return params.get("episodes") is None and params.get("filter_key") is None
+        # Recorded as null, both: a store that does not record them (another writer's)
+        # may hold some episodes, and its positions are then resolved against the source.
+        recorded = "episodes" in params and "filter_key" in params
+        return recorded and params["episodes"] is None and params["filter_key"] is None
 
     def _source_names(self) -> list[str]:
         """The recorded source's episode names (opened once), for positions in its order."""

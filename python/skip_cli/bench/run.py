@@ -102,6 +102,9 @@ ROW_KEYS = (
     "sim_steps",
 )
 CONFIG_FORMAT = "skip-bench-run/1"
+STRIDE_RULE = "frames per executed action"
+"""How the subsample stride K is derived where ``--stride`` is not given (:func:`compression`
+at the msk labels' horizon)."""
 
 
 class ConfigMismatchError(ValueError):
@@ -195,6 +198,10 @@ class BenchConfig:
         d = asdict(self)
         del d["tasks"], d["seeds"]
         d["settings"] = self.settings.to_dict()
+        if self.stride is None:
+            # How K is found: a run begun under the earlier rule (frames per decision of a
+            # one-step policy) must not be resumed into this one's table.
+            d["stride_rule"] = STRIDE_RULE
         return d
 
 

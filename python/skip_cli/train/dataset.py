@@ -475,7 +475,7 @@ def _as_index(index: Any, length: int) -> torch.Tensor:
     mask of ``length`` entries (as NumPy takes one; torch.long read it as 0s and 1s)."""
     if isinstance(index, slice):
         return torch.from_numpy(np.ascontiguousarray(np.arange(length, dtype=np.int64)[index]))
-    held = index.cpu().numpy() if isinstance(index, torch.Tensor) else np.asarray(index)
+    held = index.detach().cpu().numpy() if isinstance(index, torch.Tensor) else np.asarray(index)
     if held.ndim != 1:
         raise IndexError(f"a batch index must be 1-D, got shape {tuple(held.shape)}")
     if held.dtype == np.bool_:
@@ -485,6 +485,9 @@ def _as_index(index: Any, length: int) -> torch.Tensor:
     if held.size and held.dtype.kind not in "iu":
         # 1.9 was cut to 1 without a word.
         raise IndexError(f"a batch index must hold integers, got {held.dtype}")
+    if held.size and held.dtype.kind == "u" and int(held.max()) >= length:
+        # Past int64 it would wrap to a negative index, and read from the end.
+        raise IndexError(f"sample {int(held.max())} is out of range for {length} samples")
     return torch.from_numpy(held.astype(np.int64))
 
 

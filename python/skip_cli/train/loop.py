@@ -189,7 +189,9 @@ def _memory_is_a_parameter(opts: TrainOptions, horizon: int) -> Iterator[None]:
         ) from None
 
 
-def _check_fits(opts: TrainOptions, horizon: int, dims: int, device: torch.device) -> None:
+def _check_fits(
+    opts: TrainOptions, horizon: int, dims: int, device: torch.device, samples: int
+) -> None:
     """A :class:`ParameterError` before the model is made where its output layer (weights,
     gradients and AdamW's two moments) and a batch's targets cannot fit in the memory
     available: the kernel would grant it (overcommit) and the OOM killer end the run later,
@@ -200,7 +202,8 @@ def _check_fits(opts: TrainOptions, horizon: int, dims: int, device: torch.devic
         return  # torch refuses a CUDA allocation at once (_memory_is_a_parameter)
     free = available_memory()
     outputs = horizon * dims
-    need = 4 * (4 * (opts.hidden + 1) * outputs + 3 * opts.batch_size * outputs)
+    batch = min(opts.batch_size, max(samples, 1))  # no batch holds more than the samples
+    need = 4 * (4 * (opts.hidden + 1) * outputs + 3 * batch * outputs)
     if free is not None and need > free:
         raise ParameterError(
             f"the model does not fit in memory (--hidden {opts.hidden}, --layers "
@@ -376,7 +379,7 @@ def train(
         total_steps = epochs * per_epoch
 
     history: list[dict[str, Any]] = []
-    _check_fits(opts, train_ds.horizon, train_ds.action_dim, device)
+    _check_fits(opts, train_ds.horizon, train_ds.action_dim, device, len(train_ds))
     with _seeded(opts.seed, device), _memory_is_a_parameter(opts, train_ds.horizon):
         model = MLPPolicy(
             train_ds.obs_dim,
