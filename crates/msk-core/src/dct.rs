@@ -809,6 +809,12 @@ pub fn high_ratio_from_velocity(
     if t_len == 0 {
         return;
     }
+    if vel.iter().all(|&x| x == 0.0) {
+        // Every window's energy is 0, so r = 0 everywhere (step 4): no DCT to run, however
+        // long the window (T = 1 at W = 10^9 took seconds of sums of zeros).
+        ratio.fill(0.0);
+        return;
+    }
     let mut total = std::mem::take(&mut s.col);
     total.resize(t_len, 0.0);
     if hb.unfolded {

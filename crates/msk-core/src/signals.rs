@@ -259,7 +259,8 @@ fn bend_score_as(p: &Signal<'_>, w: usize, out: &mut Vec<f64>, s: &mut Scratch, 
     let t_len = p.rows();
     out.clear();
     out.resize(t_len, 0.0);
-    if t_len == 0 {
+    if t_len <= 1 {
+        // One frame: every step of its windows is 0, so s = 0 and b = 0 (step 6), at any W.
         return;
     }
     let mut pads = std::mem::take(&mut s.acc);

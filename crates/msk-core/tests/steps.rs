@@ -328,3 +328,22 @@ fn clamped_bend_equals_padded_bend() {
         }
     }
 }
+
+#[test]
+fn still_signals_give_zero_ratio_and_bend_at_any_window() {
+    use msk_core::{bend as bend_score, high_ratio};
+    // One frame, and constant actions: every velocity is 0, so r = 0 (step 4); one frame
+    // of positions has s = 0, so b = 0 (step 6). Windows far past the episode included,
+    // which no longer run the DCT's sums over zeros.
+    let one = [0.3, -1.0, 2.5];
+    let still = [0.3, -1.0, 2.5].repeat(40);
+    for w in [2, 3, 16, 33, 4097, 1_000_000_000] {
+        let sig = Signal::new("a", &one[..], 1, 3).unwrap();
+        assert_eq!(high_ratio(&sig, w).unwrap(), vec![0.0]);
+        assert_eq!(bend_score(&sig, w).unwrap(), vec![0.0]);
+        if w <= 4097 {
+            let sig = Signal::new("a", &still[..], 40, 3).unwrap();
+            assert_eq!(high_ratio(&sig, w).unwrap(), vec![0.0; 40]);
+        }
+    }
+}
