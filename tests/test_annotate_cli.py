@@ -388,7 +388,11 @@ def test_stale_partial_is_replaced(fx: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
     stale = tmp_path / "labels.zarr.partial"
     stale.mkdir()
-    (stale / "junk").write_text("left by a killed run")
+    # What a run killed before its first manifest leaves: the store's own group and arrays
+    # (a file of anything else there is refused: test_bad_input).
+    (stale / "zarr.json").write_text("{}")
+    (stale / "t_star" / "c").mkdir(parents=True)
+    (stale / "t_star" / "c" / "0").write_bytes(b"left by a killed run")
     label(fx["robomimic"], out)
     assert not stale.exists()
     assert len(labels.open(out)) == 4
