@@ -212,8 +212,9 @@ def run(
         int | None,
         typer.Option(
             "--stride",
-            help="K of the subsample baseline; default: the msk labels' frames per decision, "
-            "rounded (at least 2).",
+            help="K of the subsample baseline; default: the demonstration frames per "
+            "executed action of SkiP's chunks (msk labels, executed whole), rounded (at least "
+            "2).",
             show_default=False,
         ),
     ] = None,
