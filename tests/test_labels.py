@@ -394,6 +394,11 @@ HAND_EDITS: dict[str, tuple[Any, str]] = {
         lambda r: _edit_attrs(r, lambda a: a.update(horizon=a["horizon"] + 1)),
         "is not the longest key segment",
     ),
+    # skip-view failed on it only later; SPEC 6 makes an empty episode bad input.
+    "empty episode": (
+        _set("episodes/ends", lambda v: np.concatenate([[0], v[1:]])),
+        "has no frames",
+    ),
     "segment inverted": (
         _set("segments/bounds", lambda v: v[:, ::-1].copy()),
         "ends before it starts",
@@ -459,6 +464,9 @@ def test_the_writer_refuses_what_the_reader_would(tmp_path: Path) -> None:
         wrong = dataclasses.replace(ep, segments=np.array(bounds))
         with pytest.raises(OutputError, match=says):
             writer.append("d", wrong)
+    empty = skip_cli.annotate(np.zeros((0, 3)))
+    with pytest.raises(OutputError, match="episode e has no frames"):
+        writer.append("e", empty)
     with pytest.raises(OutputError, match="labeler 'nope' is none of msk"):
         writer.finish(labeler="nope", params={}, source={"path": "x"}, dims=None)
     writer.finish(labeler="msk", params={}, source={"path": "x"}, dims=None)

@@ -936,6 +936,12 @@ class LabelsWriter:
                 )
             key = np.asarray(labels.key, dtype=bool)
             frames = len(key)
+            if frames == 0:
+                self.append_many(episodes[:i])
+                raise OutputError(
+                    f"episode {name} has no frames (SPEC section 6: an empty episode is bad "
+                    "input)"
+                )
             columns = (
                 ("key", key),
                 ("ratio", np.asarray(labels.ratio, dtype=np.float32)),
@@ -1428,6 +1434,10 @@ class Labels:
         for name, ends in (("episodes/ends", self.ends), ("segments/ends", self.segment_ends)):
             if count and (ends[0] < 0 or bool((np.diff(ends) < 0).any())):
                 raise bad(f"{name} must be non-negative and non-decreasing", name)
+        empty = np.flatnonzero(np.diff(self.ends, prepend=0) == 0)
+        if empty.size:
+            # SPEC section 6: an empty episode is bad input (skip-view failed on it later).
+            raise bad(f"episode {self.names[int(empty[0])]} has no frames", "episodes/ends")
         seen: set[str] = set()
         for name in self.names:
             if name in seen:
