@@ -869,6 +869,10 @@ def test_a_fifo_where_a_zarr_chunk_is_read_is_refused_not_waited_on(
         chunk.unlink()
         os.mkfifo(chunk)
         refused(store, out=tmp_path / "o.zarr", names=(str(chunk), "FIFO"))
+        # Given as a file:// URL, the store is a local folder too (it hung).
+        url = CliRunner().invoke(app, [f"file://{store}", "--out", str(tmp_path / "u.zarr")])
+        assert url.exit_code == 2, url.output
+        assert str(chunk) in url.stderr and "FIFO" in url.stderr and url.stderr.count("\n") == 1
 
 
 def test_a_fifo_as_the_source_file_is_refused(tmp_path: Path) -> None:

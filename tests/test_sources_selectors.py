@@ -191,3 +191,18 @@ def test_natural_order() -> None:
         "demo_10",
     ]
     assert natural_sorted(["episode_10", "episode_9", "a"]) == ["a", "episode_9", "episode_10"]
+
+
+def test_natural_order_of_odd_digits_and_tied_names() -> None:
+    """A superscript digit is a digit to str.isdigit but no number to int(): a traceback
+    for a file named episode_1²3; names of one natural key kept the listing's order."""
+    from skip_cli.sources.base import natural_sorted
+
+    assert natural_sorted(["episode_10", "episode_1²3", "episode_2"]) == [
+        "episode_1²3",
+        "episode_2",
+        "episode_10",
+    ]
+    assert natural_sorted(["episode_1", "episode_01"]) == natural_sorted(
+        ["episode_01", "episode_1"]
+    )

@@ -147,6 +147,33 @@ def test_episode_ends_beyond_the_data(tmp_path: Path) -> None:
             src.read(1)
 
 
+def test_data_past_the_last_episode_end_is_refused(tmp_path: Path) -> None:
+    """A ReplayBuffer's arrays end where its episodes do: 5 rows past the last end were left
+    out of the labels without a word."""
+    _store(tmp_path / "s.zarr", [10, 25], chunk=8, zarr_format=3)
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="a")
+    root["meta/episode_ends"][:] = [10, 20]
+    with (
+        open_source(tmp_path / "s.zarr") as src,
+        pytest.raises(
+            SourceError, match=r"data/action: holds 25 rows but meta/episode_ends ends at 20: rows"
+        ),
+    ):
+        src.read_many([0, 1])
+
+
+def test_a_huge_declared_array_is_one_error(tmp_path: Path) -> None:
+    """Its rows' block was a MemoryError traceback (zarr's own read path caught it)."""
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
+    root.create_array("data/action", shape=(10**12, 2), dtype="f4", chunks=(10**6, 2))
+    root.create_array("meta/episode_ends", data=np.array([10**12]))
+    with (
+        open_source(tmp_path / "s.zarr") as src,
+        pytest.raises(SourceError, match=r"cannot read rows 0:1000000000000 \(MemoryError"),
+    ):
+        src.read(0)
+
+
 def test_zip_is_opened_read_only(fx: dict[str, Path]) -> None:
     before = fx["umi_zip"].read_bytes()
     with open_source(fx["umi_zip"]) as src:

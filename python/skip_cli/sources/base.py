@@ -309,16 +309,19 @@ def binary_like_many(column: Array, starts: Array) -> Array:
 
 def natural_key(name: str) -> tuple[Any, ...]:
     """Sort key that puts ``demo_2`` before ``demo_10``."""
+    # isdecimal, not isdigit: "²" is a digit to isdigit but no number to int() (a
+    # traceback), and \d leaves it as text.
     return tuple(
-        (0, int(part), "") if part.isdigit() else (1, 0, part)
+        (0, int(part), "") if part.isdecimal() else (1, 0, part)
         for part in re.split(r"(\d+)", name)
         if part
     )
 
 
 def natural_sorted(names: Sequence[str]) -> list[str]:
-    """``names`` in natural order (never by range: Isaac Lab names have gaps)."""
-    return sorted(names, key=natural_key)
+    """``names`` in natural order (never by range: Isaac Lab names have gaps); names of one
+    natural key (``episode_1``, ``episode_01``) by their text, not the listing's order."""
+    return sorted(names, key=lambda name: (natural_key(name), name))
 
 
 class Source(ABC):

@@ -36,7 +36,7 @@ from skip_cli.sources.base import (
     sum_is_finite,
     unread,
 )
-from skip_cli.sources.remote import is_url
+from skip_cli.sources.remote import is_url, local_path
 
 ENDS_KEY = "meta/episode_ends"
 BLOCK_BYTES = 8 << 20
@@ -555,27 +555,49 @@ class ZarrSource(Source):
         """Refuse a FIFO (or device) among the files of the array ``key`` of a local store,
         before anything reads them: zarr would wait on one forever. Only the arrays read
         are looked at (not, say, a million image chunks beside them)."""
-        if key in self._checked or self._store is not None or is_url(self.path):
+        if key in self._checked or self._store is not None:
             return
-        for folder, _, files in os.walk(Path(self.path) / key.strip("/")):
+        # A file:// URL is a local folder too (fsspec would wait on a FIFO as zarr does).
+        root = local_path(self.path) if is_url(self.path) else self.path
+        if root is None:
+            return
+        for folder, _, files in os.walk(Path(root) / key.strip("/")):
             for name in files:
                 check_waits(Path(folder) / name, source=str(self.path))
         self._checked.add(key)  # refused again on every read, until it is gone
+
+    def _check_length(self, key: str, arr: Any, episode: int | None) -> None:
+        """Refuse a ``data/`` array longer than the episodes: its rows past the last end
+        were left out without a word (a ReplayBuffer's arrays end where its episodes do,
+        so a store written part-way, or ends of another store)."""
+        total = int(self._ends[-1]) if len(self._ends) else 0
+        if arr.ndim and arr.shape[0] > total:
+            raise self.error(
+                f"holds {arr.shape[0]} rows but meta/episode_ends ends at {total}: rows past "
+                "the last episode (a store written part-way?)",
+                episode=episode,
+                key=key,
+            )
 
     def _read_rows(self, key: str, arr: Any, lo: int, hi: int) -> Array:
         """Rows ``[lo, hi)`` (``lo`` chunk-aligned) of ``arr``: straight from the chunk files
         where :class:`_DirectRows` can, else through zarr."""
         self._check_chunks(key)
+        self._check_length(key, arr, None)
         if key not in self._direct:
             self._direct[key] = _DirectRows.open(arr)
         direct = self._direct[key]
-        data = None if direct is None else direct.read(lo, hi)
+        try:
+            data = None if direct is None else direct.read(lo, hi)
+        except MemoryError as e:  # the rows' block itself (a huge declared array)
+            raise self.error(f"cannot read rows {lo}:{hi} (MemoryError: {e})", key=key) from None
         return self._zarr_rows(key, arr, lo, hi, None) if data is None else data
 
     def _zarr_rows(self, key: str, arr: Any, lo: int, hi: int, episode: int | None) -> Array:
         """Rows ``[lo, hi)`` read by zarr; a chunk it cannot read or decode (a truncated or
         corrupt file) is one :class:`SourceError` naming the key and the rows."""
         self._check_chunks(key)
+        self._check_length(key, arr, episode)
         try:
             return np.asarray(arr[lo:hi])
         except Exception as e:
