@@ -174,6 +174,25 @@ def test_a_huge_declared_array_is_one_error(tmp_path: Path) -> None:
         src.read(0)
 
 
+def test_a_damaged_shard_is_one_line_without_asyncio_after_it(tmp_path: Path) -> None:
+    """zarr's other reads of a block were still in flight when one failed: its exit hook
+    destroyed them, and asyncio printed up to 75 lines after the error line."""
+    from tests.conftest import run_annotate
+
+    rng = np.random.default_rng(3)
+    root = zarr.open_group(str(tmp_path / "s.zarr"), mode="w", zarr_format=3)
+    action = np.cumsum(rng.normal(size=(763, 2)), axis=0).astype(np.float32)
+    root.create_array("data/action", data=action, chunks=(10, 2), shards=(100, 2))
+    root.create_array("meta/episode_ends", data=np.array([200, 400, 763]))
+    shard = tmp_path / "s.zarr" / "data" / "action" / "c" / "1" / "0"
+    shard.write_bytes(shard.read_bytes()[:-10])
+    for _ in range(4):  # the lines came in some runs only
+        done = run_annotate(tmp_path / "s.zarr", "--out", tmp_path / "o.zarr")
+        assert done.returncode == 2
+        assert done.stderr.count("\n") == 1, done.stderr
+        assert "key data/action: cannot read rows" in done.stderr
+
+
 def test_zip_is_opened_read_only(fx: dict[str, Path]) -> None:
     before = fx["umi_zip"].read_bytes()
     with open_source(fx["umi_zip"]) as src:

@@ -203,6 +203,10 @@ class External:
         try:
             return np.asarray(opened[offset : offset + frames])
         except Exception as e:  # a chunk of a zarr mask that does not decode
+            if self.kind == "zarr":
+                from skip_cli.sources.zarr import settle_zarr
+
+                settle_zarr()  # the chunks still in flight: no asyncio lines after the error
             raise self._unreadable(e, name) from None
 
 

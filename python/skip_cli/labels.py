@@ -1477,6 +1477,9 @@ class Labels:
         except KeyError:
             raise SourceError(f"no array {name!r} in the labels", file=str(self.path)) from None
         except (RuntimeError, ValueError, OSError) as e:
+            from skip_cli.sources.zarr import settle_zarr
+
+            settle_zarr()  # the chunks still in flight: no asyncio lines after the error
             raise SourceError(
                 f"cannot read {name} (a damaged chunk?): {e}", file=str(self.path), key=name
             ) from None

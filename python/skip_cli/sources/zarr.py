@@ -47,6 +47,32 @@ MAX_CACHED_CHUNK_BYTES = 256 << 20
 """Arrays whose chunks are larger than this are read episode by episode, uncached."""
 
 
+def settle_zarr(timeout: float = 10.0) -> None:
+    """Wait for the reads zarr still has in flight after one of them failed, and take their
+    errors: left pending, zarr's exit hook destroyed them, and asyncio printed dozens of
+    lines ("Task was destroyed but it is pending!", a traceback) after the one error line."""
+    import asyncio
+
+    try:
+        from zarr.core import sync as zarr_sync
+    except ImportError:  # pragma: no cover - zarr 3 has it
+        return
+    loop = zarr_sync.loop[0]
+    if loop is None or loop.is_closed():
+        return
+
+    async def drain() -> None:
+        me = asyncio.current_task()
+        while others := [t for t in asyncio.all_tasks() if t is not me and not t.done()]:
+            await asyncio.wait(others)
+        for task in asyncio.all_tasks():
+            if task is not me and task.done() and not task.cancelled():
+                task.exception()  # taken: not "never retrieved"
+
+    with contextlib.suppress(Exception):
+        asyncio.run_coroutine_threadsafe(drain(), loop).result(timeout)
+
+
 class _DirectRows:
     """Reads whole chunks of a local zarr array (a regular grid chunked along rows only,
     plain codecs) straight from their files and decodes them with numcodecs into the
@@ -601,6 +627,7 @@ class ZarrSource(Source):
         try:
             return np.asarray(arr[lo:hi])
         except Exception as e:
+            settle_zarr()
             raise self.error(
                 f"cannot read rows {lo}:{hi} ({type(e).__name__}: {e})", episode=episode, key=key
             ) from None
