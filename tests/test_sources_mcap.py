@@ -285,6 +285,58 @@ def _json_actions(path: Path, messages: list[str]) -> Path:
     return path
 
 
+def test_a_uint8_multi_array_gives_its_numbers(tmp_path: Path) -> None:
+    """mcap_ros2 decodes uint8[] as bytes, which were skipped as an image even where the
+    well-known rule (std_msgs/UInt8MultiArray: data) or a field path chose them."""
+    from mcap_ros2.writer import Writer
+
+    from fixtures.make_fixtures_lerobot_mcap import FLOAT64_MULTI_ARRAY_DEF
+
+    rows = (np.arange(40 * 3).reshape(40, 3) * 7 % 251).astype(np.uint8)
+    path = tmp_path / "u8.mcap"
+    with path.open("wb") as f, Writer(f) as writer:
+        u8 = writer.register_msgdef(
+            "std_msgs/msg/UInt8MultiArray", FLOAT64_MULTI_ARRAY_DEF.replace("float64[]", "uint8[]")
+        )
+        for k, row in enumerate(rows):
+            layout = {"dim": [], "data_offset": 0}
+            writer.write_message("/action", u8, {"layout": layout, "data": row.tobytes()},
+                                 log_time=k, publish_time=k)  # fmt: skip
+    with open_source(path) as src:
+        for key in ("/action", "/action.data"):
+            np.testing.assert_array_equal(src.read_array(0, key), rows.astype(np.float64))
+
+
+def test_a_json_pose_is_position_then_orientation_in_any_key_order(tmp_path: Path) -> None:
+    """JSON keeps no definition order: sorted keys put the orientation first, and
+    /ee[0:3] took a quaternion for the position."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "pose.mcap"
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start()
+        action = writer.register_channel(
+            "/action", "json", writer.register_schema("fixture.Action", "jsonschema", b"{}")
+        )
+        ee = writer.register_channel(
+            "/ee", "json", writer.register_schema("geometry_msgs/PoseStamped", "jsonschema", b"{}")
+        )
+        for k in range(30):
+            pose = {"position": {"x": 1.0 + k, "y": 2.0, "z": 3.0},
+                    "orientation": {"x": 0.1, "y": 0.2, "z": 0.3, "w": 0.9}}  # fmt: skip
+            text = json.dumps({"header": {"frame_id": "w"}, "pose": pose}, sort_keys=True)
+            writer.add_message(ee, k, text.encode(), k)
+            writer.add_message(action, k, json.dumps({"data": [k, 0.0]}).encode(), k)
+        writer.finish()  # type: ignore[no-untyped-call]
+    with open_source(path) as src:
+        got = src.read_array(0, "/ee")
+    assert got is not None
+    position = np.stack([1.0 + np.arange(30), np.full(30, 2.0), np.full(30, 3.0)], axis=1)
+    np.testing.assert_array_equal(got[:, :3], position)
+    np.testing.assert_array_equal(got[:, 3:], np.tile([0.1, 0.2, 0.3, 0.9], (30, 1)))
+
+
 def test_messages_of_varying_width_are_refused(tmp_path: Path) -> None:
     rows = ([0.0, 1.0], [0.5, 1.0], [0.5, 1.0, 2.0])
     path = _json_actions(tmp_path / "ragged.mcap", [json.dumps({"data": r}) for r in rows])

@@ -939,8 +939,7 @@ class LabelsWriter:
             if frames == 0:
                 self.append_many(episodes[:i])
                 raise OutputError(
-                    f"episode {name} has no frames (SPEC section 6: an empty episode is bad "
-                    "input)"
+                    f"episode {name} has no frames (SPEC section 6: an empty episode is bad input)"
                 )
             columns = (
                 ("key", key),

@@ -13,7 +13,8 @@ one row of numbers each:
   ROS install) gives its numeric fields in definition order, a JSON message its numeric
   leaves in document order (a ``null`` is NaN, so it fails as a non-finite value), a protobuf
   message its numeric fields in field-number order, nested messages expanded in place.
-  Booleans, strings, bytes and enums are not numbers; time metadata (fields named
+  Booleans, strings, enums and bytes are not numbers (a ``uint8[]`` field that a rule or a
+  field path chooses is: its bytes); time metadata (fields named
   ``header``, ``stamp`` or ``timestamp``, ``builtin_interfaces/Time``,
   ``google.protobuf.Timestamp``) is not a signal and is left out unless a field path
   selects it.
@@ -149,6 +150,20 @@ def _ros_get(v: Any, path: Iterable[str]) -> Any:
     return v
 
 
+POSE_TYPES = frozenset({"geometry_msgs/PoseStamped", "geometry_msgs/Pose"})
+
+
+def _json_pose(v: Any) -> Any:
+    """A JSON pose as position x, y, z then orientation x, y, z, w whatever its key order
+    (a missing one is null: NaN, refused as non-finite); anything else as it is."""
+    if not (isinstance(v, dict) and isinstance(v.get("position"), dict)):
+        return v
+    position, orientation = v["position"], v.get("orientation")
+    if not isinstance(orientation, dict):
+        return v
+    return [position.get(k) for k in "xyz"] + [orientation.get(k) for k in "xyzw"]
+
+
 def _json_leaves(v: Any, out: list[float]) -> None:
     """Numeric leaves of a JSON value, in document order (``null`` is NaN)."""
     t = type(v)
@@ -255,13 +270,16 @@ def extractor(
     rule = WELL_KNOWN.get(type_name(schema_name)) if not path else None
     where = rule if rule is not None else path
     if encoding == "json":
+        # JSON keeps no definition order: a pose's document order may put orientation first
+        # (json.dumps(sort_keys=True) does), and [0:3] would take a quaternion as a position.
+        pose = rule is not None and type_name(schema_name) in POSE_TYPES
 
         def json_row(msg: Any) -> list[float]:
             v = msg
             for key in where:
                 v = _child(v, key, lambda d: [], lambda d, k: d[k])
             out: list[float] = []
-            _json_leaves(v, out)
+            _json_leaves(_json_pose(v) if pose else v, out)
             return out
 
         return json_row
@@ -279,7 +297,13 @@ def extractor(
 
     def ros_row(msg: Any) -> list[float]:
         out: list[float] = []
-        _ros_leaves(_ros_get(msg, where), out, top=True)
+        v = _ros_get(msg, where)
+        if isinstance(v, bytes | bytearray):
+            # A uint8[] field (std_msgs/UInt8MultiArray's data) that a rule or a field path
+            # chose: its numbers. Unchosen, such bytes (an image) are no signal.
+            out.extend(v)
+        else:
+            _ros_leaves(v, out, top=True)
         return out
 
     return ros_row
