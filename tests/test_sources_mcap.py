@@ -337,6 +337,30 @@ def test_a_json_pose_is_position_then_orientation_in_any_key_order(tmp_path: Pat
     np.testing.assert_array_equal(got[:, 3:], np.tile([0.1, 0.2, 0.3, 0.9], (30, 1)))
 
 
+def test_a_summary_without_channel_records_is_read_in_one_pass(tmp_path: Path) -> None:
+    """Valid MCAP whose summary has chunk indexes but repeats no channels (a writer's
+    option): its topics were "none", and mcap's seeking reader fails on it."""
+    from mcap.writer import Writer
+
+    rows = [[np.sin(k / 5), np.cos(k / 7), float(k > 20)] for k in range(60)]
+    got = {}
+    for repeat in (True, False):
+        path = tmp_path / f"repeat_{repeat}.mcap"
+        with path.open("wb") as f:
+            writer = Writer(f, repeat_channels=repeat, repeat_schemas=repeat)
+            writer.start()
+            schema = writer.register_schema("fixture.Action", "jsonschema", b"{}")
+            channel = writer.register_channel("/action", "json", schema)
+            for k, row in enumerate(rows):
+                writer.add_message(channel, k, json.dumps({"data": row}).encode(), k)
+            writer.finish()  # type: ignore[no-untyped-call]
+        with open_source(path) as src:
+            assert src.keys(0) == ["/action"]
+            got[repeat] = src.read(0).actions
+    np.testing.assert_array_equal(got[False], got[True])
+    np.testing.assert_array_equal(got[True], np.asarray(rows))
+
+
 def test_messages_of_varying_width_are_refused(tmp_path: Path) -> None:
     rows = ([0.0, 1.0], [0.5, 1.0], [0.5, 1.0, 2.0])
     path = _json_actions(tmp_path / "ragged.mcap", [json.dumps({"data": r}) for r in rows])

@@ -312,6 +312,18 @@ def extractor(
 # -- files ---------------------------------------------------------------------------------
 
 
+def _without_summary(handle: Any) -> Any:
+    """A seeking MCAP reader of ``handle`` that ignores the file's summary section (it then
+    reads the messages in one pass, as for a file that has none)."""
+    from mcap.reader import SeekingReader
+
+    class WithoutSummary(SeekingReader):
+        def get_summary(self) -> None:
+            return None
+
+    return WithoutSummary(handle, validate_crcs=True)
+
+
 @dataclass
 class Topic:
     """One channel of a file: its encoding, schema and message count (None: not indexed)."""
@@ -433,6 +445,12 @@ class McapSource(FilePerEpisode):
             # CRCs checked: a byte flipped in an uncompressed chunk was read as data.
             reader = make_reader(handle, validate_crcs=True)
             summary = reader.get_summary()
+            if summary is not None and not summary.channels and summary.chunk_indexes:
+                # A writer that does not repeat its channels in the summary (valid MCAP):
+                # the seeking reader looks them up there and fails, so the file is read as
+                # one without a summary, in one pass.
+                reader = _without_summary(handle)
+                summary = None
             topics = self._topics_of(reader, summary)
         except self._errors as e:
             handle.close()
