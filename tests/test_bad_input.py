@@ -417,6 +417,33 @@ def test_external_masks_that_do_not_read(damage: str, fx: dict[str, Path], tmp_p
         assert "allow_pickle" not in line, line
 
 
+def test_a_source_rewritten_while_it_is_labeled_is_refused(
+    fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Rewritten in place (same size) during the run: exit 0 before, the labels of a
+    mixture and a SHA-256 of neither. Here the modification time moves between the start
+    and the end of the run."""
+    import skip_cli.sources as sources
+
+    real = sources.source_mtime
+    calls: list[int] = []
+
+    def moving(path: object) -> int | None:
+        calls.append(1)
+        t = real(path)  # type: ignore[arg-type]
+        return None if t is None else t + len(calls)
+
+    monkeypatch.setattr(sources, "source_mtime", moving)
+    out = tmp_path / "o.zarr"
+    result = CliRunner().invoke(app, [str(fx["robomimic"]), "--out", str(out), "--quiet"])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip() == (
+        f"skip-annotate: error: {fx['robomimic']}: the source changed while it was labeled "
+        "(its size or modification time); nothing was written: run again once it is complete"
+    )
+    assert not out.exists() and not Path(f"{out}.partial").exists()
+
+
 @pytest.mark.parametrize("out", [".", "", "/"])
 def test_an_output_named_dot_or_root_is_one_line(
     out: str, fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch

@@ -308,6 +308,17 @@ def test_write_refuses_an_existing_file_and_leaves_no_temporaries(tmp_path: Path
     with h5py.File(out, "r") as f:
         assert f["data/demo_0"].attrs["sim_steps"] == 7
         assert json.loads(f["data"].attrs["env_args"])["failed_seeds"] == [7, 8]
+    # Checked again at the rename: a user's file that appeared at the output meanwhile is
+    # not replaced by --overwrite (it was, silently), nor another run's without it.
+    from skip_cli.commands.bench import is_demo_file
+
+    notes = tmp_path / "notes.hdf5"
+    notes.write_bytes(b"mine")
+    with pytest.raises(FileExistsError, match="is not a file --overwrite replaces"):
+        write_hdf5(demo_set, notes, overwrite=True, replaces=is_demo_file)
+    assert notes.read_bytes() == b"mine"
+    write_hdf5(demo_set, out, overwrite=True, replaces=is_demo_file)  # its own kind: replaced
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.hdf5", "notes.hdf5"]
 
 
 def test_demo_file_replays_from_its_recorded_initial_states(demo_file: Path) -> None:

@@ -473,6 +473,42 @@ def test_the_writer_refuses_what_the_reader_would(tmp_path: Path) -> None:
     assert labels.open(tmp_path / "twice.zarr").names == ["ep"]
 
 
+def test_what_appeared_at_the_output_meanwhile_is_not_replaced(tmp_path: Path) -> None:
+    """--overwrite replaced a user's folder put at the output while the run went on; and
+    the run's clean-up removed a folder made at <out>.partial after its own was taken."""
+    ep = _random_episode(np.random.default_rng(1), 40)
+    out = tmp_path / "l.zarr"
+    writer = labels.LabelsWriter(out, overwrite=True)
+    writer.append("a", ep)
+    out.mkdir()
+    (out / "precious.txt").write_text("mine")
+    with pytest.raises(OutputError, match="exists and is not a labels store"):
+        writer.finish(labeler="msk", params={}, source={"path": "x"}, dims=None)
+    writer.abort()
+    assert (out / "precious.txt").read_text() == "mine"
+    shutil.rmtree(out)
+    writer = labels.LabelsWriter(out)
+    writer.append("a", ep)
+    shutil.rmtree(writer.partial)
+    writer.partial.mkdir()
+    (writer.partial / "mine.txt").write_text("mine")
+    writer.abort()
+    assert (writer.partial / "mine.txt").read_text() == "mine"
+
+
+def test_a_source_cut_after_it_was_opened_is_one_error(tmp_path: Path) -> None:
+    """h5py's KeyError for a group the listing named (the file cut while read) was a
+    traceback."""
+    from fixtures.make_fixtures import make_robomimic_many
+    from skip_cli.sources import open_source
+
+    path = make_robomimic_many(tmp_path / "many.hdf5", 60)
+    with open_source(path) as src:
+        os.truncate(path, path.stat().st_size // 3)
+        with pytest.raises(SourceError, match="episode demo_50: cannot read"):
+            src.read(50)
+
+
 def test_a_zarr_v2_group_is_no_labels_store(store: Path, tmp_path: Path) -> None:
     """SPEC section 5: a zarr v3 group. A v2 group of the same attributes was read."""
     import zarr

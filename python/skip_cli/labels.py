@@ -774,6 +774,9 @@ class LabelsWriter:
         # run to the same output is refused instead of writing into this store.
         self.release = weakref.finalize(self, _unlock, _lock(self.partial))
         """Let go of the store's lock (once; finish and abort do)."""
+        held = os.stat(self.partial)
+        self._identity = (held.st_dev, held.st_ino)
+        """The folder this writer made (or resumed): abort removes only that one."""
         _HELD[os.path.realpath(self.partial)] = self.release
         try:
             self._open(resume)
@@ -1136,7 +1139,11 @@ class LabelsWriter:
         if self.run is not None:
             self.checkpoint(force=True)
         _test_kill("before-rename")
-        check_output(self.out, overwrite=self.overwrite)
+        # Again at the end, of the kind too: a user's folder or file put at the output while
+        # the run went on was replaced by --overwrite, though it is no labels store.
+        check_output(
+            self.out, overwrite=self.overwrite, replaces=("a labels store", is_labels_store)
+        )
         try:
             put_in_place(
                 self.partial, self.out, then=lambda: (self.out / MANIFEST).unlink(missing_ok=True)
@@ -1159,7 +1166,13 @@ class LabelsWriter:
         """Remove ``<out>.partial`` (nothing is left behind on bad input)."""
         self._executor.shutdown(wait=True, cancel_futures=True)
         try:
-            if self.partial.exists() or self.partial.is_symlink():
+            try:
+                now = os.stat(self.partial)
+            except OSError:
+                return  # gone already
+            # A folder made at that name since (the user's, after this one was removed
+            # under the run) is not this run's to remove.
+            if (now.st_dev, now.st_ino) == self._identity:
                 _remove(self.partial)
         finally:
             self.release()

@@ -354,12 +354,20 @@ def generate_demos(
     )
 
 
-def write_hdf5(demo_set: DemoSet, path: str | os.PathLike[str], *, overwrite: bool = False) -> Path:
+def write_hdf5(
+    demo_set: DemoSet,
+    path: str | os.PathLike[str],
+    *,
+    overwrite: bool = False,
+    replaces: Callable[[Path], bool] | None = None,
+) -> Path:
     """Write ``demo_set`` as a robomimic-layout HDF5 at ``path``.
 
     The file appears only by rename from a temporary file beside it, so an interrupted
     write never leaves a partial ``path``. ``FileExistsError`` when ``path`` exists and
-    ``overwrite`` is False.
+    ``overwrite`` is False, or (checked again at the rename) when ``replaces`` says the file
+    there is none ``overwrite`` may replace. Without ``overwrite`` the file is put in place
+    only if none appeared meanwhile (another run's is kept, not replaced).
     """
     import h5py
 
@@ -393,7 +401,27 @@ def write_hdf5(demo_set: DemoSet, path: str | os.PathLike[str], *, overwrite: bo
                 total += demo.steps
             data.attrs["total"] = total
             data.attrs["env_args"] = json.dumps(demo_set.env_args())
-        os.replace(tmp_name, out)
+        if not overwrite:
+            try:
+                os.link(tmp_name, out)  # fails where a file appeared meanwhile
+            except FileExistsError:
+                raise FileExistsError(
+                    f"{out} appeared while the demonstrations were generated (another run's?); "
+                    "pass --overwrite to replace it"
+                ) from None
+            except OSError:  # a filesystem without hard links
+                if out.exists() or out.is_symlink():
+                    raise FileExistsError(f"{out} exists; pass --overwrite to replace it") from None
+                os.replace(tmp_name, out)
+            else:
+                os.unlink(tmp_name)
+        else:
+            if (out.exists() or out.is_symlink()) and replaces is not None and not replaces(out):
+                raise FileExistsError(
+                    f"{out} appeared while the demonstrations were generated and is not a "
+                    "file --overwrite replaces"
+                )
+            os.replace(tmp_name, out)
     except BaseException:
         Path(tmp_name).unlink(missing_ok=True)
         raise

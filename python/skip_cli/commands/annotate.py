@@ -245,6 +245,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
     )
     from skip_cli.sources import (
         KeySelection,
+        SourceError,
         open_source,
         source_mtime,
         source_sha256,
@@ -409,6 +410,17 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             "size": source_size(opts.source),
             "sha256": digest.result(),
         }
+        # Rewritten while it was read: the labels would be of a mixture, and the SHA-256
+        # recorded of neither (exit 0 before).
+        now = (source_attr["size"], source_mtime(opts.source))
+        if now != (run_id["source"]["size"], run_id["source"]["mtime_ns"]) or (
+            stamp.result() != source_stamp(opts.source)
+        ):
+            raise SourceError(
+                "the source changed while it was labeled (its size or modification time); "
+                "nothing was written: run again once it is complete",
+                file=opts.source,
+            )
         if writer.run is not None:
             writer.run["source"]["sha256"] = source_attr["sha256"]
         writer.finish(

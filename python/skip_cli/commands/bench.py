@@ -141,7 +141,7 @@ def demos(
     )
     try:
         demo_set = _generate(task, count, expert_speed, seed, settings, quiet=quiet or as_json)
-        write_hdf5(demo_set, out, overwrite=overwrite)
+        write_hdf5(demo_set, out, overwrite=overwrite, replaces=is_demo_file)
     except OSError as e:
         remove_empty(made)
         fail(name, f"cannot write {out}: {e.strerror or e}")

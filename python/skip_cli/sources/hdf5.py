@@ -314,7 +314,7 @@ class Hdf5Source(Source):
     def keys(self, episode: int) -> list[str]:
         try:
             return list_arrays(self._file["data"][self._raw_name(episode)])
-        except H5_ERRORS as e:
+        except (KeyError, *H5_ERRORS) as e:  # KeyError: listed, but no longer opens (cut)
             raise self.error(damaged(e), episode=episode) from None
 
     def read_many(

@@ -287,7 +287,9 @@ def _publish(
     partial: Path, out: Path, *, overwrite: bool, inputs: Sequence[str | os.PathLike[str]]
 ) -> None:
     """Rename the finished ``partial`` folder to ``out`` (an old one replaced)."""
-    check_output(out, overwrite=overwrite, inputs=inputs)
+    # Of the kind too: a user's folder put at the output while training went on was
+    # replaced by --overwrite, though it holds no policy.
+    check_output(out, overwrite=overwrite, inputs=inputs, replaces=_REPLACES)
     put_in_place(partial, out)
 
 
