@@ -610,3 +610,41 @@ def test_resume_refuses_a_folder_source_whose_files_changed_in_place(tmp_path: P
     _, want = contents(tmp_path / "full.zarr")
     for name, array in want.items():
         np.testing.assert_array_equal(got[name], array, err_msg=name)
+
+
+def test_a_run_that_fails_on_no_fault_of_its_input_keeps_its_durable_part(
+    source: Path, reference: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A full disk (or a lost worker) after episodes were made durable removed them all,
+    a failed --resume the earlier runs' work too. Now they are kept and --resume finishes;
+    the error line says so, and names the output where the OSError names no file."""
+    from typer.testing import CliRunner
+
+    from skip_cli.commands.annotate import app
+
+    monkeypatch.setenv(labels.KILL_ENV, "never")  # a checkpoint after every batch, no kill
+    real = labels.LabelsWriter.append_results
+    calls: list[int] = []
+
+    def fills_the_disk(self: labels.LabelsWriter, batch: Any) -> None:
+        calls.append(1)
+        if len(calls) == 3:
+            raise OSError(28, "No space left on device")
+        real(self, batch)
+
+    monkeypatch.setattr(labels.LabelsWriter, "append_results", fills_the_disk)
+    out = tmp_path / "labels.zarr"
+    args = [str(source), "--out", str(out), "--workers", "1", "--quiet"]
+    failed = CliRunner().invoke(app, args)
+    assert failed.exit_code == 2, failed.output
+    partial = Path(f"{out}.partial")
+    assert failed.stderr.strip() == (
+        f"skip-annotate: error: {out}: No space left on device; the 256 episodes made "
+        f"durable are kept in {partial}: the same command with --resume finishes the run"
+    )
+    assert partial.is_dir() and not out.exists()
+    created = json.loads((partial / MANIFEST).read_text())["created"]
+    monkeypatch.setattr(labels.LabelsWriter, "append_results", real)
+    done = CliRunner().invoke(app, [*args, "--resume"])
+    assert done.exit_code == 0, done.stderr
+    assert_same_store(out, reference, created)

@@ -1162,6 +1162,12 @@ class LabelsWriter:
             self._segment_ends,
         ]
 
+    def leave(self) -> None:
+        """Stop writing and keep ``<out>.partial`` as its manifest records it, for
+        ``--resume`` (a run that failed on no fault of its input)."""
+        self._executor.shutdown(wait=True, cancel_futures=True)
+        self.release()
+
     def abort(self) -> None:
         """Remove ``<out>.partial`` (nothing is left behind on bad input)."""
         self._executor.shutdown(wait=True, cancel_futures=True)

@@ -170,11 +170,13 @@ def annotate(
     try:
         summary = run_annotate(opts)
     except WorkerError as e:
-        fail(COMMAND, str(e), code=1)
+        fail(COMMAND, f"{e}{_kept_for_resume(opts)}", code=1)
     except SkipError as e:
         fail(COMMAND, str(e))
     except OSError as e:
-        fail(COMMAND, f"{e.filename or ''}: {e.strerror or e}".lstrip(": "))
+        # A write that fails (a full disk) names no file: the output is what was written.
+        where = e.filename or opts.out
+        fail(COMMAND, f"{where}: {e.strerror or e}{_kept_for_resume(opts)}")
     except KeyboardInterrupt as e:
         from skip_cli._interrupt import InterruptedAfterWriting
         from skip_cli.labels import (
@@ -240,7 +242,9 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         check_not_in_use,
         check_output,
         is_labels_store,
+        kept_episodes,
         partial_path,
+        read_manifest,
         utc_now,
     )
     from skip_cli.sources import (
@@ -432,9 +436,18 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         )
     except KeyboardInterrupt:
         raise
-    except BaseException:
+    except BaseException as e:
         if writer is not None:
-            writer.abort()
+            from skip_cli.annotate_job import WorkerError
+
+            # A full disk or a lost worker is no fault of the input: what was made durable
+            # is kept for --resume (a failed resume removed the earlier runs' work too).
+            # Bad input leaves nothing (SPEC section 6).
+            keep = isinstance(e, OSError | WorkerError) and not isinstance(e, SourceError)
+            if keep and kept_episodes(read_manifest(opts.out)) > 0:
+                writer.leave()
+            else:
+                writer.abort()
         raise
     finally:
         stop_hashing.set()  # a finished hash is unaffected; an abandoned one stops at once
@@ -557,6 +570,26 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
     if damaged is not None:
         raise OutputError(f"{damaged}; run without --resume to start again")
     return manifest
+
+
+def _kept_for_resume(opts: Options) -> str:
+    """``; ... --resume`` where a run that failed (not on its input) left durable episodes in
+    ``<out>.partial``, else nothing."""
+    from skip_cli.labels import OutputError, check_not_in_use, kept_episodes, partial_path
+    from skip_cli.labels import read_manifest as read
+
+    partial = partial_path(opts.out)
+    try:
+        check_not_in_use(opts.out)  # another run's store is not this one's to offer
+    except OutputError:
+        return ""
+    kept = kept_episodes(read(opts.out)) if partial.is_dir() else 0
+    return (
+        f"; the {kept} episode{'s' if kept != 1 else ''} made durable are kept in {partial}: "
+        "the same command with --resume finishes the run"
+        if kept
+        else ""
+    )
 
 
 def _positions(src: Source, opts: Options) -> list[int]:
