@@ -240,6 +240,37 @@ def test_a_run_that_fails_before_its_first_row_leaves_no_folder(
     assert sorted(p.name for p in out.iterdir()) == ["run.json", "work"]
 
 
+def test_a_folder_another_run_is_writing_is_refused(tmp_path: Path) -> None:
+    """Two runs into one folder wrote one results.json, and the second died on the first's
+    demonstrations with a FileExistsError traceback."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    out.mkdir()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import fcntl, os, sys, time; fd = os.open(sys.argv[1], "
+         "os.O_RDONLY); fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); "
+         "time.sleep(60)", str(out)],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        for extra in ([], ["--overwrite"]):
+            result = CliRunner().invoke(
+                main, ["run", "--demos", "3", "--seeds", "1", "--out", str(out), *extra]
+            )
+            assert result.exit_code == 2, result.output
+            assert result.output.strip() == (
+                f"skip-bench run: error: {out}: another skip-bench run is writing it; wait for "
+                "it to end"
+            )
+        assert out.is_dir() and not any(out.iterdir())
+    finally:
+        holder.kill()
+        holder.wait()
+
+
 def test_a_run_json_of_another_shape_is_one_line(tmp_path: Path) -> None:
     (tmp_path / "run.json").write_text("[]")
     result = CliRunner().invoke(

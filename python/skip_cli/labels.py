@@ -186,6 +186,16 @@ def _lock(folder: Path) -> int | None:
     return fd
 
 
+def lock_folder(folder: Path) -> int | None:
+    """:func:`_lock` for another command's output folder (held until the process ends)."""
+    return _lock(folder)
+
+
+def unlock_folder(fd: int | None) -> None:
+    """Let go of a lock :func:`lock_folder` took."""
+    _unlock(fd)
+
+
 def _unlock(fd: int | None) -> None:
     if fd is not None:
         os.close(fd)

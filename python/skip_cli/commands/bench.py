@@ -278,6 +278,7 @@ def run(
     from skip_cli.bench.run import ConfigMismatchError, run_bench
     from skip_cli.exceptions import SkipError
 
+    _hold(out, name)  # before --overwrite removes anything: another run's folder stays
     if overwrite and out.is_dir() and any(out.iterdir()):
         if not is_run_folder(out):
             # Only a folder skip-bench wrote: any other run.json is someone else's.
@@ -289,6 +290,7 @@ def run(
         import shutil
 
         shutil.rmtree(out)
+    _hold(out, name)  # the folder made anew
     started = time.perf_counter()
     show = not quiet and not as_json and sys.stderr.isatty()
     try:
@@ -323,6 +325,27 @@ def run(
     elif not quiet:
         print((out / "results.md").read_text(encoding="utf-8"))
         print(f"{len(rows)} rows in {out}/results.json; {seconds:.0f} s")
+
+
+def _hold(out: Path, name: str) -> None:
+    """Lock the run folder ``out`` (made where missing) until the process ends: two runs
+    into one folder wrote one results.json, and the second died on the first's
+    demonstrations with a traceback."""
+    from skip_cli.labels import OutputError, lock_folder, unlock_folder
+
+    # A process runs one command at a time: the lock of an earlier run in it (a test's, a
+    # notebook's) or of the folder --overwrite just removed is let go first.
+    while _HELD:
+        unlock_folder(_HELD.pop())
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        _HELD.append(lock_folder(out))
+    except OutputError:
+        fail(name, f"{out}: another skip-bench run is writing it; wait for it to end")
+
+
+_HELD: list[int | None] = []
+"""The run folder's lock, held until the process ends or runs another command."""
 
 
 def is_run_folder(folder: Path) -> bool:
