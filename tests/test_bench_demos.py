@@ -164,6 +164,27 @@ def test_an_interrupted_run_leaves_no_folder_it_made(
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
+def test_a_ctrl_c_while_the_simulator_imports_is_said(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Exit 130 and no word before; the folders made for the output go too."""
+    import builtins
+
+    real = builtins.__import__
+
+    def interrupted(name: str, *args: object, **kwargs: object) -> object:
+        if name == "metaworld":
+            raise KeyboardInterrupt
+        return real(name, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", interrupted)
+    code, output = _run_cli("demos", "--out", str(tmp_path / "new" / "d.hdf5"))
+    monkeypatch.setattr(builtins, "__import__", real)
+    assert code == 130
+    assert output.strip() == "skip-bench demos: interrupted; nothing written"
+    assert not (tmp_path / "new").exists()
+
+
 def test_help_shows_the_default_expert_speed() -> None:
     code, output = _run_cli("demos", "--help")
     assert code == 0

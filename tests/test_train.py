@@ -834,6 +834,28 @@ def test_validation_episodes_without_samples_train_without_validation(tmp_path: 
     assert config["val_episodes"] == ["demo_0"] and metrics["val_episodes"] == 1
 
 
+def test_a_ctrl_c_while_torch_imports_is_said_as_any_other(
+    fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first second of a run (importing torch) ended with exit 130 and no word."""
+    import builtins
+
+    real = builtins.__import__
+
+    def interrupted(name: str, *args: Any, **kwargs: Any) -> Any:
+        if name == "torch":
+            raise KeyboardInterrupt
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", interrupted)
+    out = tmp_path / "p"
+    result = cli("--labels", fx["rm_labels"], "--out", out)
+    monkeypatch.setattr(builtins, "__import__", real)
+    assert result.exit_code == 130, result.output
+    assert result.stderr == f"skip-train: interrupted; nothing was written to {out}\n"
+    assert not out.exists()
+
+
 def test_a_failed_write_leaves_no_folder_it_made(
     fx: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

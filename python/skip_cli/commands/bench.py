@@ -132,6 +132,10 @@ def demos(
             name,
             f"{e.name or e} is not installed; install the extra: {install_hint('bench')}",
         )
+    except KeyboardInterrupt:  # while the simulator imports: said as any other Ctrl-C
+        remove_empty(made)
+        print(f"{name}: interrupted; nothing written", file=sys.stderr)
+        raise typer.Exit(130) from None
 
     from skip_cli.bench.demos import summarize, write_hdf5
 

@@ -102,6 +102,9 @@ def train(
         if isinstance(e, ModuleNotFoundError) and e.name == "torch":
             fail(COMMAND, f"torch is not installed; install the extra: {install_hint('train')}")
         fail(COMMAND, f"torch does not import: {first_line(e)}")
+    except KeyboardInterrupt:  # a second of importing torch: said as any other Ctrl-C
+        print(f"{COMMAND}: interrupted; nothing was written to {out}", file=sys.stderr)
+        raise typer.Exit(130) from None
     try:
         summary = run_train(
             labels=labels,
