@@ -341,6 +341,39 @@ def test_a_ctrl_c_whose_keyboard_interrupt_is_lost_still_stops_the_batch() -> No
         _batch_result(waiting, stop)  # type: ignore[arg-type]
 
 
+def test_python_s_report_of_a_lost_interrupt_is_left_out(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The interrupt lost in a weakref callback printed ten lines ("Exception ignored in
+    ...") before the command's one; with the run's stop set it is raised again anyway."""
+    import weakref
+
+    import skip_cli
+    from skip_cli._interrupt import sigint_sets
+
+    reported: list[type[BaseException]] = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: reported.append(type(u.exc_value)))
+
+    class Held:
+        pass
+
+    def lose(error: BaseException) -> None:
+        def callback(_ref: object) -> None:
+            raise error
+
+        held = Held()
+        ref = weakref.ref(held, callback)
+        del held  # the callback runs here, and Python cannot raise its exception
+        assert ref() is None
+
+    stop = skip_cli.Stop()
+    with sigint_sets(stop):
+        lose(KeyboardInterrupt())  # no Ctrl-C taken yet: reported
+        stop.set()
+        lose(KeyboardInterrupt())  # the run's own, lost: left out
+        lose(ValueError("other"))  # anything else: reported
+    lose(KeyboardInterrupt())  # after the block: the hook is the earlier one again
+    assert reported == [KeyboardInterrupt, ValueError, KeyboardInterrupt]
+
+
 def test_a_killed_run_takes_its_worker_processes_with_it(source: Path, tmp_path: Path) -> None:
     """SIGKILL leaves no one to stop the pool: its workers waited on their pipes for ever
     (re-parented to init). Each now dies with its parent (Linux's PR_SET_PDEATHSIG)."""

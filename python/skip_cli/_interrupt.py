@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -71,9 +72,21 @@ def sigint_sets(stop: Any) -> Iterator[None]:
         stop.set()
         return current(signum, frame)
 
+    previous_hook = sys.unraisablehook
+
+    def hook(unraisable: Any) -> None:
+        # Python's report of the interrupt it lost is ten lines before the command's one;
+        # the flag is set, so the interrupt is raised again where it can propagate.
+        if isinstance(unraisable.exc_value, KeyboardInterrupt) and stop.is_set():
+            return
+        previous_hook(unraisable)
+
     signal.signal(signal.SIGINT, handler)
+    sys.unraisablehook = hook
     try:
         yield
     finally:
+        if sys.unraisablehook is hook:
+            sys.unraisablehook = previous_hook
         if signal.getsignal(signal.SIGINT) is handler:
             signal.signal(signal.SIGINT, current)
