@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -270,6 +271,13 @@ def test_folder_file_lacking_a_selected_topic_names_the_file(tmp_path: Path) -> 
     refused(folder, tmp_path / "o2.zarr", names=("run_2.mcap", "/action", "fixture.Action"))
 
 
+def _json_channel(writer: Any, topic: str, schema: str = "fixture.Action") -> int:
+    """A JSON channel of ``topic`` under a schema of that name, on an MCAP ``writer``."""
+    return int(
+        writer.register_channel(topic, "json", writer.register_schema(schema, "jsonschema", b"{}"))
+    )
+
+
 def _json_actions(path: Path, messages: list[str]) -> Path:
     """An MCAP file whose JSON /action topic holds ``messages`` (raw JSON texts)."""
     from mcap.writer import Writer
@@ -277,8 +285,7 @@ def _json_actions(path: Path, messages: list[str]) -> Path:
     with path.open("wb") as f:
         writer = Writer(f)
         writer.start()
-        schema = writer.register_schema("fixture.Action", "jsonschema", b"{}")
-        channel = writer.register_channel("/action", "json", schema)
+        channel = _json_channel(writer, "/action")
         for k, text in enumerate(messages):
             writer.add_message(channel, k, text.encode(), k)
         writer.finish()  # type: ignore[no-untyped-call]
@@ -316,12 +323,8 @@ def test_a_json_pose_is_position_then_orientation_in_any_key_order(tmp_path: Pat
     with path.open("wb") as f:
         writer = Writer(f)
         writer.start()
-        action = writer.register_channel(
-            "/action", "json", writer.register_schema("fixture.Action", "jsonschema", b"{}")
-        )
-        ee = writer.register_channel(
-            "/ee", "json", writer.register_schema("geometry_msgs/PoseStamped", "jsonschema", b"{}")
-        )
+        action = _json_channel(writer, "/action")
+        ee = _json_channel(writer, "/ee", "geometry_msgs/PoseStamped")
         for k in range(30):
             pose = {"position": {"x": 1.0 + k, "y": 2.0, "z": 3.0},
                     "orientation": {"x": 0.1, "y": 0.2, "z": 0.3, "w": 0.9}}  # fmt: skip
@@ -349,8 +352,7 @@ def test_a_summary_without_channel_records_is_read_in_one_pass(tmp_path: Path) -
         with path.open("wb") as f:
             writer = Writer(f, repeat_channels=repeat, repeat_schemas=repeat)
             writer.start()
-            schema = writer.register_schema("fixture.Action", "jsonschema", b"{}")
-            channel = writer.register_channel("/action", "json", schema)
+            channel = _json_channel(writer, "/action")
             for k, row in enumerate(rows):
                 writer.add_message(channel, k, json.dumps({"data": row}).encode(), k)
             writer.finish()  # type: ignore[no-untyped-call]
@@ -426,15 +428,8 @@ def test_a_mixed_topic_nobody_reads_is_no_error(tmp_path: Path) -> None:
     with path.open("wb") as f:
         writer = Writer(f)
         writer.start()
-        action = writer.register_channel(
-            "/action", "json", writer.register_schema("fixture.Action", "jsonschema", b"{}")
-        )
-        diag = [
-            writer.register_channel(
-                "/diagnostics", "json", writer.register_schema(name, "jsonschema", b"{}")
-            )
-            for name in ("diag.A", "diag.B")
-        ]
+        action = _json_channel(writer, "/action")
+        diag = [_json_channel(writer, "/diagnostics", name) for name in ("diag.A", "diag.B")]
         for k in range(60):
             text = json.dumps({"data": [np.sin(k / 7), np.cos(k / 5), 0.0, 1.0]})
             writer.add_message(action, 2 * k, text.encode(), 2 * k)

@@ -242,9 +242,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
         check_not_in_use,
         check_output,
         is_labels_store,
-        kept_episodes,
         partial_path,
-        read_manifest,
         utc_now,
     )
     from skip_cli.sources import (
@@ -444,7 +442,7 @@ def run_annotate(opts: Options) -> dict[str, Any]:
             # is kept for --resume (a failed resume removed the earlier runs' work too).
             # Bad input leaves nothing (SPEC section 6).
             keep = isinstance(e, OSError | WorkerError) and not isinstance(e, SourceError)
-            if keep and kept_episodes(read_manifest(opts.out)) > 0:
+            if keep and _kept_by_an_interrupted_run(opts) > 0:
                 writer.leave()
             else:
                 writer.abort()
@@ -575,15 +573,14 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
 def _kept_for_resume(opts: Options) -> str:
     """``; ... --resume`` where a run that failed (not on its input) left durable episodes in
     ``<out>.partial``, else nothing."""
-    from skip_cli.labels import OutputError, check_not_in_use, kept_episodes, partial_path
-    from skip_cli.labels import read_manifest as read
+    from skip_cli.labels import OutputError, check_not_in_use, partial_path
 
     partial = partial_path(opts.out)
     try:
         check_not_in_use(opts.out)  # another run's store is not this one's to offer
     except OutputError:
         return ""
-    kept = kept_episodes(read(opts.out)) if partial.is_dir() else 0
+    kept = _kept_by_an_interrupted_run(opts) if partial.is_dir() else 0
     return (
         f"; the {kept} episode{'s' if kept != 1 else ''} made durable are kept in {partial}: "
         "the same command with --resume finishes the run"
