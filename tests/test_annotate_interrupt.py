@@ -82,9 +82,16 @@ def interrupted_once_workers_start(out: Path, *args: object, workers: int) -> st
     return interrupted_once(out, *args, ready=lambda pid: len(_children(pid)) >= workers)
 
 
-def interrupted_once(out: Path, *args: object, ready: Callable[[int], bool]) -> str:
-    """Start skip-annotate in its own process group, send the group SIGINT as soon as
-    ``ready(pid)``, and return its standard error once it exits (failing, where it has not
+def interrupted_once(
+    out: Path,
+    *args: object,
+    ready: Callable[[int], bool],
+    signum: int = signal.SIGINT,
+    group: bool = True,
+) -> str:
+    """Start skip-annotate in its own process group, send the group (or, ``group`` false,
+    the command alone) ``signum`` as soon as ``ready(pid)``, and return its standard error
+    once it exits, with 130 for a SIGINT and 143 for a SIGTERM (failing, where it has not
     within two minutes, or left a process below it running, with a dump of its threads)."""
     code = (
         # SIGUSR1 dumps every thread's stack: what a run that does not exit waits on.
@@ -110,7 +117,7 @@ def interrupted_once(out: Path, *args: object, ready: Callable[[int], bool]) -> 
             assert time.monotonic() < deadline, "never ready to be interrupted"
             time.sleep(0.02)
         below = _children(proc.pid)
-        os.killpg(proc.pid, signal.SIGINT)
+        (os.killpg if group else os.kill)(proc.pid, signum)
         try:
             _, err = proc.communicate(timeout=120)
         except subprocess.TimeoutExpired:
@@ -125,13 +132,13 @@ def interrupted_once(out: Path, *args: object, ready: Callable[[int], bool]) -> 
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert proc.returncode == 130, err
+    assert proc.returncode == (143 if signum == signal.SIGTERM else 130), err
     return err
 
 
-def assert_one_line_and_nothing_half_done(err: str, out: Path) -> None:
+def assert_one_line_and_nothing_half_done(err: str, out: Path, word: str = "interrupted") -> None:
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("skip-annotate: interrupted; "), err
+    assert len(lines) == 1 and lines[0].startswith(f"skip-annotate: {word}; "), err
     assert not out.exists()
     partial = partial_path(out)
     if "nothing was written" in lines[0]:
@@ -404,3 +411,79 @@ def test_a_killed_run_takes_its_worker_processes_with_it(source: Path, tmp_path:
         for p in below:
             if _alive(p):
                 os.kill(p, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+@pytest.mark.parametrize("group", [False, True], ids=["command", "group"])
+def test_sigterm_is_taken_as_a_ctrl_c(
+    source: Path, tmp_path: Path, workers: str, group: bool
+) -> None:
+    """A SIGTERM (``kill``, ``timeout``, a batch scheduler ending the job), to the command
+    alone or to its whole process group, workers included, stops the run as a Ctrl-C does:
+    one line that says "terminated", exit 143, no worker left; it had been a silent death
+    (exit -15)."""
+    out = tmp_path / "labels.zarr"
+    args = [source, "--window", str(2**40), "--workers", workers]
+    err = interrupted_once(out, *args, ready=_batch_running, signum=signal.SIGTERM, group=group)
+    assert_one_line_and_nothing_half_done(err, out, word="terminated")
+    assert err.strip() == "skip-annotate: terminated; nothing was written"
+
+
+def test_sigterm_keeps_the_durable_episodes_for_resume(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Episodes made durable before a SIGTERM stay in ``<out>.partial`` for ``--resume``."""
+    import h5py
+    import numpy as np
+
+    from skip_cli.labels import KILL_ENV, kept_episodes
+
+    monkeypatch.setenv(KILL_ENV, "never")  # a checkpoint after every batch, and no kill
+
+    path = tmp_path / "slow.hdf5"
+    rng = np.random.default_rng(0)
+    with h5py.File(path, "w") as f:
+        for i in range(300):  # two batches of 128 episodes, then one that takes hours
+            frames = 100 if i == 299 else 1  # one frame is instant at any window
+            f[f"data/demo_{i}/actions"] = np.cumsum(rng.normal(size=(frames, 3)), 0)
+    out = tmp_path / "labels.zarr"
+
+    def some_durable(pid: int) -> bool:
+        return kept_episodes(read_manifest(out)) >= 128
+
+    args = [path, "--window", str(2**40), "--workers", "1"]
+    err = interrupted_once(out, *args, ready=some_durable, signum=signal.SIGTERM, group=False)
+    assert_one_line_and_nothing_half_done(err, out, word="terminated")
+    assert "run again with --resume" in err
+    assert kept_episodes(read_manifest(out)) in (128, 256)
+
+
+def _signal_setup_exit(setup: str) -> int:
+    """The exit status of a Python process that runs ``setup``, takes SIGTERM as a Ctrl-C
+    and sends itself a SIGTERM."""
+    code = (
+        "import os, signal, time\n"
+        "from skip_cli._interrupt import sigterm_as_sigint\n"
+        f"{setup}\n"
+        "sigterm_as_sigint()\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "time.sleep(5)\n"
+        "raise SystemExit(7)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60)
+    return done.returncode
+
+
+def test_sigterm_kills_where_sigint_is_ignored() -> None:
+    """A background job of a shell script ignores SIGINT: a SIGTERM is not lost with it, but
+    ends the process as it always did."""
+    assert _signal_setup_exit("signal.signal(signal.SIGINT, signal.SIG_IGN)") == -signal.SIGTERM
+
+
+def test_a_sigterm_the_caller_ignores_stays_ignored() -> None:
+    assert _signal_setup_exit("signal.signal(signal.SIGTERM, signal.SIG_IGN)") == 7
+
+
+def test_sigterm_raises_keyboard_interrupt_where_sigint_does() -> None:
+    code = "import sys\nsys.excepthook = lambda *a: sys.exit(9)"  # KeyboardInterrupt: 9
+    assert _signal_setup_exit(code) == 9

@@ -110,6 +110,103 @@ def test_an_external_link_to_a_missing_file_is_one_line(tmp_path: Path) -> None:
     refused(src, out=tmp_path / "o.zarr", names=("links.hdf5", "key data/demo_2", "broken link"))
 
 
+@pytest.mark.parametrize("episodes", [None, "demo_1"], ids=["batched", "one"])
+@pytest.mark.parametrize("link", ["dataset", "group"])
+def test_an_external_link_is_read_from_the_file_it_names(
+    tmp_path: Path, link: str, episodes: str | None
+) -> None:
+    """An episode reached through an external link (as tools that merge datasets without
+    copying make) was read at its offset in the other file, but from this file's bytes:
+    another episode's values, labeled, exit 0."""
+    import skip_cli
+
+    rng = np.random.default_rng(1)
+    here, there = rng.normal(size=(2, 80, 7)).cumsum(1)
+    other = tmp_path / "other.hdf5"
+    with h5py.File(other, "w") as f:
+        f["data/demo_0/actions"] = there
+    src = tmp_path / "merged.hdf5"
+    with h5py.File(src, "w") as f:
+        f["data/demo_0/actions"] = here
+        if link == "dataset":
+            f.create_group("data/demo_1")
+            f["data/demo_1/actions"] = h5py.ExternalLink(str(other), "/data/demo_0/actions")
+        else:
+            f["data/demo_1"] = h5py.ExternalLink(str(other), "/data/demo_0")
+    with open_source(src) as source:
+        np.testing.assert_array_equal(source.read_array(1, "actions"), there)
+    out = tmp_path / "labels.zarr"
+    args = ["--episodes", episodes] if episodes else []
+    result = CliRunner().invoke(app, [str(src), "--out", str(out), "--quiet", *args])
+    assert result.exit_code == 0, result.stderr
+    stored = labels.open(out)
+    want = skip_cli.annotate(there)
+    got = stored.episode("demo_1")
+    np.testing.assert_array_equal(got.key, want.key)
+    np.testing.assert_allclose(got.ratio, want.ratio.astype(np.float32))
+
+
+def test_a_virtual_dataset_whose_source_is_missing_is_refused(tmp_path: Path) -> None:
+    """HDF5 reads the part of a virtual dataset whose source file (or dataset) is missing
+    as its fill value: an episode of zeros was labeled, exit 0."""
+    a = np.random.default_rng(0).normal(size=(60, 7)).cumsum(0)
+    kept = tmp_path / "kept.hdf5"
+    with h5py.File(kept, "w") as f:
+        f["x"] = a
+    src = tmp_path / "vds.hdf5"
+    with h5py.File(src, "w", libver="latest") as f:
+        f["data/demo_0/actions"] = a
+        for i, (name, dset) in enumerate([(kept, "x"), (tmp_path / "gone.hdf5", "x"), (kept, "y")]):
+            layout = h5py.VirtualLayout(shape=a.shape, dtype="f8")
+            layout[:] = h5py.VirtualSource(str(name), dset, shape=a.shape)
+            f.create_group(f"data/demo_{i + 1}").create_virtual_dataset("actions", layout)
+    with open_source(src) as source:  # a virtual dataset whose sources are there is read
+        np.testing.assert_array_equal(source.read_array(1, "actions"), a)
+    refused(src, out=tmp_path / "o.zarr",
+            names=("vds.hdf5", "demo_2", "gone.hdf5", "is missing", "fill values"))  # fmt: skip
+    refused(src, "--episodes", "demo_3", out=tmp_path / "o.zarr",
+            names=("demo_3", "the dataset y of", "is missing"))  # fmt: skip
+
+
+def test_external_raw_storage_cut_short_is_refused(tmp_path: Path) -> None:
+    """External raw data files shorter than the dataset: HDF5 reads the rest as zeros."""
+    a = np.random.default_rng(0).normal(size=(60, 7)).cumsum(0)
+    whole, short = tmp_path / "whole.bin", tmp_path / "short.bin"
+    a.astype("<f8").tofile(whole)
+    a[:10].astype("<f8").tofile(short)
+    src = tmp_path / "external.hdf5"
+    with h5py.File(src, "w") as f:
+        for i, raw in enumerate([whole, short]):
+            f.create_dataset(f"data/demo_{i}/actions", shape=a.shape, dtype="<f8",
+                             external=[(str(raw), 0, h5py.h5f.UNLIMITED)])  # fmt: skip
+    with open_source(src) as source:
+        np.testing.assert_array_equal(source.read_array(0, "actions"), a)
+    refused(src, out=tmp_path / "o.zarr",
+            names=("demo_1", "external raw data files hold 560 of its 3360 bytes"))  # fmt: skip
+
+
+def test_an_empty_hdf5_dataset_is_one_line(tmp_path: Path) -> None:
+    """``h5py.Empty`` (a dataset of no dataspace) was a TypeError traceback."""
+    a = np.random.default_rng(0).normal(size=(60, 7)).cumsum(0)
+    src = tmp_path / "empty.hdf5"
+    with h5py.File(src, "w") as f:
+        for i in range(3):
+            f[f"data/demo_{i}/actions"] = a
+            f.create_dataset(f"data/demo_{i}/obs/robot0_eef_pos", data=h5py.Empty("f8"))
+        f.create_dataset("mask/train", data=h5py.Empty("S5"))
+    names = ("demo_0", "obs/robot0_eef_pos", "empty HDF5 dataset (no dataspace)")
+    eef = ("--eef", "obs/robot0_eef_pos")
+    refused(src, *eef, out=tmp_path / "o.zarr", names=names)  # the batched read, then one
+    refused(src, *eef, "--episodes", "demo_2", out=tmp_path / "o.zarr", names=names[1:])
+    refused(src, "--filter-key", "train", out=tmp_path / "o.zarr",
+            names=("mask/train", "is an empty HDF5 dataset"))  # fmt: skip
+    with h5py.File(src, "r+") as f:
+        del f["data/demo_1/actions"]
+        f.create_dataset("data/demo_1/actions", data=h5py.Empty("f8"))
+    refused(src, "--episodes", "demo_1", out=tmp_path / "o.zarr",
+            names=("demo_1", "key actions", "empty HDF5 dataset"))  # fmt: skip
+
+
 def test_damaged_hdf5_is_one_line_or_read(fx: dict[str, Path], tmp_path: Path) -> None:
     """1 KiB overwritten at each KiB of the file in turn: skip-annotate labels it (the
     damage missed what it reads) or fails with one line (h5py's RuntimeErrors and

@@ -523,3 +523,56 @@ def test_a_fifo_where_a_file_is_read_is_refused_not_waited_on(
     (root / victim).unlink()
     os.mkfifo(root / victim)
     refused(root, tmp_path / "o.zarr", victim, says)
+
+
+def test_v30_episodes_whose_rows_overlap_are_refused(fx: dict[str, Path], tmp_path: Path) -> None:
+    """Episode 1 placed 5 rows early overlaps episode 0 (their lengths still sum to the
+    file's rows, and the global index runs on): with no episode_index column in the data
+    to show it, the 5 rows were labeled twice and the file's last 5 in none, exit 0."""
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "overlap")
+    data = root / "data" / "chunk-000" / "file-000.parquet"
+    pq.write_table(pq.read_table(data).drop_columns(["episode_index"]), data)
+    table = pq.read_table(next((root / "meta" / "episodes").rglob("*.parquet")))
+    start = table["dataset_from_index"].to_pylist()
+    end = table["dataset_to_index"].to_pylist()
+    length = table["length"].to_pylist()
+    meta = _edit_v30_metadata(
+        root,
+        dataset_from_index=[start[0], start[1] - 5, *start[2:]],
+        dataset_to_index=[end[0], end[1] - 5, *end[2:]],
+    )
+    first, second = f"{start[0]}:{start[0] + length[0]}", f"{start[1] - 5}:{end[1] - 5}"
+    refused(root, tmp_path / "o.zarr", meta.parent.parent.name, "key dataset_from_index",
+            "episodes 0 and 1 overlap in data/chunk-000/file-000.parquet",
+            f"rows {first} and {second}")  # fmt: skip
+
+
+def test_v30_indices_stored_as_floats_are_read(fx: dict[str, Path], tmp_path: Path) -> None:
+    """Integral floats are taken for the metadata's counts and positions, as in v2.1; a
+    float chunk_index or file_index failed to fill the data path in."""
+    import pyarrow as pa
+
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "floats")
+    (meta,) = sorted((root / "meta" / "episodes").rglob("*.parquet"))
+    table = pq.read_table(meta)
+    for name in ["data/chunk_index", "data/file_index", "length"]:
+        i = table.column_names.index(name)
+        table = table.set_column(i, name, table[name].cast(pa.float64()))
+    pq.write_table(table, meta)
+    want = annotate(fx["lerobot_v30"], tmp_path / "want.zarr")
+    got = annotate(root, tmp_path / "got.zarr")
+    assert got.names == want.names and len(got.names) == len(EPISODES)
+    np.testing.assert_array_equal(got.array("key"), want.array("key"))
+
+
+@pytest.mark.parametrize("total", ["5", True, 2.5, -1])
+def test_a_total_episodes_that_is_no_count_is_one_line(
+    total: object, fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """A string or a float skipped the partial-download check; ``true`` was "True episodes"."""
+    root = shutil.copytree(fx["lerobot_v30"], tmp_path / "total")
+    info = json.loads((root / "meta" / "info.json").read_text())
+    info["total_episodes"] = total
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    refused(root, tmp_path / "o.zarr", "info.json", "key total_episodes",
+            f"total_episodes is {total!r}, not a non-negative integer")  # fmt: skip

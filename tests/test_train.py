@@ -965,3 +965,43 @@ def test_damaged_labels_are_one_line(fx: dict[str, Path], tmp_path: Path) -> Non
     key.resize((key.shape[0] - 10,))
     refused("--labels", short, *TINY, "--epochs", 1, "--out", tmp_path / "c",
             names=("short.zarr", "damaged labels store", "key has shape"))  # fmt: skip
+
+
+def test_a_sigterm_while_training_is_said_and_leaves_nothing(
+    fx: dict[str, Path], tmp_path: Path
+) -> None:
+    """A batch scheduler ends a job with SIGTERM: it killed the run without a word
+    (exit -15); it is now taken as a Ctrl-C, said as "terminated", exit 143."""
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "policy"
+    code = "from skip_cli.commands.train import main; main()"
+    args = ["--labels", fx["rm_labels"], "--out", out, "--steps", 10**9, *TINY]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, *map(str, args)],
+        cwd=REPO,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        # Training has begun once torch is loaded and the process has used a CPU second.
+        while proc.poll() is None and time.monotonic() < deadline:
+            stat = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            used = (int(stat[11]) + int(stat[12])) / os.sysconf("SC_CLK_TCK")
+            if used > 3 and "libtorch" in Path(f"/proc/{proc.pid}/maps").read_text():
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.communicate()[1]
+        os.kill(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 143, err
+    assert err == f"skip-train: terminated; nothing was written to {out}\n"
+    assert list(tmp_path.iterdir()) == []

@@ -1,5 +1,5 @@
 """Ctrl-C around the few steps that must not stop half-way: starting worker processes, and
-putting a finished store in place."""
+putting a finished store in place; and SIGTERM, taken as a Ctrl-C."""
 
 from __future__ import annotations
 
@@ -8,7 +8,48 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, NoReturn
+
+_terminated = False
+
+
+def sigterm_as_sigint() -> None:
+    """Take a SIGTERM (``kill``, ``timeout``, a batch scheduler ending a job, ``docker stop``)
+    as a Ctrl-C: it goes to the SIGINT handler in place when it comes, so the same clean-up
+    runs (a resumable store kept, temporary files removed, worker processes ended), and the
+    command says "terminated" and exits 143 (see :func:`stopped`).
+
+    The worker processes a command starts keep SIGTERM's default (the command ends them
+    with one). Where SIGINT is ignored (a background job of a shell script) or handled
+    outside Python, the SIGTERM kills the process as before; a SIGTERM the caller set to be
+    ignored, or handled, is left as it is. Called in a command's main thread, first."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        return
+
+    def handler(signum: int, frame: Any) -> Any:
+        global _terminated
+        current = signal.getsignal(signal.SIGINT)
+        if not callable(current):
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            signal.raise_signal(signal.SIGTERM)
+            return None
+        _terminated = True
+        return current(signal.SIGINT, frame)
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def stopped(command: str, left: str | None = None) -> NoReturn:
+    """Say that ``command`` stopped on a signal, and what it ``left``, and exit: "interrupted"
+    and 130 for a Ctrl-C, "terminated" and 143 once a SIGTERM came (128 plus the signal,
+    as a shell reports it)."""
+    import typer
+
+    word, code = ("terminated", 143) if _terminated else ("interrupted", 130)
+    print(f"{command}: {word}" + (f"; {left}" if left else ""), file=sys.stderr)
+    raise typer.Exit(code)
 
 
 class InterruptedAfterWriting(KeyboardInterrupt):

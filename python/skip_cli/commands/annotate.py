@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from skip_cli._interrupt import sigterm_as_sigint, stopped
 from skip_cli.commands import PacifyFlushWrapper, fail, new_app, summary_table
 from skip_cli.options import (
     ActionsOption,
@@ -215,8 +216,7 @@ def annotate(
                 f"the unfinished output is left in {partial_path(opts.out)} "
                 "(run again with --resume to finish it)"
             )
-        print(f"{COMMAND}: interrupted; {left}", file=sys.stderr)
-        raise typer.Exit(130) from None
+        stopped(COMMAND, left)
     if opts.json:
         print(json.dumps(summary))
     elif not opts.quiet:
@@ -855,6 +855,7 @@ def _fewer_workers(asked: str, cores: int, used: int) -> None:
 
 def main() -> None:
     """The ``skip-annotate`` console script."""
+    sigterm_as_sigint()
     kwargs = fast_arguments(sys.argv[1:])
     if kwargs is None:
         app()
@@ -866,9 +867,8 @@ def main() -> None:
         except EOFError as e:
             print(file=sys.stderr)
             raise typer.Abort() from e
-        except KeyboardInterrupt as e:  # past the command's own handler: after the run
-            print(f"{COMMAND}: interrupted", file=sys.stderr)
-            raise typer.Exit(130) from e
+        except KeyboardInterrupt:  # past the command's own handler: after the run
+            stopped(COMMAND)
         except OSError as e:
             if e.errno != errno.EPIPE:
                 raise

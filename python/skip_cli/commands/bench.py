@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from skip_cli._interrupt import sigterm_as_sigint, stopped
 from skip_cli._paths import missing_folders, remove_empty
 from skip_cli.bench.demos import DEFAULT_EXPERT_SPEED, MAX_SEED, MIN_EXPERT_SPEED
 from skip_cli.bench.env import MAX_INNER_STEPS, MAX_TRAVEL, TASKS, TOLERANCE, WrapperSettings
@@ -54,6 +55,7 @@ main = new_app(
 @main.callback()
 def _group() -> None:
     """One subcommand per stage: ``demos`` and ``run``."""
+    sigterm_as_sigint()
 
 
 @main.command(help="Write scripted demonstrations of a task as a robomimic-layout HDF5.")
@@ -134,8 +136,7 @@ def demos(
         )
     except KeyboardInterrupt:  # while the simulator imports: said as any other Ctrl-C
         remove_empty(made)
-        print(f"{name}: interrupted; nothing written", file=sys.stderr)
-        raise typer.Exit(130) from None
+        stopped(name, "nothing written")
 
     from skip_cli.bench.demos import summarize, write_hdf5
 
@@ -154,8 +155,7 @@ def demos(
         fail(name, str(e), code=1)
     except KeyboardInterrupt:
         remove_empty(made)  # "nothing written": the folders made for the file go too
-        print(f"{name}: interrupted; nothing written", file=sys.stderr)
-        raise typer.Exit(130) from None
+        stopped(name, "nothing written")
     seconds = time.perf_counter() - started
     summary: dict[str, Any] = {
         "out": str(out),
@@ -313,8 +313,7 @@ def run(
             if (out / "results.json").is_file()
             else "no row was finished yet"
         )
-        print(f"{name}: interrupted; {kept}, run again to resume", file=sys.stderr)
-        raise typer.Exit(130) from None
+        stopped(name, f"{kept}, run again to resume")
     seconds = time.perf_counter() - started
     summary = {
         "out": str(out),

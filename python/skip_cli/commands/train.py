@@ -13,6 +13,7 @@ from typing import Annotated, Any
 
 import typer
 
+from skip_cli._interrupt import sigterm_as_sigint, stopped
 from skip_cli.commands import fail, new_app, summary_table
 from skip_cli.options import JsonOption, OverwriteOption, QuietOption
 
@@ -103,8 +104,7 @@ def train(
             fail(COMMAND, f"torch is not installed; install the extra: {install_hint('train')}")
         fail(COMMAND, f"torch does not import: {first_line(e)}")
     except KeyboardInterrupt:  # a second of importing torch: said as any other Ctrl-C
-        print(f"{COMMAND}: interrupted; nothing was written to {out}", file=sys.stderr)
-        raise typer.Exit(130) from None
+        stopped(COMMAND, f"nothing was written to {out}")
     try:
         summary = run_train(
             labels=labels,
@@ -143,8 +143,7 @@ def train(
                 left += f"; the folder it replaced may be left in {e.leftover}"
         else:
             left = f"nothing was written to {out}"
-        print(f"{COMMAND}: interrupted; {left}", file=sys.stderr)
-        raise typer.Exit(130) from None
+        stopped(COMMAND, left)
     if json_:
         print(json.dumps(summary))
     elif not quiet:
@@ -229,6 +228,7 @@ def print_summary(summary: dict[str, Any]) -> None:
 
 def main() -> None:
     """The ``skip-train`` console script."""
+    sigterm_as_sigint()
     app()
 
 

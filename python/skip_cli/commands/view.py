@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from skip_cli._interrupt import sigterm_as_sigint, stopped
 from skip_cli.commands import fail, new_app
 from skip_cli.options import OverwriteOption
 
@@ -140,8 +141,7 @@ def view(
     except ViewerError as e:
         fail(COMMAND, str(e), code=1)
     except KeyboardInterrupt:
-        print(f"{COMMAND}: interrupted", file=sys.stderr)
-        raise typer.Exit(130) from None
+        stopped(COMMAND)
 
 
 class ViewerError(Exception):
@@ -556,6 +556,7 @@ def wait_for_interrupt() -> None:
 
 def main() -> None:
     """The ``skip-view`` console script."""
+    sigterm_as_sigint()
     app()
 
 

@@ -505,6 +505,9 @@ class Source(ABC):
         found = self._first_present(episode, candidates)
         if found is None:
             held = self.keys(episode)
+            for key in candidates:
+                if key in held:  # there, but no array (an empty HDF5 dataset): say why
+                    self.read_array(episode, key)
             hint = f" (it holds: {', '.join(held)})" if held else ""
             raise self.error(
                 f"no {what} found{hint}; choose an array with --{what}",

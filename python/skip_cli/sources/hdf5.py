@@ -96,13 +96,83 @@ def read_dataset(fid: Any, path: bytes) -> Any:
         return False if "not a dataset" in str(e) else None
 
 
-def load(dsid: Any, fd: int | None = None) -> Array:
+class MissingStorage(OSError):
+    """A dataset whose values lie in files that are not there: a virtual dataset's source
+    file or dataset, or external raw storage cut short. HDF5 reads such parts as the fill
+    value (zeros, as a rule) without an error."""
+
+
+def _file_beside(name: str, home: str, env: str) -> str | None:
+    """Where HDF5 finds the file ``name`` that a dataset of the file ``home`` refers to: the
+    prefix in ``env`` (``${ORIGIN}`` is ``home``'s folder), the name itself (absolute, or
+    from the working folder), or ``home``'s folder; None where none of them is a file."""
+    folder = os.path.dirname(os.path.abspath(home))
+    candidates = [name]
+    if not os.path.isabs(name):
+        prefixes = [p for p in os.environ.get(env, "").split(os.pathsep) if p]
+        candidates = [
+            *(os.path.join(p.replace("${ORIGIN}", folder), name) for p in prefixes),
+            name,
+            os.path.join(folder, name),
+        ]
+    return next((c for c in candidates if os.path.isfile(c)), None)
+
+
+def check_storage(dsid: Any, home: str, needed: int) -> None:
+    """Raise :class:`MissingStorage` where ``needed`` bytes of the dataset are not all
+    stored: a virtual dataset's source file or dataset missing, or external files shorter
+    than the data. Contiguous and chunked storage inside the file need no check."""
+    import h5py
+
+    dcpl = dsid.get_create_plist()
+    if dcpl.get_layout() == h5py.h5d.VIRTUAL:
+        for i in range(dcpl.get_virtual_count()):
+            name = dcpl.get_virtual_filename(i)
+            dset = dcpl.get_virtual_dsetname(i)
+            where = home if name == "." else _file_beside(name, home, "HDF5_VDS_PREFIX")
+            if where is None:
+                raise MissingStorage(
+                    f"the file {name} that this virtual dataset maps is missing "
+                    "(HDF5 would read its part as fill values)"
+                )
+            try:
+                with h5py.File(where, "r") as f:
+                    found = isinstance(f.get(dset), h5py.Dataset)
+            except OSError:
+                found = False
+            if not found:
+                raise MissingStorage(
+                    f"the dataset {dset} of {name} that this virtual dataset maps is "
+                    "missing or unreadable (HDF5 would read its part as fill values)"
+                )
+        return
+    have = 0
+    for i in range(dcpl.get_external_count()):
+        name, offset, size = dcpl.get_external(i)
+        name = os.fsdecode(name)
+        where = _file_beside(name, home, "HDF5_EXTFILE_PREFIX")
+        if where is None:
+            raise MissingStorage(f"its external raw data file {name} is missing")
+        have += max(0, min(size, os.path.getsize(where) - offset))
+        if have >= needed:
+            return
+    if dcpl.get_external_count():
+        raise MissingStorage(
+            f"its external raw data files hold {have} of its {needed} bytes "
+            "(HDF5 would read the rest as fill values)"
+        )
+
+
+def load(dsid: Any, fd: int | None = None, home: str | None = None) -> Array:
     """Read a whole dataset through its low-level id.
 
-    With ``fd`` (the file opened by ``os.open``), an uncompressed contiguous dataset is read
-    with one ``preadv`` at its file offset, bypassing HDF5's selection machinery (a third
-    of the per-episode cost). Arrays that cannot be signals (strings, compounds, images)
-    are not read: an empty array of the same dtype and shape lets the caller report them.
+    With ``fd`` (the file opened by ``os.open``; only for a dataset of that file, not one
+    an external link reaches), an uncompressed contiguous dataset is read with one
+    ``preadv`` at its file offset, bypassing HDF5's selection machinery (a third of the
+    per-episode cost). Any other is read by HDF5, once :func:`check_storage` found all of
+    it stored (``home``: the file's path). Arrays that cannot be signals (strings,
+    compounds, images) are not read: an empty array of the same dtype and shape lets the
+    caller report them.
     """
     import h5py
 
@@ -126,14 +196,17 @@ def load(dsid: Any, fd: int | None = None) -> Array:
             and os.preadv(fd, [out.data], offset) == out.nbytes
         ):
             return out
+    if home is not None:
+        check_storage(dsid, home, out.nbytes)
     dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
     return out
 
 
-def _read_into(dsid: Any, out: Array, fd: int | None) -> None:
+def _read_into(dsid: Any, out: Array, fd: int | None, home: str) -> None:
     """Read a whole numeric dataset into the C-contiguous ``out`` (of its dtype and shape),
-    as :func:`load` does: one ``preadv`` where the storage is contiguous, else HDF5 (which
-    raises ``OSError`` for a chunk that does not decode)."""
+    as :func:`load` does: one ``preadv`` where the storage is contiguous in the file ``fd``,
+    else HDF5 (which raises ``OSError`` for a chunk that does not decode, as
+    :func:`check_storage` does for data not all stored)."""
     import h5py
 
     if not out.size:
@@ -146,6 +219,7 @@ def _read_into(dsid: Any, out: Array, fd: int | None) -> None:
             and os.preadv(fd, [out.data], offset) == out.nbytes
         ):
             return
+    check_storage(dsid, home, out.nbytes)
     dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
 
 
@@ -253,7 +327,13 @@ class Hdf5Source(Source):
         self._file.close()
         self._file = open_hdf5(self.path)
         self._fid = self._file.id
+        self._home = self._fid.fileno  # an external link's target has another
         self._opened: set[int] = set()
+
+    def _fd_of(self, dsid: Any) -> int | None:
+        """The file descriptor to read ``dsid``'s bytes from: this file's, unless the
+        dataset lies in another file (an external link), whose offsets are not this one's."""
+        return self._fd if dsid.fileno == self._home else None
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
@@ -289,6 +369,10 @@ class Hdf5Source(Source):
             raise self.error(damaged(e), episode=episode, key=key) from None
         if dsid is False:
             raise self.error("is a group, not an array", episode=episode, key=key)
+        if dsid is not None and dsid.shape is None:
+            raise self.error(
+                "is an empty HDF5 dataset (no dataspace), not an array", episode=episode, key=key
+            )
         if dsid is not None:
             self._cache[(episode, key)] = dsid
         return dsid
@@ -305,7 +389,9 @@ class Hdf5Source(Source):
             return None
         self._cache.pop((episode, key), None)
         try:
-            return load(dsid, self._fd)
+            return load(dsid, self._fd_of(dsid), self.path)
+        except MissingStorage as e:
+            raise self.error(str(e), episode=episode, key=key) from None
         except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
             raise self.error(damaged(e), episode=episode, key=key) from None
         except MemoryError as e:
@@ -415,7 +501,9 @@ class Hdf5Source(Source):
             for j, dsid in enumerate(found):
                 part = block[bounds[j] : bounds[j + 1]]
                 try:
-                    _read_into(dsid, part.reshape(rows[j], *shape_tail), self._fd)
+                    _read_into(
+                        dsid, part.reshape(rows[j], *shape_tail), self._fd_of(dsid), self.path
+                    )
                 except OSError:  # the episode's own read names it in the error
                     return None
             taken = _checked(block, what_sel)
@@ -486,7 +574,7 @@ class Hdf5Source(Source):
             elif not first_type.equal(tid):
                 return None
             shape = dsid.shape
-            if len(shape) not in (1, 2):
+            if shape is None or len(shape) not in (1, 2):  # None: h5py.Empty
                 return None
             if tail is None:
                 tail = tuple(shape[1:])
@@ -525,8 +613,15 @@ class Hdf5Source(Source):
                 key=f"mask/{filter_key}",
             )
         names = mask[filter_key]
-        if not isinstance(names, h5py.Dataset) or names.dtype.kind not in "SOU":
-            what = "a group" if isinstance(names, h5py.Group) else f"of dtype {names.dtype}"
+        if not isinstance(names, h5py.Dataset) or names.dtype.kind not in "SOU" or not names.shape:
+            if isinstance(names, h5py.Group):
+                what = "a group"
+            elif names.shape is None:
+                what = "an empty HDF5 dataset (no dataspace)"
+            elif names.dtype.kind in "SOU":
+                what = "one string"
+            else:
+                what = f"of dtype {names.dtype}"
             raise SourceError(
                 f"is {what}, not a list of demo names",
                 file=self.path,

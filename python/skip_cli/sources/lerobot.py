@@ -292,7 +292,7 @@ class LeRobotSource(Source):
                         key="length",
                     )
                 try:
-                    rel = template.format(chunk_index=chunk, file_index=file)
+                    rel = template.format(chunk_index=int(chunk), file_index=int(file))
                 except (KeyError, IndexError, ValueError, AttributeError) as e:
                     raise SourceError(
                         f"data_path {template!r} cannot be filled in: {e}",
@@ -329,11 +329,36 @@ class LeRobotSource(Source):
                 f"files are missing ({have} present; first missing: {first}): a partial download?",
                 file=self.path,
             )
+        # Within a data file, the episodes' rows (v3.0) must not overlap: with the file's
+        # row count equal to their lengths' sum, they then tile it.
+        placed: dict[Path, list[Episode]] = {}
+        for e in episodes:
+            if e.start is not None:
+                placed.setdefault(e.file, []).append(e)
+        for file, in_file in placed.items():
+            in_file.sort(key=lambda e: e.start or 0)
+            for before, after in itertools.pairwise(in_file):
+                assert before.start is not None and after.start is not None
+                if after.start < before.start + before.length:
+                    raise SourceError(
+                        f"episodes {before.index} and {after.index} overlap in "
+                        f"{file.relative_to(self._root).as_posix()}: rows "
+                        f"{before.start}:{before.start + before.length} and "
+                        f"{after.start}:{after.start + after.length}",
+                        file=str(self._root / V3_EPISODES),
+                        key="dataset_from_index",
+                    )
         total = self._info.get("total_episodes")
-        if isinstance(total, int) and total != len(episodes):
+        if total is not None and not _is_index(total):
+            raise SourceError(
+                f"total_episodes is {total!r}, not a non-negative integer",
+                file=str(self._root / INFO),
+                key="total_episodes",
+            )
+        if total is not None and int(total) != len(episodes):
             listing = V3_EPISODES if self.version.startswith("v3") else V2_EPISODES
             raise SourceError(
-                f"info.json says {total} episodes but {listing.as_posix()} lists "
+                f"info.json says {int(total)} episodes but {listing.as_posix()} lists "
                 f"{len(episodes)}: a partial download?",
                 file=self.path,
                 key="total_episodes",
