@@ -247,15 +247,13 @@ def test_ctrl_c_while_connecting_to_a_silent_scheduler(source: Path, tmp_path: P
             listener.settimeout(60)
             peer, _ = listener.accept()  # the client is connecting now
             os.killpg(proc.pid, signal.SIGINT)
-            sent = time.monotonic()
-            _, err = proc.communicate(timeout=20)
+            _, err = proc.communicate(timeout=20)  # not the 30 s of Dask's connect timeout
             peer.close()
         finally:
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
     assert proc.returncode == 130, err
-    assert time.monotonic() - sent < 15
     assert err.strip().splitlines() == ["skip-annotate: interrupted; nothing was written"]
 
 

@@ -158,12 +158,18 @@ def test_resume_refuses_other_parameters(source: Path, tmp_path: Path) -> None:
     out = tmp_path / "labels.zarr"
     assert skip_annotate(source, "--out", out, kill="2").returncode == -signal.SIGKILL
     before = json.loads((labels.partial_path(out) / MANIFEST).read_text())
-    others = (["--window", "12"], ["--no-bend"], ["--episodes", "0:100"], ["--actions", "actions"])
-    for args in others:
+    others = [
+        ("parameters", ["--window", "12"]),
+        ("parameters", ["--no-bend"]),
+        ("parameters", ["--episodes", "0:100"]),  # the selection is one of the run's
+        ("signal selectors", ["--actions", "actions"]),
+    ]
+    for what, args in others:
         refused = skip_annotate(source, "--out", out, "--resume", *args)
         assert refused.returncode == 2, (args, refused.stderr)
         lines = refused.stderr.strip().splitlines()
-        assert len(lines) == 1 and "--resume" in lines[0], (args, lines)
+        assert len(lines) == 1, (args, lines)
+        assert f"the interrupted run had other {what};" in lines[0], (args, lines)
     # The partial run is untouched and still resumable.
     assert json.loads((labels.partial_path(out) / MANIFEST).read_text()) == before
     assert not out.exists()
@@ -220,6 +226,7 @@ def test_resume_refuses_another_source(source: Path, tmp_path: Path) -> None:
     refused = skip_annotate(source, "--out", out, "--resume")
     assert refused.returncode == 2
     assert len(refused.stderr.strip().splitlines()) == 1
+    assert "the interrupted run read another source" in refused.stderr
     # Same path, same size, other bytes: the recorded SHA-256 tells them apart.
     same_size = tmp_path / "same.hdf5"
     same_size.write_bytes(other.read_bytes())
@@ -308,7 +315,10 @@ def test_resume_without_a_partial_run(source: Path, tmp_path: Path) -> None:
     assert len(lines) == 1 and "no interrupted run" in lines[0]
     # A partial folder without a manifest (killed before its first checkpoint) is no run.
     labels.partial_path(out).mkdir()
-    assert skip_annotate(source, "--out", out, "--resume").returncode == 2
+    refused = skip_annotate(source, "--out", out, "--resume")
+    assert refused.returncode == 2
+    lines = refused.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no interrupted run to resume" in lines[0], lines
     assert not out.exists()
 
 

@@ -290,7 +290,7 @@ def test_selector_in_a_zarr_store(fx: dict[str, Path], tmp_path: Path) -> None:
 def test_empty_folder(tmp_path: Path) -> None:
     empty = tmp_path / "empty"
     empty.mkdir()
-    refused(empty, out=tmp_path / "o.zarr", names=("empty", "empty"))
+    refused(empty, out=tmp_path / "o.zarr", names=("empty: the folder is empty: no episodes",))
 
 
 def test_unknown_folder_layout(tmp_path: Path) -> None:
@@ -362,20 +362,20 @@ def test_damaged_zarr_metadata_or_episode_ends(
         (("--window", "99999999999999999999"), ("window", "below 2**63")),
         (("--min-len", "-99999999999999999999"), ("min_len", "non-negative")),
         (("--q", "1.5"), ("q", "[0, 1]")),
-        (("--bend-q", "-0.1"), ("bend_q",)),
-        (("--exclude-head", "1"), ("exclude_head",)),
-        (("--min-len", "-1"), ("min_len",)),
-        (("--keyframe-radius", "-2"), ("keyframe_radius",)),
-        (("--stop-frac", "nan"), ("stop_frac",)),
+        (("--bend-q", "-0.1"), ("bend_q must lie in [0, 1]",)),
+        (("--exclude-head", "1"), ("exclude_head must lie in [0, 1), got 1",)),
+        (("--min-len", "-1"), ("min_len must be non-negative",)),
+        (("--keyframe-radius", "-2"), ("keyframe_radius must be non-negative",)),
+        (("--stop-frac", "nan"), ("stop_frac must be a finite non-negative number",)),
         (("--labeler", "oracle"), ("unknown labeler", "oracle")),
-        (("--workers", "0"), ("--workers",)),
-        (("--labeler", "external"), ("--external",)),
+        (("--workers", "0"), ("--workers must be at least 1",)),
+        (("--labeler", "external"), ("needs --external FILE",)),
         (("--filter-key", "test"), ("mask/test", "train, valid")),
         (("--episodes", "4:9"), ("4:9", "selects no episode")),
-        (("--episodes", "demo_99"), ("demo_99",)),
+        (("--episodes", "demo_99"), ("no episode named 'demo_99'",)),
         (("--actions", "actions[1:"), ("--actions", "actions[1:", "unbalanced")),
-        (("--gripper", "actions[x]"), ("--gripper", "actions[x]")),
-        (("--dims", "a:b"), ("--dims", "a:b")),
+        (("--gripper", "actions[x]"), ("--gripper", "cannot read columns 'x'")),
+        (("--dims", "a:b"), ("--dims", "cannot read columns 'a:b'")),
         (("--dims", " "), ("--dims", "no columns")),
     ],
 )
@@ -849,8 +849,9 @@ def test_a_nan_in_an_unused_signal_is_no_error(
         store = labels.open(ok)
         assert store.keys["eef"] is None, store.keys
         clean = tmp_path / "clean.zarr"
-        CliRunner().invoke(app, [str(fx[name]), "--out", str(clean), "--workers", "1", "--quiet",
-                                 "--overwrite", *args])  # fmt: skip
+        done = CliRunner().invoke(app, [str(fx[name]), "--out", str(clean), "--workers", "1",
+                                        "--quiet", "--overwrite", *args])  # fmt: skip
+        assert done.exit_code == 0, (args, done.stderr)
         for a, b in zip(store, labels.open(clean), strict=True):
             np.testing.assert_array_equal(a.key, b.key)
             np.testing.assert_array_equal(a.t_star, b.t_star)

@@ -194,8 +194,8 @@ def test_help_shows_the_default_expert_speed() -> None:
 
 def test_bench_without_a_subcommand_lists_demos() -> None:
     code, output = _run_cli()
-    assert "demos" in output
-    assert code in (0, 2)
+    assert code == 2, output  # no_args_is_help: the help, as a usage error
+    assert "Usage: " in output and " demos " in output and " run " in output
 
 
 # -- demonstrations on the simulator ---------------------------------------------------------

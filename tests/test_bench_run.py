@@ -408,11 +408,12 @@ def test_report_averages_over_seeds() -> None:
     assert "| t | SkiP (msk) | 0.500 ± 0.408 | 60.0 ± 16.3 | 30.0 ± 10.0 |" in markdown(rows)
 
 
-def test_cuda_without_cuda_is_refused_before_anything_is_made(tmp_path: Path) -> None:
+def test_cuda_without_cuda_is_refused_before_anything_is_made(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import torch
 
-    if torch.cuda.is_available():
-        pytest.skip("this machine has CUDA: --device cuda is valid here")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # as on a machine without
     args = ["run", "--demos", "3", "--seeds", "1", "--episodes", "2", "--steps", "2"]
     result = CliRunner().invoke(main, [*args, "--device", "cuda", "--out", str(tmp_path / "o")])
     assert result.exit_code == 2, result.output

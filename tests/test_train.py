@@ -446,7 +446,13 @@ def refused(*args: object, names: tuple[str, ...] = ()) -> str:
 
 
 def test_missing_labels(tmp_path: Path) -> None:
-    refused("--labels", tmp_path / "nope.zarr", "--out", tmp_path / "p", names=("nope.zarr",))
+    refused(
+        "--labels",
+        tmp_path / "nope.zarr",
+        "--out",
+        tmp_path / "p",
+        names=("nope.zarr: no such labels store",),
+    )
 
 
 def test_source_gone(fx: dict[str, Path], tmp_path: Path) -> None:

@@ -271,6 +271,7 @@ def test_signals_the_labels_did_not_read_do_not_stop_the_view(
     # Labels that read the positions were refused for the NaN: nothing to view there.
     refused_line = CliRunner().invoke(annotate_app, [str(src), "--out", str(tmp_path / "m.zarr")])
     assert refused_line.exit_code == 2
+    assert "obs/robot0_eef_pos" in refused_line.stderr and "non-finite" in refused_line.stderr
 
 
 def test_save_holds_the_issue_entity_paths(demo_10: Path) -> None:
@@ -584,7 +585,9 @@ def test_source_option_overrides_the_recorded_one(
 
 def test_unknown_episode(robomimic_labels: Path, tmp_path: Path) -> None:
     out = tmp_path / "x.rrd"
-    refused("demo_99", "--labels", robomimic_labels, "--save", out, says="demo_99")
+    refused(
+        "demo_99", "--labels", robomimic_labels, "--save", out, says="no episode named 'demo_99'"
+    )
     refused("episode_4", "--labels", robomimic_labels, "--save", out, says="out of range")
     refused("7", "--labels", robomimic_labels, "--save", out, says="out of range")
     line = refused(" ", "--labels", robomimic_labels, "--save", out, says="selection is empty")
@@ -611,7 +614,14 @@ def test_a_save_name_that_is_not_utf8(robomimic_labels: Path, tmp_path: Path) ->
 
 def test_labels_that_do_not_exist(tmp_path: Path) -> None:
     missing = tmp_path / "nowhere.zarr"
-    refused("demo_0", "--labels", missing, "--save", tmp_path / "x.rrd", says=str(missing))
+    refused(
+        "demo_0",
+        "--labels",
+        missing,
+        "--save",
+        tmp_path / "x.rrd",
+        says=f"{missing}: no such labels store",
+    )
 
 
 def test_source_gone(own_copy: tuple[Path, Path], tmp_path: Path) -> None:
@@ -621,7 +631,14 @@ def test_source_gone(own_copy: tuple[Path, Path], tmp_path: Path) -> None:
     line = refused("demo_0", "--labels", lab, "--save", out, says="gone")
     assert str(src) in line
     refused(
-        "demo_0", "--labels", lab, "--source", tmp_path / "no.hdf5", "--save", out, says="no.hdf5"
+        "demo_0",
+        "--labels",
+        lab,
+        "--source",
+        tmp_path / "no.hdf5",
+        "--save",
+        out,
+        says="no.hdf5: the source of the labels",
     )
     assert not out.exists()
 
@@ -890,6 +907,13 @@ def port_busy(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
+def view_on_ports(grpc: int, web: int) -> list[str]:
+    """skip-view run with its gRPC and web ports (Rerun's defaults, 9876 and 9090) moved to
+    ``grpc`` and ``web``, so that a test needs no fixed port free."""
+    code = f"import skip_cli.commands.view as v\nv.GRPC_PORT, v.WEB_PORT = {grpc}, {web}\nv.main()"
+    return [sys.executable, "-c", code]
+
+
 def rerun_cli() -> list[str]:
     """The rerun binary itself: ``python -m rerun_cli`` would leave it running when the
     wrapper alone is interrupted."""
@@ -931,14 +955,11 @@ def test_connect_sends_to_a_running_server(robomimic_labels: Path, tmp_path: Pat
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_web_serves_the_viewer_and_the_recordings(robomimic_labels: Path, tmp_path: Path) -> None:
-    from skip_cli.commands.view import GRPC_PORT, WEB_PORT
-
-    if port_busy(GRPC_PORT) or port_busy(WEB_PORT):
-        pytest.skip(f"ports {GRPC_PORT}/{WEB_PORT} are in use here")
+    GRPC_PORT, WEB_PORT = free_port(), free_port()
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     args = ["demo_1", "demo_10", "--labels", str(robomimic_labels), "--web"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "skip_cli.commands.view", *args],
+        [*view_on_ports(GRPC_PORT, WEB_PORT), *args],
         stderr=subprocess.PIPE,
         text=True,
         env=env,
@@ -1029,22 +1050,47 @@ def listening_pid(port: int) -> int | None:
     return None
 
 
+def native_viewer_starts(env: dict[str, str]) -> None:
+    """Skip the test where Rerun's native viewer itself cannot start on the display (no
+    Vulkan or GL driver): found by starting it alone, before skip-view runs, so that a
+    failure of skip-view's own is never taken for one of the machine's."""
+    port = free_port()
+    viewer = subprocess.Popen(
+        [*rerun_cli(), "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not port_busy(port) and viewer.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        if not port_busy(port):
+            viewer.kill()
+            said = (viewer.communicate()[1] or "").strip().splitlines()
+            reason = said[-1] if said else f"exit {viewer.returncode}"
+            pytest.skip(f"Rerun's native viewer does not start on this display: {reason}")
+    finally:
+        if viewer.poll() is None:
+            viewer.terminate()
+            viewer.wait(timeout=20)
+
+
 def test_default_spawns_the_native_viewer(
     robomimic_labels: Path, xvfb: dict[str, str], tmp_path: Path
 ) -> None:
     """``skip-view demo_10 demo_2`` on a display spawns the native viewer and fills it: its
     own screenshot shows the key (orange) and skip (blue) colours of the path and series."""
-    from skip_cli.commands.view import GRPC_PORT
-
-    if port_busy(GRPC_PORT):
-        pytest.skip(f"port {GRPC_PORT} is in use here")
+    GRPC_PORT = free_port()
     env = {**os.environ, **xvfb}
+    native_viewer_starts(env)
     args = ["demo_10", "demo_2", "--labels", str(robomimic_labels)]
     log = tmp_path / "stderr.txt"
     # Files, not pipes: the detached viewer inherits them and would hold a pipe open.
     with log.open("w") as err:
         rc = subprocess.call(
-            [sys.executable, "-m", "skip_cli.commands.view", *args],
+            [*view_on_ports(GRPC_PORT, free_port()), *args],
             stdout=subprocess.DEVNULL,
             stderr=err,
             env=env,
@@ -1054,9 +1100,6 @@ def test_default_spawns_the_native_viewer(
     viewer = listening_pid(GRPC_PORT)
     shot = tmp_path / "viewer.png"
     try:
-        failed = [line for line in log.read_text().splitlines() if "skip-view: error" in line]
-        if rc != 0 and failed and ("did not start" in failed[0] or "cannot start" in failed[0]):
-            pytest.skip(f"no native viewer can start here: {failed[0]}")
         assert rc == 0, log.read_text()
         assert viewer is not None, "a viewer listens on the gRPC port"
         from rerun.experimental import ViewerClient
