@@ -523,12 +523,19 @@ def test_default_workers_choose_processes_only_for_large_datasets() -> None:
     assert auto_workers(100 * FRAMES_PER_PROCESS, 8000, cores=2) == 1
 
 
-def test_progress_bar_on_a_terminal_only(fx: dict[str, Path], tmp_path: Path) -> None:
-    """With stderr on a pseudo-terminal the bar is drawn there; stdout keeps the table."""
+@pytest.mark.parametrize("ci", [None, "false", "true", "1"])
+def test_progress_bar_on_a_terminal_only(
+    fx: dict[str, Path], tmp_path: Path, ci: str | None
+) -> None:
+    """With stderr on a pseudo-terminal the bar is drawn there; stdout keeps the table. A CI
+    job's terminal (``CI`` set) gets no bar: each redraw would be a line of its log."""
     import pty
 
     master, slave = pty.openpty()
-    env = {**os.environ, "PYTHONPATH": str(REPO / "python"), "COLUMNS": "100"}
+    env = {k: v for k, v in os.environ.items() if k != "CI"}
+    env.update({"PYTHONPATH": str(REPO / "python"), "COLUMNS": "100"})
+    if ci is not None:
+        env["CI"] = ci
     proc = subprocess.run(
         [
             sys.executable,
@@ -558,7 +565,8 @@ def test_progress_bar_on_a_terminal_only(fx: dict[str, Path], tmp_path: Path) ->
         drawn += chunk
     os.close(master)
     assert proc.returncode == 0
-    assert b"labeling" in drawn and b"episodes" in drawn
+    drawn_bar = b"labeling" in drawn and b"episodes" in drawn
+    assert drawn_bar == (ci in (None, "false")), drawn
     assert "key ratio" in proc.stdout and "labeling" not in proc.stdout
 
 

@@ -370,6 +370,41 @@ def test_messages_of_varying_width_are_refused(tmp_path: Path) -> None:
                                                "3 at message 2"))  # fmt: skip
 
 
+def test_a_json_null_is_no_number(tmp_path: Path) -> None:
+    """SPEC section 7 takes a JSON message's numeric leaves: a field that is always null is
+    left out, as a string or a boolean is (a null was NaN, and refused the episode)."""
+    rows = [[np.sin(k / 5), np.cos(k / 7), float(k > 20)] for k in range(40)]
+    texts = [json.dumps({"n": None, "v": [r[0], {"q": r[1]}], "s": "x", "ok": True, "g": r[2]})
+             for r in rows]  # fmt: skip
+    path = _json_actions(tmp_path / "nulls.mcap", texts)
+    with open_source(path) as src:
+        np.testing.assert_array_equal(src.read_array(0, "/action"), np.asarray(rows))
+    # A null where other messages hold a number changes the count: refused, named.
+    texts[7] = texts[7].replace(f'"g": {rows[7][2]}', '"g": null')
+    path = _json_actions(tmp_path / "dropout.mcap", texts)
+    refused(path, tmp_path / "o.zarr", names=("dropout.mcap", "3 at message 0", "2 at message 7"))
+
+
+def test_a_json_pose_with_a_null_is_non_finite(tmp_path: Path) -> None:
+    """A pose's seven values are fixed: a null one is NaN, refused as non-finite."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "pose.mcap"
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start()
+        action = _json_channel(writer, "/action")
+        ee = _json_channel(writer, "/ee", "geometry_msgs/Pose")
+        for k in range(30):
+            pose = {"position": {"x": 1.0 + k, "y": None if k == 4 else 2.0, "z": 3.0},
+                    "orientation": {"x": 0.1, "y": 0.2, "z": 0.3, "w": 0.9}}  # fmt: skip
+            writer.add_message(ee, k, json.dumps(pose).encode(), k)
+            writer.add_message(action, k, json.dumps({"data": [k, 0.0]}).encode(), k)
+        writer.finish()  # type: ignore[no-untyped-call]
+    refused(path, tmp_path / "o.zarr", "--eef", "/ee",
+            names=("pose.mcap", "/ee", "non-finite", "frame 4"))  # fmt: skip
+
+
 def test_a_json_integer_past_the_float_range_is_one_line(tmp_path: Path) -> None:
     big = "1" + "0" * 400
     path = _json_actions(

@@ -1011,3 +1011,23 @@ def test_a_sigterm_while_training_is_said_and_leaves_nothing(
     assert proc.returncode == 143, err
     assert err == f"skip-train: terminated; nothing was written to {out}\n"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_robomimic_default_observations_are_the_2d_float_arrays(tmp_path: Path) -> None:
+    """SPEC section 7: the 2-D float arrays under ``obs/``; a 1-D array was taken too."""
+    from skip_cli.train.dataset import default_obs
+
+    src = tmp_path / "obs.hdf5"
+    rng = np.random.default_rng(0)
+    with h5py.File(src, "w") as f:
+        demo = f.create_group("data/demo_0")
+        demo["actions"] = rng.normal(size=(30, 4))
+        demo["obs/eef"] = rng.normal(size=(30, 3))
+        demo["obs/sub/nested"] = rng.normal(size=(30, 2)).astype(np.float32)
+        demo["obs/time"] = rng.normal(size=30)
+        demo["obs/image"] = rng.normal(size=(30, 4, 4))
+        demo["obs/count"] = np.arange(30 * 2).reshape(30, 2)
+    with open_source(src) as source:
+        assert default_obs(source, 0) == ["obs/eef", "obs/sub/nested"]
+    chosen = read_demonstrations(annotate(src, tmp_path / "l.zarr"), obs=["obs/time"])
+    assert chosen.obs_keys == ("obs/time",) and chosen.obs_dim == 1  # named, it is taken

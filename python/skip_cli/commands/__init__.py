@@ -20,7 +20,7 @@ except ImportError:  # pragma: no cover - an older Typer, on Click itself
     from click.exceptions import UsageError  # type: ignore[assignment, no-redef, unused-ignore]
     from click.utils import PacifyFlushWrapper  # type: ignore[assignment, no-redef, unused-ignore]
 
-__all__ = ["PacifyFlushWrapper", "fail", "new_app", "summary_table"]
+__all__ = ["PacifyFlushWrapper", "fail", "new_app", "on_terminal", "summary_table"]
 
 
 def new_app(command: str, **settings: Any) -> typer.Typer:
@@ -84,6 +84,16 @@ def _one_line_usage(base: type[Any], command: str) -> type[Any]:
 
     OneLineUsage.__name__ = OneLineUsage.__qualname__ = f"OneLineUsage{base.__name__}"
     return OneLineUsage
+
+
+def on_terminal() -> bool:
+    """Whether progress is drawn: standard error is a terminal, and not a CI job's (``CI``
+    set, as GitHub Actions, GitLab and most others set it; some give the job a terminal
+    whose every redraw ends up in the log)."""
+    import os
+
+    ci = os.environ.get("CI", "").strip().lower()
+    return sys.stderr.isatty() and ci in ("", "0", "false", "no")
 
 
 def summary_table(title: str, rows: Iterable[tuple[str, str]]) -> None:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from skip_cli._interrupt import sigterm_as_sigint, stopped
-from skip_cli.commands import PacifyFlushWrapper, fail, new_app, summary_table
+from skip_cli.commands import PacifyFlushWrapper, fail, new_app, on_terminal, summary_table
 from skip_cli.options import (
     ActionsOption,
     DimsOption,
@@ -643,7 +643,7 @@ def _tasks(src: Source, job: Job, positions: list[int]) -> list[Task]:
 
 
 def _show_progress(opts: Options) -> bool:
-    return not opts.quiet and sys.stderr.isatty()
+    return not opts.quiet and on_terminal()
 
 
 def _import_zarr() -> None:

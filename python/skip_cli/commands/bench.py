@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -34,7 +33,7 @@ from skip_cli.bench.run import (
     DEFAULT_STEPS,
     LIMIT_FACTOR,
 )
-from skip_cli.commands import fail, new_app
+from skip_cli.commands import fail, new_app, on_terminal
 from skip_cli.exceptions import install_hint
 from skip_cli.options import JsonOption, OverwriteOption, QuietOption
 
@@ -296,7 +295,7 @@ def run(
         shutil.rmtree(out)
     _hold(out, name)  # the folder made anew
     started = time.perf_counter()
-    show = not quiet and not as_json and sys.stderr.isatty()
+    show = not quiet and not as_json and on_terminal()
     try:
         rows = _run_with_display(config, out) if show else run_bench(config, out)
     except ConfigMismatchError as e:

@@ -14,7 +14,7 @@ from typing import Annotated, Any
 import typer
 
 from skip_cli._interrupt import sigterm_as_sigint, stopped
-from skip_cli.commands import fail, new_app, summary_table
+from skip_cli.commands import fail, new_app, on_terminal, summary_table
 from skip_cli.options import JsonOption, OverwriteOption, QuietOption
 
 COMMAND = "skip-train"
@@ -112,7 +112,7 @@ def train(
             out=out,
             strict=strict,
             overwrite=overwrite,
-            progress=not quiet and sys.stderr.isatty(),
+            progress=not quiet and on_terminal(),
             options={
                 "obs": None if not obs else tuple(obs),
                 "horizon": horizon,

@@ -11,7 +11,7 @@ one row of numbers each:
   xyzw, ``std_msgs/Float64MultiArray`` (and the other ``std_msgs/*MultiArray``) give ``data``;
 - otherwise a ROS 2 message (CDR, decoded from the ``ros2msg`` schema text in the file, no
   ROS install) gives its numeric fields in definition order, a JSON message its numeric
-  leaves in document order (a ``null`` is NaN, so it fails as a non-finite value), a protobuf
+  leaves in document order (a ``null`` is no number: left out), a protobuf
   message its numeric fields in field-number order, nested messages expanded in place.
   Booleans, strings, enums and bytes are not numbers (a ``uint8[]`` field that a rule or a
   field path chooses is: its bytes); time metadata (fields named
@@ -155,17 +155,19 @@ POSE_TYPES = frozenset({"geometry_msgs/PoseStamped", "geometry_msgs/Pose"})
 
 def _json_pose(v: Any) -> Any:
     """A JSON pose as position x, y, z then orientation x, y, z, w whatever its key order
-    (a missing one is null: NaN, refused as non-finite); anything else as it is."""
+    (a missing or null one is NaN, refused as non-finite); anything else as it is."""
     if not (isinstance(v, dict) and isinstance(v.get("position"), dict)):
         return v
     position, orientation = v["position"], v.get("orientation")
     if not isinstance(orientation, dict):
         return v
-    return [position.get(k) for k in "xyz"] + [orientation.get(k) for k in "xyzw"]
+    values = [position.get(k) for k in "xyz"] + [orientation.get(k) for k in "xyzw"]
+    return [math.nan if x is None else x for x in values]
 
 
 def _json_leaves(v: Any, out: list[float]) -> None:
-    """Numeric leaves of a JSON value, in document order (``null`` is NaN)."""
+    """Numeric leaves of a JSON value, in document order (``null``, as booleans and strings,
+    is no number: left out, SPEC section 7)."""
     t = type(v)
     if t is float or t is int:
         out.append(v)
@@ -179,8 +181,6 @@ def _json_leaves(v: Any, out: list[float]) -> None:
         for key, x in v.items():
             if key not in TIME_FIELDS:
                 _json_leaves(x, out)
-    elif v is None:
-        out.append(math.nan)
 
 
 _PROTO_FIELDS: dict[Any, list[tuple[str, int, bool, bool]]] = {}

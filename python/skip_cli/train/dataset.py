@@ -126,25 +126,29 @@ class Demonstrations:
         return sorted(out)
 
 
-def _low_dim(src: Source, episode: int, key: str) -> bool:
-    """True for a float array of shape (T,) or (T, k): a low-dim observation, not an image."""
+def _low_dim(src: Source, episode: int, key: str, ranks: tuple[int, ...] = (1, 2)) -> bool:
+    """True for a float array of one of the ``ranks`` (shape (T,) or (T, k) by default): a
+    low-dim observation, not an image."""
     try:
         raw = src.read_array(episode, key)
     except SourceError:
         return False
-    return raw is not None and raw.dtype.kind == "f" and raw.ndim in (1, 2)
+    return raw is not None and raw.dtype.kind == "f" and raw.ndim in ranks
 
 
 def default_obs(src: Source, episode: int = 0) -> list[str]:
     """The observation keys SPEC section 7 gives the source's format, found in ``episode``.
 
-    robomimic HDF5: the float arrays under ``obs/`` of rank 1 or 2 (images are not low-dim);
+    robomimic HDF5: the 2-D float arrays under ``obs/`` (images are not low-dim; a 1-D array
+    is taken only when ``--obs`` names it);
     ACT: ``observations/qpos``; zarr: ``data/state``, else the ``data/robot0_*`` arrays;
     LeRobot: ``observation.state``. Empty where the format has none (MCAP) or none is found.
     """
     fmt = src.format
     if fmt == "hdf5":
-        return [k for k in src.keys(episode) if k.startswith("obs/") and _low_dim(src, episode, k)]
+        return [
+            k for k in src.keys(episode) if k.startswith("obs/") and _low_dim(src, episode, k, (2,))
+        ]
     if fmt == "act":
         return [k for k in ("observations/qpos",) if src.has(episode, k)]
     if fmt == "zarr":
