@@ -185,6 +185,46 @@ def test_external_raw_storage_cut_short_is_refused(tmp_path: Path) -> None:
             names=("demo_1", "external raw data files hold 560 of its 3360 bytes"))  # fmt: skip
 
 
+def test_a_compression_filter_missing_here_is_named(tmp_path: Path) -> None:
+    """HDF5 says only "can't open directory (/usr/local/lib/plugin)" for a dataset compressed
+    with a filter it lacks (blosc, say): the line names the filter and what provides it."""
+    import importlib.util
+
+    rng = np.random.default_rng(0)
+    src = tmp_path / "blosc.hdf5"
+    with h5py.File(src, "w") as f:
+        f["data/demo_0/actions"] = rng.normal(size=(30, 3))
+        f.create_dataset("data/demo_1/actions", data=rng.normal(size=(30, 3)), chunks=(10, 3),
+                         compression="gzip")  # fmt: skip
+    # The pipeline message (version 1) of demo_1's deflate filter, given blosc's id, 32001.
+    raw = src.read_bytes()
+    deflate = b"\x01\x00\x08\x00\x01\x00\x01\x00deflate\x00"
+    assert raw.count(deflate) == 1
+    src.write_bytes(raw.replace(deflate, b"\x01\x7d" + deflate[2:]))
+    if importlib.util.find_spec("hdf5plugin") is not None:
+        pytest.skip("hdf5plugin is installed here: it provides filter 32001")
+    refused(src, out=tmp_path / "o.zarr",
+            names=("blosc.hdf5", "episode demo_1", "key actions",
+                   "compressed with HDF5 filter 32001", "not available here",
+                   "pip install hdf5plugin"))  # fmt: skip
+
+
+def test_a_link_to_nothing_is_named_as_one(tmp_path: Path) -> None:
+    """A dangling soft link, or an external link to a missing file, as the actions was "no
+    actions found (it holds: ...)", whatever its name."""
+    src = tmp_path / "links.hdf5"
+    with h5py.File(src, "w") as f:
+        f["data/demo_0/actions"] = np.random.default_rng(0).normal(size=(30, 3))
+        f["data/demo_1/actions"] = h5py.SoftLink("/nowhere")
+        f["data/demo_2/actions"] = h5py.ExternalLink("gone.hdf5", "/x")
+    soft = ("episode demo_1", "key actions", "is a soft link to /nowhere, which does not exist")
+    refused(src, out=tmp_path / "o.zarr", names=soft)
+    refused(src, "--actions", "actions", "--episodes", "demo_1", out=tmp_path / "o.zarr",
+            names=soft)  # fmt: skip
+    refused(src, "--episodes", "demo_2", out=tmp_path / "o.zarr",
+            names=("is an external link to gone.hdf5:/x, which cannot be opened",))  # fmt: skip
+
+
 def test_an_empty_hdf5_dataset_is_one_line(tmp_path: Path) -> None:
     """``h5py.Empty`` (a dataset of no dataspace) was a TypeError traceback."""
     a = np.random.default_rng(0).normal(size=(60, 7)).cumsum(0)

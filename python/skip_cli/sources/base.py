@@ -508,6 +508,9 @@ class Source(ABC):
             for key in candidates:
                 if key in held:  # there, but no array (an empty HDF5 dataset): say why
                     self.read_array(episode, key)
+                broken = self.broken_link(episode, key)
+                if broken is not None:
+                    raise self.error(broken, episode=episode, key=key)
             hint = f" (it holds: {', '.join(held)})" if held else ""
             raise self.error(
                 f"no {what} found{hint}; choose an array with --{what}",
@@ -520,6 +523,11 @@ class Source(ABC):
         for key in candidates:
             if self.has(episode, key):
                 return Selector(key)
+        return None
+
+    def broken_link(self, episode: int, key: str) -> str | None:
+        """Why ``key``, which no array answers, is a link that leads nowhere (HDF5's soft
+        and external links), for the error line; None where it is no link."""
         return None
 
     def has(self, episode: int, key: str) -> bool:
@@ -537,6 +545,9 @@ class Source(ABC):
         """The selected (T, k) array and the column count of the stored array."""
         raw = self.read_array(episode, sel.path)
         if raw is None:
+            broken = self.broken_link(episode, sel.path)
+            if broken is not None:
+                raise self.error(broken, episode=episode, key=sel.path)
             held = self.keys(episode)
             hint = f" (it holds: {', '.join(held)})" if held else ""
             raise self.error(f"no such array for --{what}{hint}", episode=episode, key=sel.path)

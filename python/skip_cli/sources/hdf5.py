@@ -163,6 +163,49 @@ def check_storage(dsid: Any, home: str, needed: int) -> None:
         )
 
 
+_plugins_loaded: bool | None = None
+
+
+def load_filter_plugins() -> bool:
+    """Import ``hdf5plugin`` (blosc, lz4, zstd, bitshuffle and other compression filters
+    h5py lacks) once, where it is installed; True the first time it is imported. Imported
+    only when a dataset needs a missing filter: it costs a tenth of a second."""
+    global _plugins_loaded
+    if _plugins_loaded is not None:
+        return False
+    try:
+        import hdf5plugin  # noqa: F401
+    except ImportError:
+        _plugins_loaded = False
+        return False
+    _plugins_loaded = True
+    return True
+
+
+def missing_filter(dsid: Any) -> str | None:
+    """Why a dataset cannot be decoded where a compression filter it uses is not available
+    here (HDF5 itself says only that its plugin folder cannot be opened), else None."""
+    import h5py
+
+    try:
+        dcpl = dsid.get_create_plist()
+        for i in range(dcpl.get_nfilters()):
+            code, _flags, _values, name = dcpl.get_filter(i)
+            if not h5py.h5z.filter_avail(code):
+                label = name.decode("utf-8", "replace").strip("\0 ") or "unnamed"
+                hint = (
+                    "hdf5plugin, installed, lacks it"
+                    if _plugins_loaded
+                    else "pip install hdf5plugin, which provides the common ones"
+                )
+                return (
+                    f"is compressed with HDF5 filter {code} ({label}), not available here: {hint}"
+                )
+    except H5_ERRORS:
+        return None
+    return None
+
+
 def load(dsid: Any, fd: int | None = None, home: str | None = None) -> Array:
     """Read a whole dataset through its low-level id.
 
@@ -389,13 +432,33 @@ class Hdf5Source(Source):
             return None
         self._cache.pop((episode, key), None)
         try:
-            return load(dsid, self._fd_of(dsid), self.path)
+            try:
+                return load(dsid, self._fd_of(dsid), self.path)
+            except OSError:
+                if missing_filter(dsid) is None or not load_filter_plugins():
+                    raise
+                return load(dsid, self._fd_of(dsid), self.path)  # hdf5plugin's filters now
         except MissingStorage as e:
             raise self.error(str(e), episode=episode, key=key) from None
         except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
-            raise self.error(damaged(e), episode=episode, key=key) from None
+            reason = missing_filter(dsid) or damaged(e)
+            raise self.error(reason, episode=episode, key=key) from None
         except MemoryError as e:
             raise self.error(str(e), episode=episode, key=key) from None
+
+    def broken_link(self, episode: int, key: str) -> str | None:
+        import h5py
+
+        try:
+            link = self._file.get(self._path(episode, key).decode("utf-8", "surrogateescape"),
+                                  getlink=True)  # fmt: skip
+        except (KeyError, *H5_ERRORS):  # a group on the way that is itself a broken link
+            return None
+        if isinstance(link, h5py.SoftLink):
+            return f"is a soft link to {link.path}, which does not exist"
+        if isinstance(link, h5py.ExternalLink):
+            return f"is an external link to {link.filename}:{link.path}, which cannot be opened"
+        return None
 
     def keys(self, episode: int) -> list[str]:
         try:
