@@ -11,6 +11,7 @@ import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -185,28 +186,48 @@ def test_external_raw_storage_cut_short_is_refused(tmp_path: Path) -> None:
             names=("demo_1", "external raw data files hold 560 of its 3360 bytes"))  # fmt: skip
 
 
+def _filtered(path: Path, **compression: Any) -> Path:
+    """An HDF5 file of two demos, ``demo_1``'s actions written with ``compression``."""
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(60, 3)).cumsum(0)
+    with h5py.File(path, "w") as f:
+        f["data/demo_0/actions"] = a
+        f.create_dataset("data/demo_1/actions", data=a, chunks=(20, 3), **compression)
+    return path
+
+
 def test_a_compression_filter_missing_here_is_named(tmp_path: Path) -> None:
     """HDF5 says only "can't open directory (/usr/local/lib/plugin)" for a dataset compressed
-    with a filter it lacks (blosc, say): the line names the filter and what provides it."""
+    with a filter it lacks: the line names the filter and what provides the common ones."""
     import importlib.util
 
-    rng = np.random.default_rng(0)
-    src = tmp_path / "blosc.hdf5"
-    with h5py.File(src, "w") as f:
-        f["data/demo_0/actions"] = rng.normal(size=(30, 3))
-        f.create_dataset("data/demo_1/actions", data=rng.normal(size=(30, 3)), chunks=(10, 3),
-                         compression="gzip")  # fmt: skip
-    # The pipeline message (version 1) of demo_1's deflate filter, given blosc's id, 32001.
+    src = _filtered(tmp_path / "odd.hdf5", compression="gzip")
+    # The pipeline message (version 1) of demo_1's deflate filter, given an id no library
+    # registers (32500).
     raw = src.read_bytes()
     deflate = b"\x01\x00\x08\x00\x01\x00\x01\x00deflate\x00"
     assert raw.count(deflate) == 1
-    src.write_bytes(raw.replace(deflate, b"\x01\x7d" + deflate[2:]))
-    if importlib.util.find_spec("hdf5plugin") is not None:
-        pytest.skip("hdf5plugin is installed here: it provides filter 32001")
+    src.write_bytes(raw.replace(deflate, (32500).to_bytes(2, "little") + deflate[2:]))
+    installed = importlib.util.find_spec("hdf5plugin") is not None
+    hint = "hdf5plugin, installed, lacks it" if installed else "pip install hdf5plugin"
+    said = "compressed with HDF5 filter 32500 (deflate), not available here"
     refused(src, out=tmp_path / "o.zarr",
-            names=("blosc.hdf5", "episode demo_1", "key actions",
-                   "compressed with HDF5 filter 32001", "not available here",
-                   "pip install hdf5plugin"))  # fmt: skip
+            names=("odd.hdf5", "episode demo_1", "key actions", said, hint))  # fmt: skip
+
+
+def test_a_blosc_dataset_is_read_through_hdf5plugin(tmp_path: Path) -> None:
+    """blosc, lz4 and zstd are not h5py's own: hdf5plugin (the cli extra) is imported for a
+    dataset that needs one, in a process that had not imported it."""
+    hdf5plugin = pytest.importorskip("hdf5plugin")
+    src = _filtered(tmp_path / "blosc.hdf5", **hdf5plugin.Blosc(cname="lz4"))
+    out = tmp_path / "o.zarr"
+    code = "from skip_cli.commands.annotate import main; main()"
+    done = subprocess.run([sys.executable, "-c", code, str(src), "--out", str(out), "--quiet"],
+                          capture_output=True, text=True, cwd=REPO, timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    stored = labels.open(out)
+    np.testing.assert_array_equal(stored.episode(1).key, stored.episode(0).key)
+    np.testing.assert_array_equal(stored.episode(1).ratio, stored.episode(0).ratio)
 
 
 def test_a_link_to_nothing_is_named_as_one(tmp_path: Path) -> None:
