@@ -314,30 +314,46 @@ def test_a_uint8_multi_array_gives_its_numbers(tmp_path: Path) -> None:
             np.testing.assert_array_equal(src.read_array(0, key), rows.astype(np.float64))
 
 
-def test_a_json_pose_is_position_then_orientation_in_any_key_order(tmp_path: Path) -> None:
-    """JSON keeps no definition order: sorted keys put the orientation first, and
-    /ee[0:3] took a quaternion for the position."""
+def _json_poses(path: Path, schema: str, stamped: bool, y: list[float | None]) -> Path:
+    """An MCAP file of 30 JSON /action messages and as many /ee poses under ``schema``
+    (``stamped``: in a PoseStamped's ``pose``, beside a header), keys sorted: position
+    x = 1 + k, ``y[k]``, z = 3, orientation (0.1, 0.2, 0.3, 0.9)."""
     from mcap.writer import Writer
 
-    path = tmp_path / "pose.mcap"
     with path.open("wb") as f:
         writer = Writer(f)
         writer.start()
         action = _json_channel(writer, "/action")
-        ee = _json_channel(writer, "/ee", "geometry_msgs/PoseStamped")
+        ee = _json_channel(writer, "/ee", schema)
         for k in range(30):
-            pose = {"position": {"x": 1.0 + k, "y": 2.0, "z": 3.0},
+            pose = {"position": {"x": 1.0 + k, "y": y[k], "z": 3.0},
                     "orientation": {"x": 0.1, "y": 0.2, "z": 0.3, "w": 0.9}}  # fmt: skip
-            text = json.dumps({"header": {"frame_id": "w"}, "pose": pose}, sort_keys=True)
-            writer.add_message(ee, k, text.encode(), k)
+            message = {"header": {"frame_id": "w"}, "pose": pose} if stamped else pose
+            writer.add_message(ee, k, json.dumps(message, sort_keys=True).encode(), k)
             writer.add_message(action, k, json.dumps({"data": [k, 0.0]}).encode(), k)
         writer.finish()  # type: ignore[no-untyped-call]
+    return path
+
+
+def test_a_json_pose_is_position_then_orientation_in_any_key_order(tmp_path: Path) -> None:
+    """JSON keeps no definition order: sorted keys put the orientation first, and
+    /ee[0:3] took a quaternion for the position."""
+    path = _json_poses(tmp_path / "pose.mcap", "geometry_msgs/PoseStamped", True, [2.0] * 30)
     with open_source(path) as src:
         got = src.read_array(0, "/ee")
     assert got is not None
     position = np.stack([1.0 + np.arange(30), np.full(30, 2.0), np.full(30, 3.0)], axis=1)
     np.testing.assert_array_equal(got[:, :3], position)
     np.testing.assert_array_equal(got[:, 3:], np.tile([0.1, 0.2, 0.3, 0.9], (30, 1)))
+
+
+def test_a_json_pose_with_a_null_is_non_finite(tmp_path: Path) -> None:
+    """A pose's seven values are fixed: a null one is NaN, refused as non-finite."""
+    y: list[float | None] = [2.0] * 30
+    y[4] = None
+    path = _json_poses(tmp_path / "pose.mcap", "geometry_msgs/Pose", False, y)
+    refused(path, tmp_path / "o.zarr", "--eef", "/ee",
+            names=("pose.mcap", "/ee", "non-finite", "frame 4"))  # fmt: skip
 
 
 def test_a_summary_without_channel_records_is_read_in_one_pass(tmp_path: Path) -> None:
@@ -383,26 +399,6 @@ def test_a_json_null_is_no_number(tmp_path: Path) -> None:
     texts[7] = texts[7].replace(f'"g": {rows[7][2]}', '"g": null')
     path = _json_actions(tmp_path / "dropout.mcap", texts)
     refused(path, tmp_path / "o.zarr", names=("dropout.mcap", "3 at message 0", "2 at message 7"))
-
-
-def test_a_json_pose_with_a_null_is_non_finite(tmp_path: Path) -> None:
-    """A pose's seven values are fixed: a null one is NaN, refused as non-finite."""
-    from mcap.writer import Writer
-
-    path = tmp_path / "pose.mcap"
-    with path.open("wb") as f:
-        writer = Writer(f)
-        writer.start()
-        action = _json_channel(writer, "/action")
-        ee = _json_channel(writer, "/ee", "geometry_msgs/Pose")
-        for k in range(30):
-            pose = {"position": {"x": 1.0 + k, "y": None if k == 4 else 2.0, "z": 3.0},
-                    "orientation": {"x": 0.1, "y": 0.2, "z": 0.3, "w": 0.9}}  # fmt: skip
-            writer.add_message(ee, k, json.dumps(pose).encode(), k)
-            writer.add_message(action, k, json.dumps({"data": [k, 0.0]}).encode(), k)
-        writer.finish()  # type: ignore[no-untyped-call]
-    refused(path, tmp_path / "o.zarr", "--eef", "/ee",
-            names=("pose.mcap", "/ee", "non-finite", "frame 4"))  # fmt: skip
 
 
 def test_a_json_integer_past_the_float_range_is_one_line(tmp_path: Path) -> None:
