@@ -456,15 +456,15 @@ def test_sigterm_keeps_the_durable_episodes_for_resume(
     assert kept_episodes(read_manifest(out)) in (128, 256)
 
 
-def _signal_setup_exit(setup: str) -> int:
+def _signal_setup_exit(setup: str, then: str = "os.kill(os.getpid(), signal.SIGTERM)") -> int:
     """The exit status of a Python process that runs ``setup``, takes SIGTERM as a Ctrl-C
-    and sends itself a SIGTERM."""
+    and runs ``then`` (sends itself a SIGTERM); 7 where it is still running 5 s later."""
     code = (
-        "import os, signal, time\n"
+        "import os, signal, sys, time\n"
         "from skip_cli._interrupt import sigterm_as_sigint\n"
         f"{setup}\n"
         "sigterm_as_sigint()\n"
-        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        f"{then}\n"
         "time.sleep(5)\n"
         "raise SystemExit(7)\n"
     )
@@ -483,5 +483,28 @@ def test_a_sigterm_the_caller_ignores_stays_ignored() -> None:
 
 
 def test_sigterm_raises_keyboard_interrupt_where_sigint_does() -> None:
-    code = "import sys\nsys.excepthook = lambda *a: sys.exit(9)"  # KeyboardInterrupt: 9
+    code = "sys.excepthook = lambda *a: sys.exit(9)"  # KeyboardInterrupt: 9
     assert _signal_setup_exit(code) == 9
+
+
+def test_a_second_sigterm_ends_the_process() -> None:
+    """The first is taken as a Ctrl-C (here, recorded as one by a block that must not stop
+    half-way); a second kills, as a scheduler's or an impatient user's second means."""
+    setup = "signal.signal(signal.SIGINT, lambda *a: None)"
+    twice = "os.kill(os.getpid(), signal.SIGTERM); time.sleep(0.2); os.kill(os.getpid(), 15)"
+    assert _signal_setup_exit(setup, then=twice) == -signal.SIGTERM
+
+
+def test_a_sigterm_lost_in_a_weakref_callback_is_raised_again() -> None:
+    """Python drops an exception raised in a garbage collector's callback: the SIGTERM's
+    KeyboardInterrupt was lost there, and the command ran on (for hours at a huge window).
+    No scheduler sends a second Ctrl-C: the interrupt is raised again in the main thread."""
+    setup = (
+        "import weakref\n"
+        "sys.excepthook = lambda *a: sys.exit(9)  # KeyboardInterrupt: 9\n"
+        "class A: pass\n"
+        "a = A()\n"
+        "def cb(_): os.kill(os.getpid(), signal.SIGTERM); time.sleep(1)\n"
+        "r = weakref.ref(a, cb)"
+    )
+    assert _signal_setup_exit(setup, then="del a") == 9

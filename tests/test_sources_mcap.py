@@ -387,18 +387,25 @@ def test_messages_of_varying_width_are_refused(tmp_path: Path) -> None:
 
 
 def test_a_json_null_is_no_number(tmp_path: Path) -> None:
-    """SPEC section 7 takes a JSON message's numeric leaves: a field that is always null is
-    left out, as a string or a boolean is (a null was NaN, and refused the episode)."""
+    """SPEC section 7 takes a JSON message's numeric leaves: a field null in every message
+    is left out, as a string or a boolean is (a null was NaN, and refused the episode)."""
     rows = [[np.sin(k / 5), np.cos(k / 7), float(k > 20)] for k in range(40)]
     texts = [json.dumps({"n": None, "v": [r[0], {"q": r[1]}], "s": "x", "ok": True, "g": r[2]})
              for r in rows]  # fmt: skip
     path = _json_actions(tmp_path / "nulls.mcap", texts)
     with open_source(path) as src:
         np.testing.assert_array_equal(src.read_array(0, "/action"), np.asarray(rows))
-    # A null where other messages hold a number changes the count: refused, named.
-    texts[7] = texts[7].replace(f'"g": {rows[7][2]}', '"g": null')
-    path = _json_actions(tmp_path / "dropout.mcap", texts)
-    refused(path, tmp_path / "o.zarr", names=("dropout.mcap", "3 at message 0", "2 at message 7"))
+    # A null where other messages hold a number is NaN: refused. Left out, it shifted the
+    # message's later values into other columns, and nulls in turn gave a mixture, exit 0.
+    turns = [json.dumps({"x": None if k % 2 else k, "y": 100.0 + k if k % 2 else None})
+             for k in range(40)]  # fmt: skip
+    for name, messages in (("dropout", [*texts[:7], texts[7].replace('"g": 0.0', '"g": null'),
+                                        *texts[8:]]), ("turns", turns)):  # fmt: skip
+        path = _json_actions(tmp_path / f"{name}.mcap", messages)
+        refused(path, tmp_path / "o.zarr", names=(f"{name}.mcap", "/action", "non-finite"))
+    # Every message null: no numbers at all.
+    path = _json_actions(tmp_path / "void.mcap", ['{"a": null, "b": [null]}'] * 30)
+    refused(path, tmp_path / "o.zarr", names=("void.mcap", "the messages hold no numbers"))
 
 
 def test_a_json_integer_past_the_float_range_is_one_line(tmp_path: Path) -> None:

@@ -897,9 +897,19 @@ def test_help_is_quick_and_does_not_import_rerun() -> None:
 
 
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return free_ports(1)[0]
+
+
+def free_ports(n: int) -> list[int]:
+    """``n`` distinct ports free now (each held until all are drawn)."""
+    held = [socket.socket() for _ in range(n)]
+    try:
+        for s in held:
+            s.bind(("127.0.0.1", 0))
+        return [int(s.getsockname()[1]) for s in held]
+    finally:
+        for s in held:
+            s.close()
 
 
 def port_busy(port: int) -> bool:
@@ -955,7 +965,7 @@ def test_connect_sends_to_a_running_server(robomimic_labels: Path, tmp_path: Pat
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_web_serves_the_viewer_and_the_recordings(robomimic_labels: Path, tmp_path: Path) -> None:
-    GRPC_PORT, WEB_PORT = free_port(), free_port()
+    GRPC_PORT, WEB_PORT = free_ports(2)
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     args = ["demo_1", "demo_10", "--labels", str(robomimic_labels), "--web"]
     proc = subprocess.Popen(
@@ -1082,7 +1092,7 @@ def test_default_spawns_the_native_viewer(
 ) -> None:
     """``skip-view demo_10 demo_2`` on a display spawns the native viewer and fills it: its
     own screenshot shows the key (orange) and skip (blue) colours of the path and series."""
-    GRPC_PORT = free_port()
+    GRPC_PORT, web_port = free_ports(2)
     env = {**os.environ, **xvfb}
     native_viewer_starts(env)
     args = ["demo_10", "demo_2", "--labels", str(robomimic_labels)]
@@ -1090,7 +1100,7 @@ def test_default_spawns_the_native_viewer(
     # Files, not pipes: the detached viewer inherits them and would hold a pipe open.
     with log.open("w") as err:
         rc = subprocess.call(
-            [*view_on_ports(GRPC_PORT, free_port()), *args],
+            [*view_on_ports(GRPC_PORT, web_port), *args],
             stdout=subprocess.DEVNULL,
             stderr=err,
             env=env,

@@ -19,10 +19,16 @@ def sigterm_as_sigint() -> None:
     runs (a resumable store kept, temporary files removed, worker processes ended), and the
     command says "terminated" and exits 143 (see :func:`stopped`).
 
-    The worker processes a command starts keep SIGTERM's default (the command ends them
-    with one). Where SIGINT is ignored (a background job of a shell script) or handled
-    outside Python, the SIGTERM kills the process as before; a SIGTERM the caller set to be
-    ignored, or handled, is left as it is. Called in a command's main thread, first."""
+    A second SIGTERM ends the process at once, as SIGTERM did before: no scheduler or
+    ``timeout`` presses Ctrl-C again where the first was lost (Python drops an exception
+    raised in a garbage collector's callback, "Exception ignored in ..."), so such a lost
+    interrupt is raised again where it can propagate. The worker processes a command starts
+    keep SIGTERM's default (the command ends them with one). Where SIGINT is ignored (a
+    background job of a shell script) or handled outside Python, a SIGTERM kills the process
+    as before; a SIGTERM the caller set to be ignored, or handled, is left as it is. Called
+    in a command's main thread, first."""
+    global _terminated
+    _terminated = False
     if threading.current_thread() is not threading.main_thread():
         return
     if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
@@ -31,14 +37,28 @@ def sigterm_as_sigint() -> None:
     def handler(signum: int, frame: Any) -> Any:
         global _terminated
         current = signal.getsignal(signal.SIGINT)
-        if not callable(current):
+        if _terminated or not callable(current):
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             signal.raise_signal(signal.SIGTERM)
             return None
         _terminated = True
         return current(signal.SIGINT, frame)
 
+    previous_hook = sys.unraisablehook
+
+    def hook(unraisable: Any) -> None:
+        lost = isinstance(unraisable.exc_value, KeyboardInterrupt) and _terminated
+        if lost and hasattr(signal, "pthread_kill"):
+            # A SIGINT to the main thread once this hook has returned: raised here, it would
+            # be lost again. (A block that defers SIGINT holds it, as it holds a Ctrl-C.)
+            main = threading.main_thread().ident
+            assert main is not None
+            threading.Timer(0.05, signal.pthread_kill, (main, signal.SIGINT)).start()
+            return
+        previous_hook(unraisable)
+
     signal.signal(signal.SIGTERM, handler)
+    sys.unraisablehook = hook
 
 
 def stopped(command: str, left: str | None = None) -> NoReturn:

@@ -102,61 +102,75 @@ class MissingStorage(OSError):
     value (zeros, as a rule) without an error."""
 
 
-def _file_beside(name: str, home: str, env: str) -> str | None:
-    """Where HDF5 finds the file ``name`` that a dataset of the file ``home`` refers to: the
-    prefix in ``env`` (``${ORIGIN}`` is ``home``'s folder), the name itself (absolute, or
-    from the working folder), or ``home``'s folder; None where none of them is a file."""
-    folder = os.path.dirname(os.path.abspath(home))
-    candidates = [name]
-    if not os.path.isabs(name):
-        prefixes = [p for p in os.environ.get(env, "").split(os.pathsep) if p]
-        candidates = [
-            *(os.path.join(p.replace("${ORIGIN}", folder), name) for p in prefixes),
-            name,
-            os.path.join(folder, name),
-        ]
-    return next((c for c in candidates if os.path.isfile(c)), None)
+def _candidates(name: str, folder: str, env: str, *, beside: bool) -> list[str]:
+    """Where HDF5 may find the file ``name`` that a dataset refers to: the name itself
+    (absolute, or from the working folder), then its file name under the prefixes in
+    ``env`` (``${ORIGIN}`` is the dataset's ``folder``) and, with ``beside``, in that
+    folder (a virtual dataset's sources, as HDF5 looks for them)."""
+    base = os.path.basename(name) if os.path.isabs(name) else name
+    prefixes = [p.replace("${ORIGIN}", folder) for p in os.environ.get(env, "").split(":") if p]
+    if beside:
+        prefixes.append(folder)
+    return [name, *(os.path.join(p, base) for p in prefixes), base]
 
 
-def check_storage(dsid: Any, home: str, needed: int) -> None:
-    """Raise :class:`MissingStorage` where ``needed`` bytes of the dataset are not all
-    stored: a virtual dataset's source file or dataset missing, or external files shorter
-    than the data. Contiguous and chunked storage inside the file need no check."""
+def check_storage(dsid: Any, needed: int, seen: dict[tuple[str, str], bool]) -> None:
+    """Raise :class:`MissingStorage` where the dataset's ``needed`` bytes are surely not all
+    stored: a virtual dataset's source file or dataset missing, or external raw files
+    shorter than the data. Where HDF5 may look elsewhere (a name pattern), nothing is
+    said; a missing external file HDF5 reports itself. ``seen`` keeps what was found of
+    each virtual source (file, dataset), so a file mapped by every episode is opened once.
+
+    Only datasets stored outside their file (a storage size of 0, or of exactly the data's
+    bytes) are looked at: chunked, compressed storage in the file costs nothing here."""
     import h5py
 
+    size = dsid.get_storage_size()
+    if size not in (0, needed):
+        return
     dcpl = dsid.get_create_plist()
+    own = os.fsdecode(h5py.h5i.get_file_id(dsid).name)
+    folder = os.path.dirname(os.path.abspath(own))
     if dcpl.get_layout() == h5py.h5d.VIRTUAL:
         for i in range(dcpl.get_virtual_count()):
-            name = dcpl.get_virtual_filename(i)
-            dset = dcpl.get_virtual_dsetname(i)
-            where = home if name == "." else _file_beside(name, home, "HDF5_VDS_PREFIX")
+            name, dset = dcpl.get_virtual_filename(i), dcpl.get_virtual_dsetname(i)
+            if "%" in name:  # a pattern (%b, %%): HDF5's to expand
+                continue
+            places = (
+                [own] if name == "." else _candidates(name, folder, "HDF5_VDS_PREFIX", beside=True)
+            )
+            where = next((p for p in places if os.path.isfile(p)), None)
             if where is None:
                 raise MissingStorage(
                     f"the file {name} that this virtual dataset maps is missing "
                     "(HDF5 would read its part as fill values)"
                 )
-            try:
-                with h5py.File(where, "r") as f:
-                    found = isinstance(f.get(dset), h5py.Dataset)
-            except OSError:
-                found = False
-            if not found:
+            key = (os.path.abspath(where), dset)
+            if key not in seen:
+                try:
+                    with h5py.File(where, "r") as f:
+                        seen[key] = isinstance(f.get(dset), h5py.Dataset)
+                except OSError:
+                    seen[key] = False
+            if not seen[key]:
                 raise MissingStorage(
                     f"the dataset {dset} of {name} that this virtual dataset maps is "
                     "missing or unreadable (HDF5 would read its part as fill values)"
                 )
         return
+    count = dcpl.get_external_count()
     have = 0
-    for i in range(dcpl.get_external_count()):
-        name, offset, size = dcpl.get_external(i)
+    for i in range(count):
+        name, offset, length = dcpl.get_external(i)
         name = os.fsdecode(name)
-        where = _file_beside(name, home, "HDF5_EXTFILE_PREFIX")
+        places = _candidates(name, folder, "HDF5_EXTFILE_PREFIX", beside=False)
+        where = next((p for p in places if os.path.isfile(p)), None)
         if where is None:
-            raise MissingStorage(f"its external raw data file {name} is missing")
-        have += max(0, min(size, os.path.getsize(where) - offset))
+            return  # HDF5's own error names it
+        have += max(0, min(length, os.path.getsize(where) - offset))
         if have >= needed:
             return
-    if dcpl.get_external_count():
+    if count:
         raise MissingStorage(
             f"its external raw data files hold {have} of its {needed} bytes "
             "(HDF5 would read the rest as fill values)"
@@ -206,14 +220,16 @@ def missing_filter(dsid: Any) -> str | None:
     return None
 
 
-def load(dsid: Any, fd: int | None = None, home: str | None = None) -> Array:
+def load(
+    dsid: Any, fd: int | None = None, seen: dict[tuple[str, str], bool] | None = None
+) -> Array:
     """Read a whole dataset through its low-level id.
 
     With ``fd`` (the file opened by ``os.open``; only for a dataset of that file, not one
     an external link reaches), an uncompressed contiguous dataset is read with one
     ``preadv`` at its file offset, bypassing HDF5's selection machinery (a third of the
-    per-episode cost). Any other is read by HDF5, once :func:`check_storage` found all of
-    it stored (``home``: the file's path). Arrays that cannot be signals (strings,
+    per-episode cost). Any other is read by HDF5, once :func:`check_storage` (given what it
+    has ``seen``) found all of it stored. Arrays that cannot be signals (strings,
     compounds, images) are not read: an empty array of the same dtype and shape lets the
     caller report them.
     """
@@ -239,13 +255,13 @@ def load(dsid: Any, fd: int | None = None, home: str | None = None) -> Array:
             and os.preadv(fd, [out.data], offset) == out.nbytes
         ):
             return out
-    if home is not None:
-        check_storage(dsid, home, out.nbytes)
+    if seen is not None:
+        check_storage(dsid, out.nbytes, seen)
     dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
     return out
 
 
-def _read_into(dsid: Any, out: Array, fd: int | None, home: str) -> None:
+def _read_into(dsid: Any, out: Array, fd: int | None, seen: dict[tuple[str, str], bool]) -> None:
     """Read a whole numeric dataset into the C-contiguous ``out`` (of its dtype and shape),
     as :func:`load` does: one ``preadv`` where the storage is contiguous in the file ``fd``,
     else HDF5 (which raises ``OSError`` for a chunk that does not decode, as
@@ -262,7 +278,7 @@ def _read_into(dsid: Any, out: Array, fd: int | None, home: str) -> None:
             and os.preadv(fd, [out.data], offset) == out.nbytes
         ):
             return
-    check_storage(dsid, home, out.nbytes)
+    check_storage(dsid, out.nbytes, seen)
     dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
 
 
@@ -361,6 +377,7 @@ class Hdf5Source(Source):
             raise SourceError("the 'data' group holds no episodes", file=self.path)
         self._fd: int | None = os.open(self.path, os.O_RDONLY)
         self._cache: dict[tuple[int, str], Any] = {}
+        self._seen: dict[tuple[str, str], bool] = {}  # virtual datasets' sources found
         self._reopen()
 
     def _reopen(self) -> None:
@@ -433,11 +450,11 @@ class Hdf5Source(Source):
         self._cache.pop((episode, key), None)
         try:
             try:
-                return load(dsid, self._fd_of(dsid), self.path)
+                return load(dsid, self._fd_of(dsid), self._seen)
             except OSError:
                 if missing_filter(dsid) is None or not load_filter_plugins():
                     raise
-                return load(dsid, self._fd_of(dsid), self.path)  # hdf5plugin's filters now
+                return load(dsid, self._fd_of(dsid), self._seen)  # hdf5plugin's filters now
         except MissingStorage as e:
             raise self.error(str(e), episode=episode, key=key) from None
         except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
@@ -565,7 +582,7 @@ class Hdf5Source(Source):
                 part = block[bounds[j] : bounds[j + 1]]
                 try:
                     _read_into(
-                        dsid, part.reshape(rows[j], *shape_tail), self._fd_of(dsid), self.path
+                        dsid, part.reshape(rows[j], *shape_tail), self._fd_of(dsid), self._seen
                     )
                 except OSError:  # the episode's own read names it in the error
                     return None

@@ -11,7 +11,8 @@ one row of numbers each:
   xyzw, ``std_msgs/Float64MultiArray`` (and the other ``std_msgs/*MultiArray``) give ``data``;
 - otherwise a ROS 2 message (CDR, decoded from the ``ros2msg`` schema text in the file, no
   ROS install) gives its numeric fields in definition order, a JSON message its numeric
-  leaves in document order (a ``null`` is no number: left out), a protobuf
+  leaves in document order (a field null in every message is no number, and left out; one
+  null in some messages only is NaN, refused as non-finite), a protobuf
   message its numeric fields in field-number order, nested messages expanded in place.
   Booleans, strings, enums and bytes are not numbers (a ``uint8[]`` field that a rule or a
   field path chooses is: its bytes); time metadata (fields named
@@ -35,7 +36,7 @@ import json
 import math
 import os
 import struct
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -165,12 +166,14 @@ def _json_pose(v: Any) -> Any:
     return [math.nan if x is None else x for x in values]
 
 
-def _json_leaves(v: Any, out: list[float]) -> None:
-    """Numeric leaves of a JSON value, in document order (``null``, as booleans and strings,
-    is no number: left out, SPEC section 7)."""
+def _json_leaves(v: Any, out: list[float | None]) -> None:
+    """Numeric leaves of a JSON value, in document order; a ``null`` holds its place as
+    None (see :meth:`McapSource._stack`)."""
     t = type(v)
     if t is float or t is int:
         out.append(v)
+    elif v is None:
+        out.append(None)
     elif t is list:
         if v and all(type(x) is float for x in v):
             out.extend(v)
@@ -265,7 +268,7 @@ def _proto_field_names(m: Any) -> list[str]:
 
 def extractor(
     encoding: str, schema_name: str, path: tuple[str, ...]
-) -> Callable[[Any], list[float]]:
+) -> Callable[[Any], Sequence[float | None]]:
     """The function that flattens one decoded message (of ``encoding``) at ``path``."""
     rule = WELL_KNOWN.get(type_name(schema_name)) if not path else None
     where = rule if rule is not None else path
@@ -274,11 +277,11 @@ def extractor(
         # (json.dumps(sort_keys=True) does), and [0:3] would take a quaternion as a position.
         pose = rule is not None and type_name(schema_name) in POSE_TYPES
 
-        def json_row(msg: Any) -> list[float]:
+        def json_row(msg: Any) -> list[float | None]:
             v = msg
             for key in where:
                 v = _child(v, key, lambda d: [], lambda d, k: d[k])
-            out: list[float] = []
+            out: list[float | None] = []
             _json_leaves(_json_pose(v) if pose else v, out)
             return out
 
@@ -645,9 +648,9 @@ class McapSource(FilePerEpisode):
             return
         f = self._file(episode)
         decoders: dict[str, Callable[[bytes], Any]] = {}
-        rows: dict[str, list[list[float]]] = {k: [] for k in todo}
+        rows: dict[str, list[Sequence[float | None]]] = {k: [] for k in todo}
         times: dict[str, list[int]] = {k: [] for k in todo}
-        by_topic: dict[str, list[tuple[str, Callable[[Any], list[float]]]]] = {}
+        by_topic: dict[str, list[tuple[str, Callable[[Any], Sequence[float | None]]]]] = {}
         for key, (topic, path) in todo.items():
             info = f.topics[topic]
             if info.mixed is not None:
@@ -714,7 +717,7 @@ class McapSource(FilePerEpisode):
                 rows=self._stack(episode, key, rows[key]),
             )
 
-    def _stack(self, episode: int, key: str, rows: list[list[float]]) -> Array:
+    def _stack(self, episode: int, key: str, rows: list[Sequence[float | None]]) -> Array:
         if not rows:
             return np.empty((0, 0), dtype=np.float64)
         width = len(rows[0])
@@ -733,9 +736,23 @@ class McapSource(FilePerEpisode):
                 key=key,
             )
         try:
-            return np.asarray(rows, dtype=np.float64)
+            arr = np.asarray(rows, dtype=np.float64)  # a JSON null (None) becomes NaN
         except (TypeError, ValueError, OverflowError) as e:  # OverflowError: a JSON int > 1e308
             raise self.error(f"cannot read as numbers: {e}", episode=episode, key=key) from None
+        # A JSON field null in every message is no number (SPEC section 7): left out. One
+        # null where other messages hold a number stays NaN, refused as non-finite: leaving
+        # it out would shift that message's later values into other columns.
+        void = np.isnan(arr).all(axis=0)
+        if void.any():
+            void &= np.array([all(row[j] is None for row in rows) for j in range(width)])
+            if void.all():
+                raise self.error(
+                    "the messages hold no numbers (choose a numeric field with a field path)",
+                    episode=episode,
+                    key=key,
+                )
+            arr = arr[:, ~void]
+        return arr
 
     def _decoder(self, episode: int, info: Topic, key: str) -> Callable[[bytes], Any]:
         from mcap.records import Schema
