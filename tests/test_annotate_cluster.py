@@ -105,7 +105,8 @@ def test_bad_input_on_the_cluster_is_one_line_exit_2(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("scheduler", "message"),
     [
-        ("tcp://127.0.0.1:1", "cannot connect"),
+        # At once: Dask retries a refused connection until its timeout (30 s by default).
+        ("tcp://127.0.0.1:1", "cannot connect: nothing listens there (connection refused)"),
         ("nonsense", "cannot connect"),
         ("local:0", "worker count"),
         ("local:two", "worker count"),

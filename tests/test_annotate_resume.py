@@ -164,12 +164,18 @@ def test_resume_refuses_other_parameters(source: Path, tmp_path: Path) -> None:
         ("parameters", ["--episodes", "0:100"]),  # the selection is one of the run's
         ("signal selectors", ["--actions", "actions"]),
     ]
+    said = {
+        "--window": "window 16 then, 12 now",
+        "--no-bend": "use_bend True then, False now",
+        "--episodes": "episodes None then, '0:100' now",
+        "--actions": "actions None then, 'actions' now",
+    }
     for what, args in others:
         refused = skip_annotate(source, "--out", out, "--resume", *args)
         assert refused.returncode == 2, (args, refused.stderr)
         lines = refused.stderr.strip().splitlines()
         assert len(lines) == 1, (args, lines)
-        assert f"the interrupted run had other {what};" in lines[0], (args, lines)
+        assert f"the interrupted run had other {what} ({said[args[0]]})" in lines[0], lines
     # The partial run is untouched and still resumable.
     assert json.loads((labels.partial_path(out) / MANIFEST).read_text()) == before
     assert not out.exists()

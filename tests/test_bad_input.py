@@ -433,7 +433,10 @@ def test_damaged_zarr_metadata_or_episode_ends(
         (("--labeler", "external"), ("needs --external FILE",)),
         (("--filter-key", "test"), ("mask/test", "train, valid")),
         (("--episodes", "4:9"), ("4:9", "selects no episode")),
-        (("--episodes", "demo_99"), ("no episode named 'demo_99'",)),
+        (
+            ("--episodes", "demo_99"),
+            ("no episode named 'demo_99'", "holds 4: demo_0, demo_1, demo_2, demo_10"),
+        ),
         (("--actions", "actions[1:"), ("--actions", "actions[1:", "unbalanced")),
         (("--gripper", "actions[x]"), ("--gripper", "cannot read columns 'x'")),
         (("--dims", "a:b"), ("--dims", "cannot read columns 'a:b'")),

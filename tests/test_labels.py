@@ -731,3 +731,20 @@ def test_a_filesystem_without_locks_writes_unguarded(
                                       "--workers", "1"])  # fmt: skip
     assert result.exit_code == 0, result.stderr
     assert len(labels.open(out)) == 4
+
+
+def test_a_dataset_given_as_labels_is_said_so(tmp_path: Path) -> None:
+    """``--labels demos.hdf5`` (the dataset for the labels) showed zarr's own words, "No
+    group found in store ... at path ''"."""
+    from fixtures.make_fixtures import make_fixtures
+
+    paths = make_fixtures(tmp_path / "fx")
+    for name, kind in (("robomimic", "an HDF5"), ("act", "an ACT"), ("umi_v3", "a zarr")):
+        with pytest.raises(SourceError) as raised:
+            labels.open(paths[name])
+        assert str(raised.value) == (
+            f"{paths[name]}: {kind} dataset, not a labels store: label it with skip-annotate first"
+        )
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SourceError, match=r"not a labels store \(a zarr v3 group holds a zarr"):
+        labels.open(tmp_path / "empty")

@@ -206,3 +206,15 @@ def test_natural_order_of_odd_digits_and_tied_names() -> None:
     assert natural_sorted(["episode_1", "episode_01"]) == natural_sorted(
         ["episode_01", "episode_1"]
     )
+
+
+def test_an_unknown_episode_name_lists_the_episodes_cut_short() -> None:
+    """The line said only that the name was unknown; it now shows what there is."""
+    names = [f"demo_{i}" for i in range(10)]
+    with pytest.raises(DataError) as raised:
+        select_episodes(names, "demo_x")
+    assert str(raised.value).endswith(
+        "; the source holds 10: demo_0, demo_1, demo_2, demo_3, ..., demo_9"
+    )
+    with pytest.raises(DataError, match=r"; the labels store holds 2: a, b$"):
+        select_episodes(["a", "b"], "c", holder="the labels store")

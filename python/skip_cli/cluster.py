@@ -242,19 +242,23 @@ def _handshake(address: str) -> None:
         comm = await dask_.comm.connect(address, timeout=seconds, **args)
         await comm.close()
 
+    if _probe(address) == "refused":  # a wrong port: Dask would retry it until its timeout
+        raise OSError("nothing listens there (connection refused)")
     try:
         asyncio.run(asyncio.wait_for(exchange(), seconds))
     except asyncio.TimeoutError:
         # The connect and the handshake share the budget: which one ran out decides.
-        if _accepts(address):
+        if _probe(address) == "open":
             raise OSError(
                 f"no Dask scheduler answered within {seconds:g} s (another service on that port?)"
             ) from None
         raise OSError(f"nothing accepted a connection within {seconds:g} s") from None
 
 
-def _accepts(address: str) -> bool:
-    """Whether a TCP connection to ``address`` (``tcp://`` or ``tls://``) opens now."""
+def _probe(address: str) -> str:
+    """What a TCP connection to ``address`` (``tcp://`` or ``tls://``) meets now: "open",
+    "refused" (nothing listens on the port) or "other" (no answer, another scheme, an
+    address that does not parse)."""
     import socket
 
     from distributed.comm.addressing import parse_address, parse_host_port
@@ -262,12 +266,14 @@ def _accepts(address: str) -> bool:
     try:
         scheme, location = parse_address(address)
         if scheme not in ("tcp", "tls"):
-            return False
+            return "other"
         host, port = parse_host_port(location)
         with socket.create_connection((host, port), timeout=2):
-            return True
+            return "open"
+    except ConnectionRefusedError:
+        return "refused"
     except (OSError, ValueError):
-        return False
+        return "other"
 
 
 def run(job: Job, tasks: Sequence[Task], *, scheduler: str) -> ClusterResults:

@@ -1315,6 +1315,23 @@ def relabel_problem(
     return None
 
 
+def _a_dataset(path: Path) -> str | None:
+    """What to say where labels were expected and ``path`` is a dataset skip-annotate reads
+    (a likely mix-up of ``--labels`` and ``--source``), else None."""
+    from skip_cli.exceptions import SkipError
+    from skip_cli.sources import detect
+
+    try:
+        fmt = detect(path).format
+    except SkipError:
+        return None
+    kind = {"hdf5": "an HDF5", "act": "an ACT", "lerobot": "a LeRobot", "mcap": "an MCAP"}
+    return (
+        f"{kind.get(fmt, 'a ' + fmt)} dataset, not a labels store: label it with "
+        "skip-annotate first"
+    )
+
+
 class Labels:
     """A finished labels store opened read-only (see :func:`open`)."""
 
@@ -1341,11 +1358,18 @@ class Labels:
             group: Any = zarr.open_group(str(self.path), mode="r")
             self.attrs: dict[str, Any] = dict(group.attrs.asdict())
         except (FileNotFoundError, ValueError, OSError, KeyError, TypeError) as e:
-            raise SourceError(f"not a zarr labels store: {first_line(e)}", file=str(path)) from None
+            why = (
+                f"not a zarr labels store: {first_line(e)}"
+                if (self.path / "zarr.json").exists()
+                else "not a labels store (a zarr v3 group holds a zarr.json; this has none)"
+            )
+            raise SourceError(_a_dataset(self.path) or why, file=str(path)) from None
         self._group: Any = group
         if self.attrs.get("schema") != SCHEMA:
             raise SourceError(
-                f"not a {SCHEMA} store (schema {self.attrs.get('schema')!r})", file=str(path)
+                _a_dataset(self.path)
+                or f"not a {SCHEMA} store (schema {self.attrs.get('schema')!r})",
+                file=str(path),
             )
         self._check_arrays()
         try:

@@ -535,7 +535,8 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
     for key, what in _IDENTITY.items():
         if manifest.get(key) != run_id[key]:
             raise OutputError(
-                f"{partial}: the interrupted run had other {what}; "
+                f"{partial}: the interrupted run had other {what}"
+                f"{_differences(manifest.get(key), run_id[key]) if key != 'external' else ''}; "
                 "resume with the same command line, or run without --resume to start again"
             )
     recorded = manifest.get("source") or {}
@@ -568,6 +569,16 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
     if damaged is not None:
         raise OutputError(f"{damaged}; run without --resume to start again")
     return manifest
+
+
+def _differences(then: Any, now: Any) -> str:
+    """`` (window 2048 then, 16 now)``: the entries of two mappings that differ, for the
+    refusal of a resume; nothing where they are no mappings."""
+    if not (isinstance(then, dict) and isinstance(now, dict)):
+        return ""
+    names = [k for k in sorted({*then, *now}) if then.get(k) != now.get(k)]
+    shown = "; ".join(f"{k} {then.get(k)!r} then, {now.get(k)!r} now" for k in names[:3])
+    return f" ({shown}{'; ...' if len(names) > 3 else ''})" if names else ""
 
 
 def _kept_for_resume(opts: Options) -> str:

@@ -74,8 +74,9 @@ def view(
     episodes: Annotated[
         list[str] | None,
         typer.Argument(
-            help="Episodes: a name in the labels (demo_12), episode_N (the N-th), a bare "
-            "index N, a range A:B of indices, or a comma list of these.",
+            help="Episodes: a name in the labels (demo_12), or 0-based positions in the "
+            "source's order as skip-annotate's --episodes takes them (episode_N or N, a "
+            "range A:B), or a comma list of these.",
             metavar="EPISODE...",
             show_default=False,
         ),
