@@ -137,18 +137,38 @@ def blas_name() -> str:
 
 
 def check_agreement(data: list[Episode], window: int, *, direct: bool = False) -> tuple[int, int]:
-    """Episodes whose NumPy and Rust labels agree (keys exactly, ratios within 1e-9)."""
+    """Episodes whose NumPy and Rust labels agree: every field, the integers and booleans
+    exactly, the floats within 1e-9 (relative)."""
     rust = skip_cli.annotate_many(data, window=window)
     same = 0
     for ep, want in zip(data, rust, strict=True):
         got = numpy_msk.annotate(*ep, window=window, direct=direct)
+        exact = ("key", "keyframe", "next_key_start", "t_star", "segments")
+        close = ("ratio", "bend")
         same += bool(
-            np.array_equal(got.key, want.key)
-            and np.array_equal(got.t_star, want.t_star)
-            and np.allclose(got.ratio, want.ratio, rtol=1e-9, atol=1e-12)
-            and np.allclose(got.bend, want.bend, rtol=1e-9, atol=1e-12)
+            all(np.array_equal(getattr(got, f), getattr(want, f)) for f in exact)
+            and all(
+                np.allclose(getattr(got, f), getattr(want, f), rtol=1e-9, atol=1e-12) for f in close
+            )
+            and (
+                got.threshold == want.threshold
+                or abs(got.threshold - want.threshold) <= 1e-9 * abs(want.threshold)
+            )
         )
     return same, len(data)
+
+
+def call_overhead(repeat: int) -> float:
+    """Seconds of one ``skip_cli.high_ratio`` call on a 2-frame episode (whose arithmetic is
+    nil): what a call costs before any work, Python and the extension's entry included."""
+    tiny = np.zeros((2, 7))
+    calls = 10_000
+
+    def run() -> None:
+        for _ in range(calls):
+            skip_cli.high_ratio(tiny, window=16)
+
+    return best_and_median(run, repeat)[0] / calls
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -181,8 +201,11 @@ def main(argv: list[str] | None = None) -> int:
                                      for k, v in env.items()))  # fmt: skip
     same, total = check_agreement(data, w)
     print(f"  agreement NumPy vs Rust labels identical on {same}/{total} episodes")
-    same, total = check_agreement(data, w, direct=True)
-    print(f"            direct NumPy vs Rust identical on {same}/{total} episodes")
+    same_direct, _ = check_agreement(data, w, direct=True)
+    print(f"            direct NumPy vs Rust identical on {same_direct}/{total} episodes")
+    if min(same, same_direct) < total:
+        print("the implementations disagree: no timing of different results", file=sys.stderr)
+        return 1
     print()
 
     def np_high() -> None:
@@ -227,6 +250,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'measurement':<40} {'best s':>9} {'median s':>9} {'frames/s':>12}")
     for name, (best, med) in rows.items():
         print(f"{name:<40} {best:9.4f} {med:9.4f} {frames / best:12.4g}")
+    per_call = rows["skip_cli.high_ratio / episode"][0] / args.episodes
+    overhead = call_overhead(args.repeat)
+    print(f"skip_cli.high_ratio: {per_call * 1e6:.2f} us per {args.frames}-frame call, of which "
+          f"{overhead * 1e6:.2f} us the call itself (a 2-frame episode)")  # fmt: skip
     print()
 
     def ratio(fast: str, slow: str) -> float:

@@ -32,6 +32,7 @@ __all__ = [
     "drop_short_runs",
     "high_ratio",
     "high_ratio_direct",
+    "high_ratio_folded",
     "high_ratio_naive",
     "keyframes",
     "median",
@@ -175,6 +176,53 @@ def high_ratio(actions: Any, *, window: int = 16) -> FloatArray:
     if len(a) == 0:
         return np.zeros(0)
     return _high_ratio_v(velocities(a), window)
+
+
+@lru_cache(maxsize=64)
+def _folded_high_basis(w: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The high rows of the basis folded on their symmetry, as the Rust core folds them:
+    (W/2 x Ke) for the even rows, applied to ``x[n] + x[W-1-n]``, (W/2 x Ko) for the odd
+    ones, applied to ``x[n] - x[W-1-n]``, and the even rows' middle entries (odd W)."""
+    high = dct2_matrix(w)[(w + 1) // 2 :]
+    even = np.arange((w + 1) // 2, w) % 2 == 0
+    h = w // 2
+    middle = high[even][:, h] if w % 2 else np.zeros(int(even.sum()))
+    out = (
+        np.ascontiguousarray(high[even][:, :h].T),
+        np.ascontiguousarray(high[~even][:, :h].T),
+        np.ascontiguousarray(middle),
+    )
+    for arr in out:
+        arr.setflags(write=False)
+    return out
+
+
+def high_ratio_folded(actions: Any, *, window: int = 16, block: int = 256) -> FloatArray:
+    """Step 4 with the basis folded on its symmetry (half the multiply-adds of
+    :func:`high_ratio`'s product) and the windows taken ``block`` frames at a time (their
+    folded halves copied once per block, then two matrix products): the faster NumPy at
+    long windows, where :func:`high_ratio` re-reads the whole basis for every frame."""
+    a = _as_2d(actions)
+    w = window
+    if len(a) == 0:
+        return np.zeros(0)
+    v = velocities(a)
+    padded = v[_pad_index(len(v), w)]
+    windows = _window_view(padded, w)  # (T, d, W), a view
+    even, odd, middle = _folded_high_basis(w)
+    h = w // 2
+    high = np.empty(len(v))
+    for start in range(0, len(v), block):
+        x = windows[start : start + block]
+        left, right = x[..., :h], x[..., ::-1][..., :h]
+        ce = (left + right).reshape(-1, h) @ even
+        co = (left - right).reshape(-1, h) @ odd
+        if w % 2:
+            ce += x[..., h].reshape(-1, 1) * middle
+        energy = np.einsum("ik,ik->i", ce, ce) + np.einsum("ik,ik->i", co, co)
+        high[start : start + block] = energy.reshape(len(x), -1).sum(axis=1)
+    total = _window_sums(np.einsum("td,td->t", padded, padded), w)
+    return _ratio_from_energies(high, total)
 
 
 def high_ratio_direct(actions: Any, *, window: int = 16) -> FloatArray:

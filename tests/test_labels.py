@@ -284,8 +284,14 @@ def test_check_source_gone_changed_and_strict(fx: dict[str, Path], tmp_path: Pat
 def test_open_refuses_what_is_not_labels(fx: dict[str, Path], tmp_path: Path) -> None:
     with pytest.raises(SourceError, match="no such labels"):
         labels.open(tmp_path / "missing.zarr")
-    with pytest.raises(SourceError, match="skip-labels/1"):
+    with pytest.raises(SourceError, match="a zarr dataset, not a labels store"):
         labels.open(fx["umi_v3"])
+    other = tmp_path / "other.zarr"  # a zarr group that is no dataset either
+    import zarr
+
+    zarr.open_group(str(other), mode="w").attrs["schema"] = "something/2"
+    with pytest.raises(SourceError, match="not a skip-labels/1 store"):
+        labels.open(other)
 
 
 def _edit_attrs(root: Path, edit: Any) -> None:

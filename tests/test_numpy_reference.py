@@ -16,6 +16,7 @@ from benchmarks.numpy_msk import (
     dct2_matrix,
     high_ratio,
     high_ratio_direct,
+    high_ratio_folded,
     high_ratio_naive,
     median,
     quantile,
@@ -146,6 +147,7 @@ def test_signals_alone(seed: int) -> None:
     assert_close(ratio, skip_cli.high_ratio(actions, window=window), "high_ratio")
     assert_close(ratio, high_ratio_naive(actions, window=window), "high_ratio vs naive")
     assert_close(ratio, high_ratio_direct(actions, window=window), "high_ratio vs direct")
+    assert_close(ratio, high_ratio_folded(actions, window=window, block=7), "high_ratio vs folded")
     if positions is not None:
         assert_close(
             bend_score(positions, window=window),

@@ -244,8 +244,14 @@ def _handshake(address: str) -> None:
 
     if _probe(address) == "refused":  # a wrong port: Dask would retry it until its timeout
         raise OSError("nothing listens there (connection refused)")
-    try:
-        asyncio.run(asyncio.wait_for(exchange(), seconds))
+    # A loop of its own rather than asyncio.run, whose Ctrl-C handling, while it starts,
+    # lets a CancelledError out; a Ctrl-C here raises KeyboardInterrupt as anywhere else.
+    loop = asyncio.new_event_loop()
+    made: list[Any] = []  # the coroutines, closed at the end: one a Ctrl-C kept from
+    try:  # starting would leave Python's "coroutine ... was never awaited" warning
+        made.append(exchange())
+        made.append(asyncio.wait_for(made[0], seconds))
+        loop.run_until_complete(made[1])
     except asyncio.TimeoutError:
         # The connect and the handshake share the budget: which one ran out decides.
         if _probe(address) == "open":
@@ -253,6 +259,15 @@ def _handshake(address: str) -> None:
                 f"no Dask scheduler answered within {seconds:g} s (another service on that port?)"
             ) from None
         raise OSError(f"nothing accepted a connection within {seconds:g} s") from None
+    finally:
+        pending = asyncio.all_tasks(loop)
+        for task in pending:
+            task.cancel()
+        if pending:
+            loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+        loop.close()
+        for coroutine in made:
+            coroutine.close()
 
 
 def _probe(address: str) -> str:
