@@ -18,15 +18,21 @@ episode, ROS 2 CDR ``std_msgs/Float64MultiArray`` on ``/action``), and times ski
 them against a bare pyarrow read of every data file's ``action`` column and a bare mcap read
 that decodes every ``/action`` message with mcap-ros2-support (``--formats`` picks the rows).
 
-It prints the time ratio (the target: at most 2x), the peak resident memory of the whole
-process tree (sampled from /proc every 10 ms; the target: under 400 MB), and the growth of
-that peak from ``--frames`` to ``--big-frames`` (the target: within 50 MB, i.e. streaming).
+It prints two time ratios. The first, of whole processes (the target: at most 2x), is what
+a user waits: each side's Python start and imports (h5py or zarr alone for the bare loop;
+skip-annotate's command line, its readers and the core) included. The second is of the work
+alone: the time skip-annotate's summary reports for its run (open, hash, read, label,
+write) against the time the bare loop reports for its loop. Then the peak resident memory
+of the whole process tree (sampled from /proc every 10 ms; the target: under 400 MB), and
+the growth of that peak from ``--frames`` to ``--big-frames`` (the target: within 50 MB,
+i.e. streaming).
 A benchmark is a program, not a test: it prints, it does not assert.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
@@ -302,6 +308,17 @@ def measure(cmd: list[str]) -> Run:
     return Run(seconds, peak_tree / 1024, peak_process / 1024, output)
 
 
+def loop_seconds(bare: Run) -> float:
+    """The time a bare reader reports for its loop (``loop 0.4566 frames ...``)."""
+    return float(bare.output.split("loop ", 1)[1].split()[0])
+
+
+def work_seconds(ours: Run) -> float:
+    """The time skip-annotate's ``--json`` summary reports for its run."""
+    line = next(x for x in reversed(ours.output.splitlines()) if x.startswith("{"))
+    return float(json.loads(line)["seconds"])
+
+
 def best(cmd: list[str], repeat: int) -> Run:
     runs = [measure(cmd) for _ in range(repeat)]
     fastest = min(runs, key=lambda r: r.seconds)
@@ -389,12 +406,14 @@ def main() -> None:
                 out = root / f"labels_{fmt}_{frames}.zarr"
                 bare = best([env_python, "-c", bare_code, str(src)], args.repeat)
                 cmd = [env_python, "-m", "skip_cli.commands.annotate", str(src), "--out", str(out),
-                       "--overwrite", "--quiet", *extra]  # fmt: skip
+                       "--overwrite", "--json", *extra]  # fmt: skip
                 ours = best(cmd, args.repeat)
                 rows.append((fmt, frames, bare, ours))
                 print(
                     f"  {fmt}: bare {bare.seconds:.2f} s ({bare.output}), "
-                    f"skip-annotate {ours.seconds:.2f} s, ratio {ours.seconds / bare.seconds:.2f}, "
+                    f"skip-annotate {ours.seconds:.2f} s ({work_seconds(ours):.2f} s of work), "
+                    f"ratio {ours.seconds / bare.seconds:.2f}, "
+                    f"of the work {work_seconds(ours) / loop_seconds(bare):.2f}, "
                     f"peak RSS {ours.peak_tree_mb:.0f} MB "
                     f"(largest process {ours.peak_process_mb:.0f} MB)"
                 )
@@ -408,12 +427,15 @@ def main() -> None:
             shutil.rmtree(root, ignore_errors=True)
 
     print()
-    header = ("source", "frames", "bare s", "skip s", "ratio", "Mframes/s", "peak MB", "largest MB")
-    print("{:<7} {:>10} {:>8} {:>8} {:>6} {:>10} {:>8} {:>11}".format(*header))
+    header = ("source", "frames", "bare s", "skip s", "ratio", "loop s", "work s", "ratio",
+              "Mframes/s", "peak MB", "largest MB")  # fmt: skip
+    print("{:<7} {:>10} {:>8} {:>8} {:>6} {:>8} {:>8} {:>6} {:>10} {:>8} {:>11}".format(*header))
     for fmt, frames, bare, ours in rows:
+        loop, work = loop_seconds(bare), work_seconds(ours)
         print(
             f"{fmt:<7} {frames:>10,} {bare.seconds:>8.2f} {ours.seconds:>8.2f} "
-            f"{ours.seconds / bare.seconds:>6.2f} {frames / ours.seconds / 1e6:>10.2f} "
+            f"{ours.seconds / bare.seconds:>6.2f} {loop:>8.2f} {work:>8.2f} {work / loop:>6.2f} "
+            f"{frames / ours.seconds / 1e6:>10.2f} "
             f"{ours.peak_tree_mb:>8.0f} {ours.peak_process_mb:>11.0f}"
         )
     for fmt in ("lerobot", "mcap"):
@@ -427,8 +449,10 @@ def main() -> None:
         small, big = (r for r in rows if r[0] == fmt)
         growth = big[3].peak_tree_mb - small[3].peak_tree_mb
         ratio = small[3].seconds / small[2].seconds
+        work = work_seconds(small[3]) / loop_seconds(small[2])
         print(
-            f"{fmt}: time ratio {ratio:.2f} (target <= 2), "
+            f"{fmt}: time ratio {ratio:.2f} of whole processes (target <= 2), {work:.2f} of "
+            "the work alone, "
             f"peak RSS {small[3].peak_tree_mb:.0f} MB (target < 400), "
             f"growth {args.frames:,} -> {args.big_frames:,} frames: {growth:+.0f} MB (target: 50)"
         )

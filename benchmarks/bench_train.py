@@ -6,8 +6,11 @@ Builds a :class:`skip_cli.train.SkipChunkDataset` over synthetic demonstrations 
 observations, 7-d actions, H = 32, ``t_star`` from MSK labels) and prints:
 
 - the samples per second :meth:`SkipChunkDataset.batches` delivers at batch 256 (the
-  target is at least 50,000 on a 2-core CPU), and the same through a torch ``DataLoader``
-  over a ``BatchSampler``;
+  target is at least 50,000 on a 2-core CPU), the same through a torch ``DataLoader``
+  over a ``BatchSampler``, and, as the baseline of the same run, the plain PyTorch way: a
+  map-style ``Dataset`` of the same samples (each episode's chunks made once by
+  ``skip_cli.relabel_chunks``) whose ``__getitem__`` returns one sample, batched by a
+  ``DataLoader`` (batch 256, shuffled, default collation);
 - for training steps of the default MLP (256 x 3, AdamW), the share of each step spent
   waiting for data.
 """
@@ -20,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch.utils.data import BatchSampler, DataLoader, RandomSampler
+from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler
 
 import skip_cli
 from skip_cli.train import Demonstrations, MLPPolicy, SkipChunkDataset, masked_loss
@@ -55,6 +58,28 @@ def demonstrations(episodes: int, frames: int, seed: int = 0) -> Demonstrations:
         actions=tuple(actions),
         t_star=tuple(t_star),
     )
+
+
+class PerSample(Dataset[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]):
+    """The baseline: one (observation, chunk, mask) per ``__getitem__``, over the same
+    samples as the dataset (every frame but each episode's last)."""
+
+    def __init__(self, demos: Demonstrations, horizon: int) -> None:
+        self.items: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        for obs, actions, t_star in zip(demos.obs, demos.actions, demos.t_star, strict=True):
+            target, mask = skip_cli.relabel_chunks(actions, t_star, horizon)
+            self.items.append((obs, target.astype(np.float32), mask))
+        self.index = [
+            (e, t) for e, (obs, _, _) in enumerate(self.items) for t in range(len(obs) - 1)
+        ]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        e, t = self.index[i]
+        obs, target, mask = self.items[e]
+        return torch.from_numpy(obs[t]), torch.from_numpy(target[t]), torch.from_numpy(mask[t])
 
 
 def rate(samples: int, seconds: float) -> str:
@@ -101,6 +126,16 @@ def main() -> None:
         seen += obs.shape[0]
     sync()
     print(f"DataLoader(BatchSampler)   {rate(seen, time.perf_counter() - t0)}")
+
+    plain = PerSample(demos, HORIZON)
+    assert len(plain) == len(ds), (len(plain), len(ds))
+    t0 = time.perf_counter()
+    seen = 0
+    for obs, _target, _mask in DataLoader(plain, batch_size=BATCH, shuffle=True, generator=gen):
+        seen += obs.shape[0]
+    baseline = seen / (time.perf_counter() - t0)
+    print(f"per-sample Dataset (plain) {rate(seen, time.perf_counter() - t0)}")
+    print(f"SkipChunkDataset.batches vs the plain per-sample Dataset: {pipeline / baseline:.1f}x")
 
     model = MLPPolicy(ds.obs_dim, ds.action_dim, ds.horizon).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
