@@ -114,8 +114,9 @@ def main() -> None:
         for obs, _target, _mask in ds.batches(BATCH, generator=gen):
             seen += obs.shape[0]
     sync()
-    pipeline = seen / (time.perf_counter() - t0)
-    print(f"SkipChunkDataset.batches   {rate(seen, time.perf_counter() - t0)}")
+    elapsed = time.perf_counter() - t0
+    pipeline = seen / elapsed
+    print(f"SkipChunkDataset.batches   {rate(seen, elapsed)}")
 
     loader = DataLoader(
         ds, sampler=BatchSampler(RandomSampler(ds, generator=gen), BATCH, False), batch_size=None
@@ -131,10 +132,13 @@ def main() -> None:
     assert len(plain) == len(ds), (len(plain), len(ds))
     t0 = time.perf_counter()
     seen = 0
-    for obs, _target, _mask in DataLoader(plain, batch_size=BATCH, shuffle=True, generator=gen):
+    for obs, target, mask in DataLoader(plain, batch_size=BATCH, shuffle=True, generator=gen):
+        obs, target, mask = obs.to(device), target.to(device), mask.to(device)  # as the dataset's
         seen += obs.shape[0]
-    baseline = seen / (time.perf_counter() - t0)
-    print(f"per-sample Dataset (plain) {rate(seen, time.perf_counter() - t0)}")
+    sync()
+    elapsed = time.perf_counter() - t0
+    baseline = seen / elapsed
+    print(f"per-sample Dataset (plain) {rate(seen, elapsed)}")
     print(f"SkipChunkDataset.batches vs the plain per-sample Dataset: {pipeline / baseline:.1f}x")
 
     model = MLPPolicy(ds.obs_dim, ds.action_dim, ds.horizon).to(device)

@@ -204,6 +204,8 @@ def high_ratio_folded(actions: Any, *, window: int = 16, block: int = 256) -> Fl
     long windows, where :func:`high_ratio` re-reads the whole basis for every frame."""
     a = _as_2d(actions)
     w = window
+    if w < 2 or block < 1:
+        raise ValueError(f"window must be at least 2 and block at least 1, got {w} and {block}")
     if len(a) == 0:
         return np.zeros(0)
     v = velocities(a)

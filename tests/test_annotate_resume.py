@@ -165,10 +165,10 @@ def test_resume_refuses_other_parameters(source: Path, tmp_path: Path) -> None:
         ("signal selectors", ["--actions", "actions"]),
     ]
     said = {
-        "--window": "window 16 then, 12 now",
-        "--no-bend": "use_bend True then, False now",
-        "--episodes": "episodes None then, '0:100' now",
-        "--actions": "actions None then, 'actions' now",
+        "--window": "--window 16 then, 12 now",
+        "--no-bend": "--no-bend True then, False now",
+        "--episodes": "--episodes None then, '0:100' now",
+        "--actions": "--actions None then, 'actions' now",
     }
     for what, args in others:
         refused = skip_annotate(source, "--out", out, "--resume", *args)

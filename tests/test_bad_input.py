@@ -435,7 +435,7 @@ def test_damaged_zarr_metadata_or_episode_ends(
         (("--episodes", "4:9"), ("4:9", "selects no episode")),
         (
             ("--episodes", "demo_99"),
-            ("no episode named 'demo_99'", "holds 4: demo_0, demo_1, demo_2, demo_10"),
+            ("no episode named 'demo_99'", "holds 4: 'demo_0', 'demo_1', 'demo_2', 'demo_10'"),
         ),
         (("--actions", "actions[1:"), ("--actions", "actions[1:", "unbalanced")),
         (("--gripper", "actions[x]"), ("--gripper", "cannot read columns 'x'")),

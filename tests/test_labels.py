@@ -739,7 +739,9 @@ def test_a_filesystem_without_locks_writes_unguarded(
     assert len(labels.open(out)) == 4
 
 
-def test_a_dataset_given_as_labels_is_said_so(tmp_path: Path) -> None:
+def test_a_dataset_given_as_labels_is_said_so(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """``--labels demos.hdf5`` (the dataset for the labels) showed zarr's own words, "No
     group found in store ... at path ''"."""
     from fixtures.make_fixtures import make_fixtures
@@ -753,4 +755,12 @@ def test_a_dataset_given_as_labels_is_said_so(tmp_path: Path) -> None:
         )
     (tmp_path / "empty").mkdir()
     with pytest.raises(SourceError, match=r"not a labels store \(a zarr v3 group holds a zarr"):
+        labels.open(tmp_path / "empty")
+    # A Diffusion Policy zarr v2 dataset, the commonest mix-up, was "a zarr v2 group".
+    with pytest.raises(SourceError, match=r"pusht_v2.zarr: a zarr dataset, not a labels store"):
+        labels.open(paths["pusht_v2"])
+    # A folder that cannot be read (a traceback of PermissionError): as a user without root
+    # meets it, whom os.access answers so; root reads any folder.
+    monkeypatch.setattr(os, "access", lambda *args, **kwargs: False)
+    with pytest.raises(SourceError, match=r"empty: cannot read the labels store: permission"):
         labels.open(tmp_path / "empty")

@@ -214,7 +214,9 @@ def test_an_unknown_episode_name_lists_the_episodes_cut_short() -> None:
     with pytest.raises(DataError) as raised:
         select_episodes(names, "demo_x")
     assert str(raised.value).endswith(
-        "; the source holds 10: demo_0, demo_1, demo_2, demo_3, ..., demo_9"
+        "; the source holds 10: 'demo_0', 'demo_1', 'demo_2', 'demo_3', ..., 'demo_9'"
     )
-    with pytest.raises(DataError, match=r"; the labels store holds 2: a, b$"):
-        select_episodes(["a", "b"], "c", holder="the labels store")
+    with pytest.raises(DataError, match=r"; the labels store holds 2: 'a', 'b\\ny'$"):
+        select_episodes(["a", "b\ny"], "c", holder="the labels store")  # quoted: one line
+    with pytest.raises(DataError, match=r"0:50\); the source holds 0$"):
+        select_episodes([], "c")

@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from typing import Any, NoReturn
 
 _terminated = False
+_command = False  # set by a command's console script (not where a test or a user calls in)
 
 
 def sigterm_as_sigint() -> None:
@@ -27,10 +28,11 @@ def sigterm_as_sigint() -> None:
     background job of a shell script) or handled outside Python, a SIGTERM kills the process
     as before; a SIGTERM the caller set to be ignored, or handled, is left as it is. Called
     in a command's main thread, first."""
-    global _terminated
+    global _terminated, _command
     _terminated = False
     if threading.current_thread() is not threading.main_thread():
         return
+    _command = True
     if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
         return
 
@@ -68,7 +70,12 @@ def stopped(command: str, left: str | None = None) -> NoReturn:
     import typer
 
     word, code = ("terminated", 143) if _terminated else ("interrupted", 130)
-    print(f"{command}: {word}" + (f"; {left}" if left else ""), file=sys.stderr)
+    if _command and threading.current_thread() is threading.main_thread():
+        # The process is ending: a second Ctrl-C no longer cuts this line in two, or ends
+        # it with a traceback from Python's own shutdown.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.stderr.write(f"{command}: {word}" + (f"; {left}" if left else "") + "\n")
+    sys.stderr.flush()
     raise typer.Exit(code)
 
 

@@ -1323,7 +1323,7 @@ def _a_dataset(path: Path) -> str | None:
 
     try:
         fmt = detect(path).format
-    except SkipError:
+    except (SkipError, OSError):
         return None
     kind = {"hdf5": "an HDF5", "act": "an ACT", "lerobot": "a LeRobot", "mcap": "an MCAP"}
     return (
@@ -1341,6 +1341,8 @@ class Labels:
         self.path = Path(path)
         if not self.path.exists():
             raise SourceError("no such labels store", file=str(path))
+        if self.path.is_dir() and not os.access(self.path, os.R_OK | os.X_OK):
+            raise SourceError("cannot read the labels store: permission denied", file=str(path))
         # Only a <out>.partial: a finished store may keep its manifest (a kill between
         # putting the store in place and removing the manifest), and is complete.
         if self.path.name.endswith(".partial") and (self.path / MANIFEST).exists():
@@ -1351,7 +1353,8 @@ class Labels:
             )
         if not (self.path / "zarr.json").is_file() and (self.path / ".zgroup").is_file():
             raise SourceError(
-                f"a zarr v2 group, not a {SCHEMA} store (SPEC section 5: a zarr v3 group)",
+                _a_dataset(self.path)
+                or f"a zarr v2 group, not a {SCHEMA} store (SPEC section 5: a zarr v3 group)",
                 file=str(path),
             )
         try:

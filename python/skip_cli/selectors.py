@@ -245,9 +245,9 @@ def _select_one(item: str, by_name: dict[str, int], count: int, holder: str) -> 
                 f"episode range {item!r} selects no episode: {holder} holds {count} episodes"
             )
         return list(range(start, stop))
-    names = sorted(by_name, key=by_name.__getitem__)
+    names = [repr(n) for n in sorted(by_name, key=by_name.__getitem__)]
     shown = ", ".join(names if len(names) <= 6 else [*names[:4], "...", names[-1]])
     raise DataError(
         f"no episode named {item!r} (and it is not a position such as 3, 0:50); "
-        f"{holder} holds {count}: {shown}"
+        f"{holder} holds {count}" + (f": {shown}" if names else "")
     )

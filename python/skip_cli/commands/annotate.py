@@ -571,13 +571,27 @@ def _resumable(out: Path, run_id: dict[str, Any], digest: Any) -> dict[str, Any]
     return manifest
 
 
+_MISSING = object()
+
+
 def _differences(then: Any, now: Any) -> str:
-    """`` (window 2048 then, 16 now)``: the entries of two mappings that differ, for the
-    refusal of a resume; nothing where they are no mappings."""
+    """`` (--window 2048 then, 16 now)``: the entries of two mappings (a run's parameters or
+    selectors) that differ, by the option that sets each, for the refusal of a resume;
+    nothing where they are no mappings."""
     if not (isinstance(then, dict) and isinstance(now, dict)):
         return ""
-    names = [k for k in sorted({*then, *now}) if then.get(k) != now.get(k)]
-    shown = "; ".join(f"{k} {then.get(k)!r} then, {now.get(k)!r} now" for k in names[:3])
+    names = [k for k in sorted({*then, *now}) if then.get(k, _MISSING) != now.get(k, _MISSING)]
+
+    def option(key: str) -> str:
+        return {"use_bend": "--no-bend", "use_keyframes": "--no-keyframes"}.get(
+            key, "--" + key.replace("_", "-")
+        )
+
+    def value(mapping: dict[str, Any], key: str) -> str:
+        text = repr(mapping.get(key))
+        return text if len(text) <= 40 else text[:37] + "..."
+
+    shown = "; ".join(f"{option(k)} {value(then, k)} then, {value(now, k)} now" for k in names[:3])
     return f" ({shown}{'; ...' if len(names) > 3 else ''})" if names else ""
 
 
