@@ -115,3 +115,18 @@ def interrupt_when_the_replaced_output_goes(monkeypatch: pytest.MonkeyPatch) -> 
         remove(path)
 
     monkeypatch.setattr(labels, "_remove", interrupted)
+
+
+@pytest.fixture(autouse=True)
+def _signal_handlers_left_as_found() -> Any:
+    """Every test leaves this process's SIGINT and SIGTERM handlers as it found them: a
+    command's signal setup run in the test process (a Typer callback once) changed them for
+    every later test and for the processes they start, which inherit an ignored SIGINT."""
+    import signal
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    after = {s: signal.getsignal(s) for s in before}
+    for s, handler in before.items():
+        signal.signal(s, handler)
+    assert after == before, f"a test changed the signal handlers: {before} -> {after}"

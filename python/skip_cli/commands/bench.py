@@ -48,13 +48,12 @@ main = new_app(
     help="Meta-World tasks driven by absolute targets: scripted demonstrations, and closed-loop "
     "comparisons of SkiP with dense behaviour cloning.",
 )
-"""The ``skip-bench`` console script (a Typer app with one subcommand per stage)."""
+"""The ``skip-bench`` app, one subcommand per stage (the console script is :func:`entry`)."""
 
 
 @main.callback()
 def _group() -> None:
     """One subcommand per stage: ``demos`` and ``run``."""
-    sigterm_as_sigint()
 
 
 @main.command(help="Write scripted demonstrations of a task as a robomimic-layout HDF5.")
@@ -456,5 +455,12 @@ def _generate(
         )
 
 
-if __name__ == "__main__":
+def entry() -> None:
+    """The ``skip-bench`` console script: :data:`main` with SIGTERM taken as a Ctrl-C (not
+    set by the app itself, which tests and users may call in their own process)."""
+    sigterm_as_sigint()
     main()
+
+
+if __name__ == "__main__":
+    entry()
