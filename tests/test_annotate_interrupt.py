@@ -223,9 +223,14 @@ def test_ctrl_c_while_a_local_cluster_starts(source: Path, tmp_path: Path) -> No
     assert_one_line_and_nothing_half_done(err, out)
 
 
-def test_ctrl_c_while_connecting_to_a_silent_scheduler(source: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("again", [None, 0.002, 0.02], ids=["once", "twice-2ms", "twice-20ms"])
+def test_ctrl_c_while_connecting_to_a_silent_scheduler(
+    source: Path, tmp_path: Path, again: float | None
+) -> None:
     """A connect to a remote scheduler is not deferred: a Ctrl-C ends it at once, long
-    before Dask's connect timeout, even where the peer accepts and never answers."""
+    before Dask's connect timeout, even where the peer accepts and never answers. A second
+    Ctrl-C right after (``again`` seconds) cut the line in two, or ended the process with
+    Python's shutdown report."""
     pytest.importorskip("distributed")
     import socket
 
@@ -247,6 +252,10 @@ def test_ctrl_c_while_connecting_to_a_silent_scheduler(source: Path, tmp_path: P
             listener.settimeout(60)
             peer, _ = listener.accept()  # the client is connecting now
             os.killpg(proc.pid, signal.SIGINT)
+            if again is not None:
+                time.sleep(again)
+                if proc.poll() is None:
+                    os.killpg(proc.pid, signal.SIGINT)
             _, err = proc.communicate(timeout=20)  # not the 30 s of Dask's connect timeout
             peer.close()
         finally:
