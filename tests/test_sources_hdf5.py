@@ -79,6 +79,42 @@ def test_filter_key_that_is_no_list_of_names(tmp_path: Path, fx: dict[str, Path]
             src.filter("numbers")
 
 
+def test_a_filter_key_of_one_name_stored_as_a_scalar(tmp_path: Path, fx: dict[str, Path]) -> None:
+    """A scalar string under mask/ is a list of one name (the check for h5py.Empty, an
+    empty dataspace, refused it once as "one string")."""
+    path = tmp_path / "f.hdf5"
+    path.write_bytes(fx["robomimic"].read_bytes())
+    with h5py.File(path, "a") as f:
+        f["mask"].create_dataset("one", data=np.bytes_(b"demo_2"))
+    with open_source(path) as src:
+        assert src.filter("one") == [src.episodes().index("demo_2")]
+
+
+def test_act_reads_an_external_link_from_its_file_and_refuses_an_empty_dataset(
+    tmp_path: Path,
+) -> None:
+    """The ACT reader shares the HDF5 reader's reading: an action behind an external link
+    was read at its offset but from the episode file's bytes; h5py.Empty was a traceback."""
+    actions = np.cumsum(np.random.default_rng(0).normal(size=(2, 60, 4)), axis=1)
+    with h5py.File(tmp_path / "other.h5", "w") as f:
+        f["action"] = actions[1]
+    folder = tmp_path / "act"
+    folder.mkdir()
+    for i in range(2):
+        with h5py.File(folder / f"episode_{i}.hdf5", "w") as f:
+            f["padding"] = np.ones(1000)  # so that the other file's offset lands on data here
+            if i == 0:
+                f["action"] = actions[0]
+            else:
+                f["action"] = h5py.ExternalLink(str(tmp_path / "other.h5"), "/action")
+            f.create_dataset("observations/qpos", data=h5py.Empty("f8"))
+    with open_source(folder) as src:
+        assert isinstance(src, ActSource)
+        np.testing.assert_array_equal(src.read_array(1, "action"), actions[1])
+        with pytest.raises(SourceError, match=r"observations/qpos: is an empty HDF5 dataset"):
+            src.read_array(0, "observations/qpos")
+
+
 def test_filter_key_on_a_format_without_masks(fx: dict[str, Path]) -> None:
     with open_source(fx["act"]) as src, pytest.raises(SourceError, match="robomimic"):
         src.filter("train")

@@ -21,12 +21,13 @@ from skip_cli.sources.base import (
 from skip_cli.sources.hdf5 import (
     H5_ERRORS,
     damaged,
+    dataset_of,
     frames_from_shape,
     is_hdf5_file,
     list_arrays,
-    load,
     open_hdf5,
-    read_dataset,
+    own_fd,
+    read_whole,
 )
 
 EPISODE_GLOB = "episode_*.hdf5"
@@ -65,6 +66,7 @@ class ActSource(FilePerEpisode):
         self._open_index: int | None = None  # the episode whose file is open (-1 is one)
         self._open: Any = None
         self._fd: int | None = None
+        self._seen: dict[tuple[str, str], bool] = {}  # virtual datasets' sources found
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
@@ -86,13 +88,7 @@ class ActSource(FilePerEpisode):
             f = self._handle(episode)
         except SourceError as e:
             raise self.error(e.message, episode=episode) from None
-        try:
-            dsid = read_dataset(f.id, key.lstrip("/").encode())
-        except H5_ERRORS as e:
-            raise self.error(damaged(e), episode=episode, key=key) from None
-        if dsid is False:
-            raise self.error("is a group, not an array", episode=episode, key=key)
-        return dsid
+        return dataset_of(self, episode, key, f.id, key.lstrip("/").encode())
 
     def has(self, episode: int, key: str) -> bool:
         try:
@@ -104,12 +100,8 @@ class ActSource(FilePerEpisode):
         dsid = self._dataset(episode, key)
         if dsid is None:
             return None
-        try:
-            return load(dsid, self._fd)
-        except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
-            raise self.error(damaged(e), episode=episode, key=key) from None
-        except MemoryError as e:
-            raise self.error(str(e), episode=episode, key=key) from None
+        fd = own_fd(dsid, self._fd, self._open.id.fileno)
+        return read_whole(self, episode, key, dsid, fd, self._seen)
 
     def keys(self, episode: int) -> list[str]:
         f = self._handle(episode)

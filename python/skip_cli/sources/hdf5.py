@@ -220,21 +220,18 @@ def missing_filter(dsid: Any) -> str | None:
     return None
 
 
-def load(
-    dsid: Any, fd: int | None = None, seen: dict[tuple[str, str], bool] | None = None
-) -> Array:
-    """Read a whole dataset through its low-level id.
+def own_fd(dsid: Any, fd: int | None, home: Any) -> int | None:
+    """``fd`` (a file opened by ``os.open``) where ``dsid`` lies in that file, whose HDF5
+    file number is ``home``; None for a dataset an external link reaches, whose offsets
+    are another file's."""
+    return fd if fd is not None and dsid.fileno == home else None
 
-    With ``fd`` (the file opened by ``os.open``; only for a dataset of that file, not one
-    an external link reaches), an uncompressed contiguous dataset is read with one
-    ``preadv`` at its file offset, bypassing HDF5's selection machinery (a third of the
-    per-episode cost). Any other is read by HDF5, once :func:`check_storage` (given what it
-    has ``seen``) found all of it stored. Arrays that cannot be signals (strings,
-    compounds, images) are not read: an empty array of the same dtype and shape lets the
-    caller report them.
+
+def load(dsid: Any, fd: int | None, seen: dict[tuple[str, str], bool]) -> Array:
+    """Read a whole dataset through its low-level id (see :func:`_read_into`). Arrays that
+    cannot be signals (strings, compounds, images) are not read: an empty array of the
+    same dtype and shape lets the caller report them.
     """
-    import h5py
-
     # Each property access on a low-level id makes new HDF5 objects: read them once.
     dtype = dsid.dtype
     shape = dsid.shape
@@ -244,34 +241,25 @@ def load(
         out = np.empty(shape, dtype=dtype)
     except MemoryError:
         raise MemoryError(too_large(shape, dtype)) from None
-    if not out.size:
-        return out
-    if fd is not None and dtype.fields is None and dtype.subdtype is None:
-        offset = dsid.get_offset()
-        # Contiguous storage of exactly the array's bytes: no chunks, filters or external files.
-        if (
-            offset is not None
-            and dsid.get_storage_size() == out.nbytes
-            and os.preadv(fd, [out.data], offset) == out.nbytes
-        ):
-            return out
-    if seen is not None:
-        check_storage(dsid, out.nbytes, seen)
-    dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+    _read_into(dsid, out, fd, seen)
     return out
 
 
 def _read_into(dsid: Any, out: Array, fd: int | None, seen: dict[tuple[str, str], bool]) -> None:
-    """Read a whole numeric dataset into the C-contiguous ``out`` (of its dtype and shape),
-    as :func:`load` does: one ``preadv`` where the storage is contiguous in the file ``fd``,
-    else HDF5 (which raises ``OSError`` for a chunk that does not decode, as
-    :func:`check_storage` does for data not all stored)."""
+    """Read a whole numeric dataset into the C-contiguous ``out`` (of its dtype and shape).
+
+    With ``fd`` (see :func:`own_fd`), an uncompressed contiguous dataset is read with one
+    ``preadv`` at its file offset, bypassing HDF5's selection machinery (a third of the
+    per-episode cost). Any other is read by HDF5 (which raises ``OSError`` for a chunk that
+    does not decode), once :func:`check_storage`, given what it has ``seen``, found all of
+    it stored."""
     import h5py
 
     if not out.size:
         return
     if fd is not None:
         offset = dsid.get_offset()
+        # Contiguous storage of exactly the array's bytes: no chunks, filters or external files.
         if (
             offset is not None
             and dsid.get_storage_size() == out.nbytes
@@ -280,6 +268,50 @@ def _read_into(dsid: Any, out: Array, fd: int | None, seen: dict[tuple[str, str]
             return
     check_storage(dsid, out.nbytes, seen)
     dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+
+
+def dataset_of(source: Source, episode: int, key: str, fid: Any, path: bytes) -> Any:
+    """The low-level id of the dataset at ``path`` in the file ``fid``, None where there is
+    none, for the readers of HDF5 files; a group, an empty dataset (``h5py.Empty``, no
+    dataspace) or a damaged one is one line of ``source``'s naming the episode and key."""
+    try:
+        dsid = read_dataset(fid, path)
+    except H5_ERRORS as e:
+        raise source.error(damaged(e), episode=episode, key=key) from None
+    if dsid is False:
+        raise source.error("is a group, not an array", episode=episode, key=key)
+    if dsid is not None and dsid.shape is None:
+        raise source.error(
+            "is an empty HDF5 dataset (no dataspace), not an array", episode=episode, key=key
+        )
+    return dsid
+
+
+def read_whole(
+    source: Source,
+    episode: int,
+    key: str,
+    dsid: Any,
+    fd: int | None,
+    seen: dict[tuple[str, str], bool],
+) -> Array:
+    """:func:`load` for the readers of HDF5 files (``fd`` given by :func:`own_fd`), with a
+    compression filter missing here taken from ``hdf5plugin`` where it is installed, and
+    every error one line of ``source``'s naming the episode and key."""
+    try:
+        try:
+            return load(dsid, fd, seen)
+        except OSError:
+            if missing_filter(dsid) is None or not load_filter_plugins():
+                raise
+            return load(dsid, fd, seen)  # hdf5plugin's filters now
+    except MissingStorage as e:
+        raise source.error(str(e), episode=episode, key=key) from None
+    except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
+        reason = missing_filter(dsid) or damaged(e)
+        raise source.error(reason, episode=episode, key=key) from None
+    except MemoryError as e:
+        raise source.error(str(e), episode=episode, key=key) from None
 
 
 def _checked(block: Array, sel: Selector) -> Array | None:
@@ -391,9 +423,7 @@ class Hdf5Source(Source):
         self._opened: set[int] = set()
 
     def _fd_of(self, dsid: Any) -> int | None:
-        """The file descriptor to read ``dsid``'s bytes from: this file's, unless the
-        dataset lies in another file (an external link), whose offsets are not this one's."""
-        return self._fd if dsid.fileno == self._home else None
+        return own_fd(dsid, self._fd, self._home)
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
@@ -422,17 +452,7 @@ class Hdf5Source(Source):
             self._opened.add(episode)
         if len(self._cache) > 16:
             self._cache.clear()
-        path = self._path(episode, key)
-        try:
-            dsid = read_dataset(self._fid, path)
-        except H5_ERRORS as e:
-            raise self.error(damaged(e), episode=episode, key=key) from None
-        if dsid is False:
-            raise self.error("is a group, not an array", episode=episode, key=key)
-        if dsid is not None and dsid.shape is None:
-            raise self.error(
-                "is an empty HDF5 dataset (no dataspace), not an array", episode=episode, key=key
-            )
+        dsid = dataset_of(self, episode, key, self._fid, self._path(episode, key))
         if dsid is not None:
             self._cache[(episode, key)] = dsid
         return dsid
@@ -448,20 +468,7 @@ class Hdf5Source(Source):
         if dsid is None:
             return None
         self._cache.pop((episode, key), None)
-        try:
-            try:
-                return load(dsid, self._fd_of(dsid), self._seen)
-            except OSError:
-                if missing_filter(dsid) is None or not load_filter_plugins():
-                    raise
-                return load(dsid, self._fd_of(dsid), self._seen)  # hdf5plugin's filters now
-        except MissingStorage as e:
-            raise self.error(str(e), episode=episode, key=key) from None
-        except H5_ERRORS as e:  # a chunk that does not decode (damaged file or filter)
-            reason = missing_filter(dsid) or damaged(e)
-            raise self.error(reason, episode=episode, key=key) from None
-        except MemoryError as e:
-            raise self.error(str(e), episode=episode, key=key) from None
+        return read_whole(self, episode, key, dsid, self._fd_of(dsid), self._seen)
 
     def broken_link(self, episode: int, key: str) -> str | None:
         import h5py
@@ -693,13 +700,12 @@ class Hdf5Source(Source):
                 key=f"mask/{filter_key}",
             )
         names = mask[filter_key]
-        if not isinstance(names, h5py.Dataset) or names.dtype.kind not in "SOU" or not names.shape:
+        wrong = not isinstance(names, h5py.Dataset) or names.dtype.kind not in "SOU"
+        if wrong or names.shape is None:
             if isinstance(names, h5py.Group):
                 what = "a group"
             elif names.shape is None:
                 what = "an empty HDF5 dataset (no dataspace)"
-            elif names.dtype.kind in "SOU":
-                what = "one string"
             else:
                 what = f"of dtype {names.dtype}"
             raise SourceError(
