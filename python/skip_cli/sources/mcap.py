@@ -729,12 +729,6 @@ class McapSource(FilePerEpisode):
                     episode=episode,
                     key=key,
                 )
-        if width == 0:
-            raise self.error(
-                "the messages hold no numbers (choose a numeric field with a field path)",
-                episode=episode,
-                key=key,
-            )
         try:
             arr = np.asarray(rows, dtype=np.float64)  # a JSON null (None) becomes NaN
         except (TypeError, ValueError, OverflowError) as e:  # OverflowError: a JSON int > 1e308
@@ -745,13 +739,13 @@ class McapSource(FilePerEpisode):
         void = np.isnan(arr).all(axis=0)
         if void.any():
             void &= np.array([all(row[j] is None for row in rows) for j in range(width)])
-            if void.all():
-                raise self.error(
-                    "the messages hold no numbers (choose a numeric field with a field path)",
-                    episode=episode,
-                    key=key,
-                )
             arr = arr[:, ~void]
+        if arr.shape[1] == 0:
+            raise self.error(
+                "the messages hold no numbers (choose a numeric field with a field path)",
+                episode=episode,
+                key=key,
+            )
         return arr
 
     def _decoder(self, episode: int, info: Topic, key: str) -> Callable[[bytes], Any]:
