@@ -1315,20 +1315,22 @@ def relabel_problem(
     return None
 
 
-def _a_dataset(path: Path) -> str | None:
-    """What to say where labels were expected and ``path`` is a dataset skip-annotate reads
-    (a likely mix-up of ``--labels`` and ``--source``), else None."""
+def _not_labels(path: str | os.PathLike[str], why: str) -> SourceError:
+    """The error for ``path``, which is no labels store for ``why``; where it is a dataset
+    skip-annotate reads (a likely mix-up of ``--labels`` and ``--source``), that is said
+    instead."""
     from skip_cli.exceptions import SkipError
     from skip_cli.sources import detect
 
     try:
         fmt = detect(path).format
     except (SkipError, OSError):
-        return None
+        return SourceError(why, file=str(path))
     kind = {"hdf5": "an HDF5", "act": "an ACT", "lerobot": "a LeRobot", "mcap": "an MCAP"}
-    return (
+    return SourceError(
         f"{kind.get(fmt, 'a ' + fmt)} dataset, not a labels store: label it with "
-        "skip-annotate first"
+        "skip-annotate first",
+        file=str(path),
     )
 
 
@@ -1352,10 +1354,9 @@ class Labels:
                 file=str(path),
             )
         if not (self.path / "zarr.json").is_file() and (self.path / ".zgroup").is_file():
-            raise SourceError(
-                _a_dataset(self.path)
-                or f"a zarr v2 group, not a {SCHEMA} store (SPEC section 5: a zarr v3 group)",
-                file=str(path),
+            raise _not_labels(
+                path,
+                f"a zarr v2 group, not a {SCHEMA} store (SPEC section 5: a zarr v3 group)",
             )
         try:
             group: Any = zarr.open_group(str(self.path), mode="r")
@@ -1366,14 +1367,10 @@ class Labels:
                 if (self.path / "zarr.json").exists()
                 else "not a labels store (a zarr v3 group holds a zarr.json; this has none)"
             )
-            raise SourceError(_a_dataset(self.path) or why, file=str(path)) from None
+            raise _not_labels(path, why) from None
         self._group: Any = group
         if self.attrs.get("schema") != SCHEMA:
-            raise SourceError(
-                _a_dataset(self.path)
-                or f"not a {SCHEMA} store (schema {self.attrs.get('schema')!r})",
-                file=str(path),
-            )
+            raise _not_labels(path, f"not a {SCHEMA} store (schema {self.attrs.get('schema')!r})")
         self._check_arrays()
         try:
             self.names: list[str] = [str(n) for n in self._group["episodes/name"][...]]
