@@ -246,7 +246,11 @@ def _handshake(address: str) -> None:
         raise OSError("nothing listens there (connection refused)")
     # A loop of its own rather than asyncio.run, whose Ctrl-C handling, while it starts,
     # lets a CancelledError out; a Ctrl-C here raises KeyboardInterrupt as anywhere else.
-    loop = asyncio.new_event_loop()
+    with sigint_deferred() as taken:  # a loop a Ctrl-C left half made warns at exit
+        loop = asyncio.new_event_loop()
+    if taken:
+        loop.close()
+        raise KeyboardInterrupt
     made: list[Any] = []  # the coroutines, closed at the end: one a Ctrl-C kept from
     try:  # starting would leave Python's "coroutine ... was never awaited" warning
         made.append(exchange())
@@ -260,14 +264,19 @@ def _handshake(address: str) -> None:
             ) from None
         raise OSError(f"nothing accepted a connection within {seconds:g} s") from None
     finally:
-        pending = asyncio.all_tasks(loop)
-        for task in pending:
-            task.cancel()
-        if pending:
-            loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
-        loop.close()
-        for coroutine in made:
-            coroutine.close()
+        # Whole, even where a second Ctrl-C comes: cut short, it leaves Dask's own coroutine
+        # to Python's "never awaited" warning (a Ctrl-C taken meanwhile is raised after).
+        with sigint_deferred() as taken:
+            pending = asyncio.all_tasks(loop)
+            for task in pending:
+                task.cancel()
+            if pending:
+                loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+            loop.close()
+            for coroutine in made:
+                coroutine.close()
+        if taken:
+            raise KeyboardInterrupt
 
 
 def _probe(address: str) -> str:
